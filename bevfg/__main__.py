@@ -1,0 +1,5 @@
+import sys
+
+from bevfg.cli import main
+
+sys.exit(main())

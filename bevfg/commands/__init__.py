@@ -1,0 +1,1 @@
+"""One module per ``bevfg`` subcommand; the registry is :data:`bevfg.cli.COMMANDS`."""

@@ -1,0 +1,1 @@
+"""GTSAM Pose2 sliding-window back end (GTSAM and numpy only, no torch)."""

@@ -1,0 +1,1 @@
+"""BEV-DWPVO front end (PyTorch only): one module per stage of the paper."""
