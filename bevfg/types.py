@@ -98,3 +98,40 @@ class RelativePose:
     score: float = 1.0
     ok: bool = True
     diagnostics: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WheelLog:
+    """Wheel odometry samples on the camera clock.
+
+    Attributes:
+        t: (M,) seconds, strictly increasing.
+        v: (M,) forward speed of the body origin, m/s.
+        omega: (M,) yaw rate from the wheel speed difference, rad/s (positive = left turn).
+        v_left, v_right: (M,) wheel speeds in m/s when the source gives them.
+    """
+
+    t: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    v_left: np.ndarray | None = None
+    v_right: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass(frozen=True)
+class ImuLog:
+    """Gyro samples on the camera clock.
+
+    Attributes:
+        t: (M,) seconds, strictly increasing.
+        gyro_z: (M,) yaw rate about body z (up), rad/s.
+    """
+
+    t: np.ndarray
+    gyro_z: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t)

@@ -194,3 +194,33 @@ def test_camera_resize_keeps_pixel_centres():
     cam = Camera(K, g.T_BODY_CAM_FORWARD, 1200, 360).resized(600, 180)
     assert cam.K[0, 0] == pytest.approx(350) and cam.K[0, 2] == pytest.approx(299.5)
     assert cam.K[1, 2] == pytest.approx(89.5)
+
+
+def test_sensor_csv_round_trip(tmp_path):
+    from bevfg.io import read_imu_csv, read_wheel_csv, write_imu_csv, write_wheel_csv
+    from bevfg.types import ImuLog, WheelLog
+
+    t = np.arange(50) * 0.01
+    w = WheelLog(t, np.linspace(0, 5, 50), np.sin(t), np.linspace(0, 5, 50) - 0.1, np.linspace(0, 5, 50) + 0.1)
+    back = read_wheel_csv(write_wheel_csv(tmp_path / "wheel.csv", w))
+    for name in ("t", "v", "omega", "v_left", "v_right"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(w, name))
+    no_lr = read_wheel_csv(write_wheel_csv(tmp_path / "w2.csv", WheelLog(t, w.v, w.omega)))
+    assert np.all(np.isnan(no_lr.v_left))
+    imu = ImuLog(t, np.cos(t))
+    np.testing.assert_array_equal(read_imu_csv(write_imu_csv(tmp_path / "imu.csv", imu)).gyro_z, imu.gyro_z)
+
+
+def test_sensor_csv_bad_input(tmp_path):
+    from bevfg.io import read_imu_csv, read_wheel_csv
+
+    p = tmp_path / "wheel.csv"
+    p.write_text("t,v\n0,1\n")
+    with pytest.raises(InputFileError, match=r"wheel\.csv:1: header lacks column\(s\) omega"):
+        read_wheel_csv(p)
+    p.write_text("t,gyro_z\n0,1\n0.01,x\n")
+    with pytest.raises(InputFileError, match=r":3: non-numeric value 'x'"):
+        read_imu_csv(p)
+    p.write_text("t,gyro_z\n0,1\n0,2\n")
+    with pytest.raises(InputFileError, match=r":3: timestamps are not strictly increasing"):
+        read_imu_csv(p)
