@@ -1,0 +1,335 @@
+"""``evaluate``: every metric of the paper for one estimate, as one typed result.
+
+Steps: associate (index or time) -> optional scale by the first metres of ground truth
+-> RTE/RRE (3-D, and SE(2) when planar) -> ATE after SE(3)/Sim(3) (and SE(2)/Sim(2))
+alignment -> log2(ATE_SE3 / ATE_Sim3) -> D_scale.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bevfg.eval._checks import EvalError, as_poses, is_se2
+from bevfg.eval.alignment import Align
+from bevfg.eval.association import Association
+from bevfg.eval.association import associate as _associate
+from bevfg.eval.metrics import (
+    KITTI_LENGTHS,
+    AteResult,
+    RteRreResult,
+    ScaleDriftResult,
+    ScaleFirstResult,
+    _path_dist,
+    ate,
+    log2_ratio,
+    rte_rre,
+    scale_by_first_m,
+    scale_drift,
+)
+from bevfg.types import Trajectory
+
+#: Table columns: row() key -> (header, format). None values print as "-".
+COLUMNS: dict[str, tuple[str, str]] = {
+    "rte_pct": ("RTE %", "{:.2f}"),
+    "rre_deg_per_100m": ("RRE °/100m", "{:.2f}"),
+    "rte2d_pct": ("RTE2D %", "{:.2f}"),
+    "rre2d_deg_per_100m": ("RRE2D °/100m", "{:.2f}"),
+    "ate_se3_rmse_m": ("ATE SE3 rmse m", "{:.3f}"),
+    "ate_se3_mean_m": ("ATE SE3 mean m", "{:.3f}"),
+    "ate_sim3_rmse_m": ("ATE Sim3 rmse m", "{:.3f}"),
+    "ate_sim3_mean_m": ("ATE Sim3 mean m", "{:.3f}"),
+    "log2_se3_sim3": ("log2(SE3/Sim3)", "{:.3f}"),
+    "d_scale": ("D_scale", "{:.4f}"),
+    "scale": ("scale", "{:.4f}"),
+    "n_matched": ("N", "{:d}"),
+    "lengths_m": ("lengths m", "{}"),
+}
+
+
+def _nice_step(x: float) -> float:
+    """Largest 1, 2 or 5 x 10^k not above x (x > 0)."""
+    k = math.floor(math.log10(x))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10.0**k <= x:
+            return m * 10.0**k
+    return 10.0 ** (k - 1) * 5.0
+
+
+def short_lengths(path_m: float, n: int = 8) -> tuple[float, ...]:
+    """Segment lengths for a path too short for 100..800 m: ``n`` multiples of a round step
+    (1, 2, 5 x 10^k) with the longest below ``path_m``, e.g. 60 m -> 5, 10, ..., 40 m and
+    95 m -> 10, 20, ..., 80 m."""
+    if not path_m > 0:
+        raise EvalError("the ground truth does not move (path length 0): no segment metrics")
+    step = _nice_step(path_m / (n + 0.5))
+    return tuple(step * k for k in range(1, n + 1))
+
+
+def _looks_planar(P: np.ndarray) -> bool:
+    """Body poses with z up moving in the ground plane: rotation z axes near world z and
+    vertical motion under 20 % of horizontal motion. Camera-frame KITTI poses fail this."""
+    up = float(np.mean(P[:, 2, 2]))
+    steps = np.diff(P[:, :3, 3], axis=0)
+    horiz = float(np.sum(np.linalg.norm(steps[:, :2], axis=-1)))
+    vert = float(np.sum(np.abs(steps[:, 2])))
+    return up > 0.95 and vert <= 0.2 * max(horiz, 1e-12)
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """All the paper's numbers for one estimate against ground truth.
+
+    Attributes:
+        n_gt, n_est, n_matched: poses in ground truth, estimate, and associated pairs.
+        association: "index" or "time"; max_dt: largest pair time difference, s.
+        gt_length_m: ground-truth path length over the associated poses, metres.
+        planar: whether the SE(2) metrics were computed.
+        lengths_m: segment lengths used for RTE/RRE; lengths_source: "kitti" (100..800 m),
+            "user" (given), or "auto-short" (path shorter than 100 m, see :func:`short_lengths`).
+        scale_first: the "scaled by the first metres of ground truth" step, or None.
+        rte3d, rte2d: KITTI-protocol relative errors in SE(3) and (if planar) SE(2).
+        ate_se3, ate_sim3, ate_se2, ate_sim2: absolute errors after each alignment.
+        log2_ate_se3_sim3, log2_ate_se2_sim2: ``log2(ATE_rigid / ATE_sim)`` of the mean ATE
+            (the paper's ATE is the mean translation error).
+        scale_drift: D_scale and its segments.
+        notes: plain-language remarks: lengths dropped or substituted, frames, infinities.
+        gt, est: the associated (and scaled) trajectories that were evaluated.
+    """
+
+    n_gt: int
+    n_est: int
+    n_matched: int
+    association: str
+    max_dt: float
+    gt_length_m: float
+    planar: bool
+    lengths_m: tuple[float, ...]
+    lengths_source: str
+    scale_first: ScaleFirstResult | None
+    rte3d: RteRreResult
+    rte2d: RteRreResult | None
+    ate_se3: AteResult
+    ate_sim3: AteResult
+    ate_se2: AteResult | None
+    ate_sim2: AteResult | None
+    log2_ate_se3_sim3: float
+    log2_ate_se2_sim2: float | None
+    scale_drift: ScaleDriftResult
+    notes: tuple[str, ...] = ()
+    gt: Trajectory | None = field(default=None, repr=False, compare=False)
+    est: Trajectory | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def rte(self) -> float:
+        """3-D RTE, percent."""
+        return self.rte3d.rte_pct
+
+    @property
+    def rre(self) -> float:
+        """3-D RRE, degrees per 100 m."""
+        return self.rte3d.rre_deg_per_100m
+
+    def row(self) -> dict:
+        """The paper's table columns (keys of :data:`COLUMNS`); None where not computed,
+        D_scale None when infinite (see notes)."""
+        ds = self.scale_drift.d_scale
+        return {
+            "rte_pct": self.rte3d.rte_pct,
+            "rre_deg_per_100m": self.rte3d.rre_deg_per_100m,
+            "rte2d_pct": self.rte2d.rte_pct if self.rte2d else None,
+            "rre2d_deg_per_100m": self.rte2d.rre_deg_per_100m if self.rte2d else None,
+            "ate_se3_rmse_m": self.ate_se3.rmse,
+            "ate_se3_mean_m": self.ate_se3.mean,
+            "ate_sim3_rmse_m": self.ate_sim3.rmse,
+            "ate_sim3_mean_m": self.ate_sim3.mean,
+            "log2_se3_sim3": self.log2_ate_se3_sim3,
+            "d_scale": ds if np.isfinite(ds) else None,
+            "scale": self.scale_first.scale if self.scale_first else None,
+            "n_matched": self.n_matched,
+            "lengths_m": _lengths_text(self.lengths_m),
+        }
+
+    def to_dict(self) -> dict:
+        """Everything but the per-pose arrays, JSON-serialisable (non-finite -> None)."""
+
+        def opt(x):
+            return None if x is None else x.to_dict()
+
+        out = {
+            "row": self.row(),
+            "n_gt": self.n_gt,
+            "n_est": self.n_est,
+            "n_matched": self.n_matched,
+            "association": self.association,
+            "max_dt_s": self.max_dt,
+            "gt_length_m": self.gt_length_m,
+            "planar": self.planar,
+            "lengths_m": list(self.lengths_m),
+            "lengths_source": self.lengths_source,
+            "scale_first": opt(self.scale_first),
+            "rte3d": self.rte3d.to_dict(),
+            "rte2d": opt(self.rte2d),
+            "ate_se3": self.ate_se3.to_dict(),
+            "ate_sim3": self.ate_sim3.to_dict(),
+            "ate_se2": opt(self.ate_se2),
+            "ate_sim2": opt(self.ate_sim2),
+            "log2_ate_se3_sim3": self.log2_ate_se3_sim3,
+            "log2_ate_se2_sim2": self.log2_ate_se2_sim2,
+            "scale_drift": self.scale_drift.to_dict(),
+            "notes": list(self.notes),
+        }
+        return _finite(out)
+
+
+def _finite(x):
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def _lengths_text(lengths: Sequence[float]) -> str:
+    return ",".join(f"{v:g}" for v in lengths)
+
+
+def evaluate(
+    gt: Trajectory | np.ndarray,
+    est: Trajectory | np.ndarray,
+    *,
+    associate: Association | str = Association.INDEX,
+    tol: float = 0.01,
+    planar: bool | None = None,
+    scale_first_m: float | None = None,
+    lengths: Sequence[float] | None = None,
+    step: int = 10,
+    dscale_segment_m: float = 10.0,
+) -> EvalResult:
+    """Every metric of the paper for one estimate.
+
+    Args:
+        gt, est: body-pose trajectories, SE(2) (N, 3, 3) or SE(3) (N, 4, 4) (SE(2) is
+            lifted to z = 0). Camera-frame poses (KITTI ground truth) must be converted
+            with :func:`bevfg.geometry.camera_to_body` first for the planar metrics.
+        associate: ``"index"`` (equal lengths) or ``"time"`` (stamps within ``tol`` s).
+        planar: compute the SE(2) metrics (RTE2D/RRE2D, ATE SE2/Sim2). None: yes when either
+            input is SE(2) or the ground truth looks like planar body poses (z up).
+        scale_first_m: scale the estimate by the first this many metres of ground truth
+            before all metrics (the paper's ** rows use 10).
+        lengths: RTE/RRE segment lengths, metres. None: KITTI's 100..800 m, those that fit
+            the path; if none fits, :func:`short_lengths` of the path. Given: those that
+            fit are used, the rest are named in ``notes``.
+        step: segment start spacing for RTE/RRE, frames.
+        dscale_segment_m: D_scale segment length, metres (shortened to a round tenth of the
+            path, with a note, when the path is under two segments long).
+    Raises:
+        EvalError: bad input (mismatch, NaN, no overlap) or a ground truth too short for
+            any segment.
+    """
+    assoc = _associate(gt, est, by=associate, tol=tol)
+    gt_a, est_a = assoc.gt, assoc.est
+    notes: list[str] = []
+    if assoc.n_matched < assoc.n_est:
+        notes.append(f"{assoc.n_est - assoc.n_matched} of {assoc.n_est} estimate poses had no ground-truth match")
+    scale_first = None
+    if scale_first_m is not None:
+        scale_first = scale_by_first_m(gt_a, est_a, first_m=scale_first_m)
+        est_a = scale_first.est
+        notes.append(f"estimate scaled by {scale_first.scale:.6g} (first {scale_first_m:g} m of ground truth)")
+
+    P_gt = as_poses(gt_a, "ground truth")
+    gt_len = float(_path_dist(P_gt[:, :3, 3])[-1])
+    if planar is None:
+        planar = is_se2(gt_a) or is_se2(est_a) or _looks_planar(P_gt)
+        if not planar:
+            notes.append("planar metrics skipped: ground truth is not planar z-up body poses (camera frame?)")
+    elif planar and not (is_se2(gt_a) or _looks_planar(P_gt)):
+        notes.append("planar metrics requested but the ground truth does not look like z-up body poses")
+
+    if lengths is None:
+        source, L = "kitti", KITTI_LENGTHS
+        if gt_len <= KITTI_LENGTHS[0]:
+            source, L = "auto-short", short_lengths(gt_len)
+            notes.append(f"path {gt_len:.1f} m is shorter than 100 m: RTE/RRE over {_lengths_text(L)} m")
+    else:
+        source, L = "user", tuple(float(v) for v in lengths)
+    r3 = rte_rre(gt_a, est_a, lengths=L, step=step)
+    r2 = rte_rre(gt_a, est_a, lengths=L, step=step, planar=True) if planar else None
+    if r3.lengths_skipped:
+        notes.append(
+            f"segment lengths {_lengths_text(r3.lengths_skipped)} m do not fit the {gt_len:.1f} m path: "
+            f"RTE/RRE over {_lengths_text(r3.lengths_used)} m only"
+        )
+
+    a_se3, a_sim3 = ate(gt_a, est_a, align=Align.SE3), ate(gt_a, est_a, align=Align.SIM3)
+    a_se2 = ate(gt_a, est_a, align=Align.SE2) if planar else None
+    a_sim2 = ate(gt_a, est_a, align=Align.SIM2) if planar else None
+
+    seg = float(dscale_segment_m)
+    if gt_len < 2 * seg:
+        seg = _nice_step(gt_len / 10.0) if gt_len > 0 else seg
+        notes.append(f"path {gt_len:.1f} m is under two D_scale segments: segment {seg:g} m instead")
+    sd = scale_drift(gt_a, est_a, segment_m=seg)
+    if not np.isfinite(sd.d_scale):
+        notes.append("D_scale is infinite: the estimate does not move over some segment")
+
+    return EvalResult(
+        n_gt=assoc.n_gt,
+        n_est=assoc.n_est,
+        n_matched=assoc.n_matched,
+        association=assoc.method.value,
+        max_dt=assoc.max_dt,
+        gt_length_m=gt_len,
+        planar=bool(planar),
+        lengths_m=r3.lengths_used,
+        lengths_source=source,
+        scale_first=scale_first,
+        rte3d=r3,
+        rte2d=r2,
+        ate_se3=a_se3,
+        ate_sim3=a_sim3,
+        ate_se2=a_se2,
+        ate_sim2=a_sim2,
+        log2_ate_se3_sim3=log2_ratio(a_se3.mean, a_sim3.mean),
+        log2_ate_se2_sim2=log2_ratio(a_se2.mean, a_sim2.mean) if planar else None,
+        scale_drift=sd,
+        notes=tuple(notes),
+        gt=gt_a,
+        est=est_a,
+    )
+
+
+def format_table(rows: dict[str, EvalResult]) -> str:
+    """Plain-text table, one row per estimate, the columns of :meth:`EvalResult.row`
+    (columns that are None for every row are left out), then the notes of each row."""
+    if not rows:
+        return "(no estimates)"
+    data = {name: r.row() for name, r in rows.items()}
+    keys = [k for k in COLUMNS if any(d[k] is not None for d in data.values())]
+    header = ["estimate"] + [COLUMNS[k][0] for k in keys]
+    body = []
+    for name, d in data.items():
+        cells = [name]
+        for k in keys:
+            v = d[k]
+            cells.append("-" if v is None else COLUMNS[k][1].format(v))
+        body.append(cells)
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+
+    def line(cells):
+        return "  ".join(
+            c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True))
+        )
+
+    out = [line(header), "  ".join("-" * w for w in widths), *(line(c) for c in body)]
+    for name, r in rows.items():
+        out.extend(f"note [{name}]: {n}" for n in r.notes)
+    return "\n".join(out)
