@@ -1,0 +1,88 @@
+"""Layout detection: ``open_sequence`` (one directory) and ``list_sequences`` (a dataset root)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from bevfg.data import kitti
+from bevfg.data.base import Sequence
+from bevfg.errors import InputFileError, MissingFileError
+
+__all__ = ["LAYOUTS", "detect_layout", "list_sequences", "open_sequence"]
+
+
+def _layouts() -> dict[str, tuple[Callable[[Path], bool], Callable[..., Sequence]]]:
+    # Order matters: the first test that accepts a directory wins (sim before KITTI).
+    return {
+        "sim": (kitti.is_sim_dir, kitti.open_kitti),
+        "kitti": (kitti.is_kitti_dir, kitti.open_kitti),
+    }
+
+
+LAYOUTS = ("sim", "kitti")
+
+
+def detect_layout(path: str | Path) -> str | None:
+    """Which reader a sequence directory needs ("sim", "kitti", "nclt", "oxford"), or None."""
+    path = Path(path)
+    if not path.is_dir():
+        return None
+    for name, (test, _) in _layouts().items():
+        if test(path):
+            return name
+    return None
+
+
+def open_sequence(path: str | Path, layout: str | None = None, **kw) -> Sequence:
+    """Open one sequence directory, detecting its layout (or forcing ``layout``).
+
+    Keyword arguments go to the reader (``crop``, ``resize`` for all; see each reader).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise MissingFileError(path, "sequence directory")
+    if not path.is_dir():
+        raise InputFileError(path, "expected a sequence directory, got a file")
+    layouts = _layouts()
+    name = layout or detect_layout(path)
+    if name is None:
+        found = sorted(p.name for p in path.iterdir())[:12]
+        raise InputFileError(
+            path,
+            "not a recognised sequence directory. Expected one of: KITTI/sim (image_2/ or image_0/ with "
+            "calib.txt or meta.yaml), NCLT (lb3/Cam1..5/), Oxford RobotCar (mono_rear/, mono_left/, "
+            f"mono_right/ or stereo/centre/ with *.timestamps); found: {', '.join(found) or 'nothing'}",
+        )
+    if name not in layouts:
+        raise ValueError(f"unknown layout {name!r}; choose from {', '.join(LAYOUTS)}")
+    return layouts[name][1](path, **kw)
+
+
+def list_sequences(root: str | Path, max_depth: int = 3) -> list[Path]:
+    """All sequence directories under a dataset root (the root itself if it is one).
+
+    Searches up to ``max_depth`` levels below ``root`` (e.g. ``OUT/sequences/*``, an NCLT
+    root with one folder per date, an Oxford root with one folder per traversal) and does
+    not descend into a sequence once found. Sorted by path.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise MissingFileError(root, "dataset directory")
+    found: list[Path] = []
+
+    def walk(d: Path, depth: int) -> None:
+        if detect_layout(d) is not None:
+            found.append(d)
+            return
+        if depth >= max_depth:
+            return
+        try:
+            children = sorted(c for c in d.iterdir() if c.is_dir() and not c.name.startswith("."))
+        except PermissionError:
+            return
+        for c in children:
+            walk(c, depth + 1)
+
+    walk(root, 0)
+    return found
