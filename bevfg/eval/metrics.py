@@ -20,7 +20,7 @@ import numpy as np
 
 from bevfg.eval._checks import EvalError, as_pair
 from bevfg.eval.alignment import Align, Similarity, umeyama
-from bevfg.geometry import se2_inverse, se3_inverse, se3_to_se2
+from bevfg.geometry import se3_to_se2
 from bevfg.types import Trajectory
 
 #: The KITTI odometry benchmark's segment lengths, metres.
@@ -114,9 +114,10 @@ def rte_rre(
     frame is the first ``l >= f`` with ``dist[l] > dist[f] + L`` (strictly greater, as
     the devkit), ``dist`` the cumulative ground-truth path length. With
     ``E = inv(inv(T_est_f) T_est_l) @ inv(T_gt_f) T_gt_l`` the segment's errors are
-    ``t_err = |trans(E)|`` and ``r_err = arccos((tr(R_E) - 1) / 2)`` (SE(3)), or the
-    planar ``|xy(E)|`` and ``|theta(E)|`` (SE(2), after projecting both trajectories to
-    the ground plane, ``dist`` then from the 2-D path). RTE = mean t_err / L (x 100 %),
+    ``t_err = |trans(E)|`` and ``r_err = arccos((tr(R_E) - 1) / 2)`` (SE(3): the rotation
+    angle of E, computed with atan2 for precision near 0), or the planar ``|xy(E)|`` and
+    ``|theta(E)|`` (SE(2), after projecting both trajectories to the ground plane, ``dist``
+    then from the 2-D path). RTE = mean t_err / L (x 100 %),
     RRE = mean r_err / L (rad/m -> deg/100 m), pooled over all segments of all lengths.
     Invariant to any rigid (SE(3)) alignment of the estimate.
 
@@ -157,7 +158,9 @@ def rte_rre(
             f"no segment fits: the ground-truth path is {dist[-1]:.2f} m long, the shortest requested "
             f"segment {L.min():g} m; pass shorter lengths"
         )
-    inv = se2_inverse if planar else se3_inverse
+    # A general inverse, as the devkit's Matrix::inv: rotations read from 7-digit KITTI files are
+    # orthonormal only to ~2e-7, and R^T as the inverse would leave that residue in the error.
+    inv = np.linalg.inv
     d = G.shape[-1] - 1
     rel_gt = inv(G[f_idx]) @ G[l_idx]
     rel_est = inv(E[f_idx]) @ E[l_idx]
@@ -166,8 +169,12 @@ def rte_rre(
     if planar:
         r_err = np.abs(np.arctan2(err[:, 1, 0], err[:, 0, 0]))
     else:
-        cos = 0.5 * (np.trace(err[:, :3, :3], axis1=-2, axis2=-1) - 1.0)
-        r_err = np.arccos(np.clip(cos, -1.0, 1.0))
+        # The devkit's arccos((tr(R) - 1) / 2), written as atan2(|vee(R - R^T)| / 2, (tr(R) - 1) / 2):
+        # the same angle, without arccos's loss of precision near 0 (1e-8 rad for an exact estimate).
+        R = err[:, :3, :3]
+        cos = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1.0)
+        vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+        r_err = np.arctan2(0.5 * np.linalg.norm(vee, axis=-1), cos)
     per = []
     for length in used:
         m = seg_len == length
