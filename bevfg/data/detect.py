@@ -13,14 +13,18 @@ __all__ = ["LAYOUTS", "detect_layout", "list_sequences", "open_sequence"]
 
 
 def _layouts() -> dict[str, tuple[Callable[[Path], bool], Callable[..., Sequence]]]:
+    from bevfg.data import nclt, oxford
+
     # Order matters: the first test that accepts a directory wins (sim before KITTI).
     return {
         "sim": (kitti.is_sim_dir, kitti.open_kitti),
         "kitti": (kitti.is_kitti_dir, kitti.open_kitti),
+        "nclt": (nclt.is_nclt_dir, nclt.open_nclt),
+        "oxford": (oxford.is_oxford_dir, oxford.open_oxford),
     }
 
 
-LAYOUTS = ("sim", "kitti")
+LAYOUTS = ("sim", "kitti", "nclt", "oxford")
 
 
 def detect_layout(path: str | Path) -> str | None:
