@@ -1,0 +1,157 @@
+"""Evaluate trajectories against ground truth: RTE, RRE, ATE (SE3/Sim3), log2(SE3/Sim3), D_scale.
+
+Inputs are KITTI (12 numbers a line) or TUM (t x y z qx qy qz qw) files, or run directories
+written by 'bevfg run' (raw/online/smoothed/batch .txt/.tum, and gt.txt/gt.tum when known).
+
+  bevfg eval GT EST [EST ...]   the first file is the ground truth of every estimate; an
+                                EST that is a run directory adds each of its variants
+  bevfg eval RUNDIR [RUNDIR ...] each directory's variants against its own gt.*
+
+KITTI ground-truth files are camera poses (y down): pass --camera-frame to convert the
+files given on the command line (not the run directories, which hold body poses) to body
+poses before the planar metrics. Prints one table row per estimate; with --out writes
+metrics.json and trajectories.png, segment_errors.png, scale_along_path.png there.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bevfg.errors import BevfgError, MissingFileError
+from bevfg.geometry import camera_to_body
+from bevfg.types import Trajectory
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="+", type=Path, metavar="GT|EST|RUNDIR", help="trajectory files or run dirs")
+    parser.add_argument("--times", type=Path, help="times.txt giving the stamps of every KITTI-format file")
+    parser.add_argument("--out", type=Path, help="write metrics.json and the PNG plots into this directory")
+    parser.add_argument(
+        "--align",
+        default="se3",
+        choices=["none", "se3", "sim3", "se2", "sim2"],
+        help="alignment of the estimates in the trajectory plot (the table always has SE3 and Sim3 ATE)",
+    )
+    parser.add_argument("--by", default="index", choices=["index", "time"], help="association (default: index)")
+    parser.add_argument("--tol", type=float, default=0.01, help="time association tolerance, s (default 0.01)")
+    parser.add_argument(
+        "--lengths",
+        type=float,
+        nargs="+",
+        metavar="M",
+        help="RTE/RRE segment lengths, m (default: 100..800 m, or short lengths for paths under 100 m)",
+    )
+    parser.add_argument("--step", type=int, default=10, help="segment start spacing, frames (default 10, devkit)")
+    parser.add_argument(
+        "--scale-first-m",
+        type=float,
+        metavar="M",
+        help="scale each estimate by the first M metres of ground truth (the paper uses 10)",
+    )
+    parser.add_argument("--dscale-segment-m", type=float, default=10.0, help="D_scale segment length, m (default 10)")
+    parser.add_argument(
+        "--planar",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="force the SE(2) metrics on or off (default: automatic)",
+    )
+    parser.add_argument(
+        "--camera-frame",
+        action="store_true",
+        help="files given are camera poses (KITTI ground truth): convert them to body poses",
+    )
+    parser.add_argument("--no-plots", action="store_true", help="with --out, write metrics.json only")
+
+
+def _read_file(path: Path, args) -> Trajectory:
+    from bevfg.io import read_trajectory
+
+    traj = read_trajectory(path, times=args.times)
+    if args.camera_frame:
+        traj = Trajectory(traj.stamps, camera_to_body(traj.poses), traj.frame_ids)
+    return traj
+
+
+def _groups(args) -> list[tuple[str, Trajectory, dict[str, Trajectory]]]:
+    """(group name, ground truth, {estimate name: trajectory}) for each ground truth."""
+    from bevfg.eval.report import estimate_names, is_run_dir, read_run_dir
+
+    inputs: list[Path] = list(args.inputs)
+    for p in inputs:
+        if not p.exists():
+            raise MissingFileError(p, "trajectory file or run directory")
+    prefer_tum = args.by == "time"
+    if inputs[0].is_dir():
+        groups = []
+        for p in inputs:
+            if not is_run_dir(p):
+                raise BevfgError(
+                    f"{p}: when the first input is a run directory every input must be one "
+                    "(give a ground-truth file first to compare files)"
+                )
+            run = read_run_dir(p, prefer_tum=prefer_tum)
+            if run.gt is None:
+                raise MissingFileError(p / "gt.txt", "ground truth (gt.txt or gt.tum; or give GT first)")
+            groups.append((p.name if len(inputs) > 1 else "", run.gt, run.estimates))
+        return groups
+    gt = _read_file(inputs[0], args)
+    if len(inputs) < 2:
+        raise BevfgError(f"{inputs[0]}: no estimate given (bevfg eval GT EST [EST ...])")
+    ests: dict[str, Trajectory] = {}
+    files = [p for p in inputs[1:] if not p.is_dir()]
+    names = dict(zip(files, estimate_names(files), strict=True))
+    for p in inputs[1:]:
+        if p.is_dir():
+            run = read_run_dir(p, prefer_tum=prefer_tum)
+            multi = sum(q.is_dir() for q in inputs[1:]) > 1
+            ests.update({(f"{p.name}/{k}" if multi else k): v for k, v in run.estimates.items()})
+        else:
+            ests[names[p]] = _read_file(p, args)
+    return [("", gt, ests)]
+
+
+def run(args: argparse.Namespace) -> int:
+    from bevfg.eval import evaluate, format_table
+    from bevfg.eval.report import write_report
+
+    settings = {
+        "inputs": [str(p) for p in args.inputs],
+        "times": str(args.times) if args.times else None,
+        "by": args.by,
+        "tol_s": args.tol,
+        "lengths_m": args.lengths,
+        "step_frames": args.step,
+        "scale_first_m": args.scale_first_m,
+        "dscale_segment_m": args.dscale_segment_m,
+        "planar": args.planar,
+        "camera_frame": args.camera_frame,
+        "align_plot": args.align,
+    }
+    kwargs = dict(
+        associate=args.by,
+        tol=args.tol,
+        planar=args.planar,
+        scale_first_m=args.scale_first_m,
+        lengths=args.lengths,
+        step=args.step,
+        dscale_segment_m=args.dscale_segment_m,
+    )
+    table_rows = {}
+    for group, gt, ests in _groups(args):
+        results = {}
+        for name, est in ests.items():
+            try:
+                results[name] = evaluate(gt, est, **kwargs)
+            except BevfgError as e:
+                raise BevfgError(f"{(group + '/') if group else ''}{name}: {e}") from e
+        table_rows.update({(f"{group}/{k}" if group else k): r for k, r in results.items()})
+        if args.out is not None:
+            out = args.out / group if group else args.out
+            written = write_report(out, gt, results, align=args.align, settings=settings, plots=not args.no_plots)
+            for path in written.values():
+                print(f"wrote {path}")
+    print(format_table(table_rows))
+    if args.out is None:
+        print("(pass --out DIR to write metrics.json and the plots)")
+    return 0

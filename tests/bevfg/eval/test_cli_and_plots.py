@@ -1,0 +1,127 @@
+"""`bevfg eval` end to end (run directories, KITTI files, errors) and the PNG plots."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from bevfg import cli
+from bevfg.eval import evaluate
+from bevfg.eval.plots import plot_scale_along_path, plot_segment_errors, plot_trajectories
+from bevfg.eval.report import read_run_dir
+from bevfg.geometry import se3_exp, se3_inverse
+from bevfg.io import read_kitti_poses, write_kitti_poses, write_tum
+from bevfg.types import Trajectory
+
+from .conftest import curvy_path
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _noisy(P: np.ndarray, seed: int, scale: float = 1.0, sigma: float = 0.01) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    steps = se3_inverse(P[:-1]) @ P[1:]
+    steps = steps @ se3_exp(rng.normal(scale=sigma, size=(len(steps), 6)) * [1, 1, 1, 0.05, 0.05, 0.1])
+    steps[:, :3, 3] *= scale
+    out = [P[0]]
+    for s in steps:
+        out.append(out[-1] @ s)
+    return np.array(out)
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    gt = curvy_path(400, seed=1)
+    d = tmp_path / "run"
+    write_tum(d / "gt.tum", gt)
+    for k, name in enumerate(("raw", "online", "smoothed", "batch")):
+        est = Trajectory(gt.stamps, _noisy(gt.poses, seed=k, scale=1.0 + 0.02 * (k == 0)))
+        write_kitti_poses(d / f"{name}.txt", est.poses)
+        write_tum(d / f"{name}.tum", est)
+    return d
+
+
+def _is_png(path):
+    data = path.read_bytes()
+    return data[:8] == PNG and len(data) > 5000
+
+
+def test_eval_run_directory_writes_table_json_and_plots(run_dir, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli.main(["eval", str(run_dir), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("estimate"))
+    assert [line.split()[0] for line in lines[header + 2 : header + 6]] == ["raw", "online", "smoothed", "batch"]
+    doc = json.loads((out / "metrics.json").read_text())
+    assert list(doc["estimates"]) == ["raw", "online", "smoothed", "batch"]
+    raw = doc["estimates"]["raw"]
+    assert raw["lengths_source"] == "kitti" and raw["lengths_m"] == [100.0, 200.0, 300.0]
+    assert raw["row"]["d_scale"] > doc["estimates"]["batch"]["row"]["d_scale"]  # raw was scaled by 1.02
+    for name in ("trajectories", "segment_errors", "scale_along_path"):
+        assert _is_png(out / f"{name}.png"), name
+    # the numbers are those of the library call
+    run = read_run_dir(run_dir, prefer_tum=False)  # index association reads the KITTI files
+    r = evaluate(run.gt, run.estimates["raw"])
+    assert raw["row"]["rte_pct"] == pytest.approx(r.rte, rel=1e-12)
+
+
+def test_eval_kitti_files_camera_frame_short_sequence(kitti06_snippet, tmp_path, capsys):
+    gt_file = kitti06_snippet / "poses.txt"
+    T = read_kitti_poses(gt_file)
+    est_file = tmp_path / "est.txt"
+    write_kitti_poses(est_file, _noisy(T, seed=0, scale=1.1, sigma=0.003))
+    out = tmp_path / "out"
+    rc = cli.main(["eval", str(gt_file), str(est_file), "--camera-frame", "--out", str(out), "--no-plots"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "shorter than 100 m" in text
+    doc = json.loads((out / "metrics.json").read_text())["estimates"]["est"]
+    assert doc["planar"] and doc["lengths_source"] == "auto-short" and doc["lengths_m"][0] == 5.0
+    assert 7.0 < doc["row"]["rte_pct"] < 13.0  # scaled by 1.1
+    assert doc["row"]["d_scale"] == pytest.approx(np.log2(1.1), abs=0.02)
+    assert not (out / "trajectories.png").exists()
+    # without --camera-frame the y-down camera poses are not taken as planar body poses
+    assert cli.main(["eval", str(gt_file), str(est_file), "--lengths", "10", "20", "30"]) == 0
+    text = capsys.readouterr().out
+    assert "planar metrics skipped" in text and "RTE2D" not in text
+
+
+def test_eval_by_time_with_tum_files(tmp_path, capsys):
+    gt = curvy_path(300, seed=2)
+    write_tum(tmp_path / "gt.tum", gt)
+    keep = np.arange(0, 300, 2)
+    write_tum(tmp_path / "est.tum", Trajectory(gt.stamps[keep] + 0.003, gt.poses[keep]))
+    assert cli.main(["eval", str(tmp_path / "gt.tum"), str(tmp_path / "est.tum"), "--by", "time"]) == 0
+    row = capsys.readouterr().out.splitlines()[2].split()
+    assert row[0] == "est" and float(row[1]) < 1e-6 and "150" in row
+
+
+def test_eval_errors_are_one_clear_line(run_dir, tmp_path, capsys):
+    gt = curvy_path(100)
+    write_kitti_poses(tmp_path / "gt.txt", gt.poses)
+    write_kitti_poses(tmp_path / "short.txt", gt.poses[:90])
+    assert cli.main(["eval", str(tmp_path / "gt.txt"), str(tmp_path / "short.txt")]) == 2
+    err = capsys.readouterr().err
+    assert "short: mismatched lengths: ground truth has 100 poses, the estimate 90" in err
+    assert "Traceback" not in err
+    assert cli.main(["eval", str(tmp_path / "gt.txt"), str(tmp_path / "nope.txt")]) == 2
+    assert "nope.txt: trajectory file or run directory not found" in capsys.readouterr().err
+    (run_dir / "gt.tum").unlink()
+    assert cli.main(["eval", str(run_dir)]) == 2
+    assert "ground truth" in capsys.readouterr().err
+    assert cli.main(["eval", str(tmp_path / "gt.txt")]) == 2
+    assert "no estimate given" in capsys.readouterr().err
+
+
+def test_plot_functions_write_pngs(tmp_path):
+    gt = curvy_path(300)
+    ests = {"a": Trajectory(gt.stamps, _noisy(gt.poses, 0)), "b": Trajectory(gt.stamps, _noisy(gt.poses, 1, 0.95))}
+    results = {k: evaluate(gt, v) for k, v in ests.items()}
+    assert _is_png(plot_trajectories(gt, ests, tmp_path / "t.png"))
+    assert _is_png(plot_segment_errors(results, tmp_path / "s.png"))
+    assert _is_png(plot_scale_along_path(gt, ests, tmp_path / "d.png"))
+    still = Trajectory(gt.stamps, np.repeat(gt.poses[:1], len(gt), axis=0))  # infinite D_scale: no crash
+    assert _is_png(plot_scale_along_path(gt, {"still": still, **results}, tmp_path / "d2.png"))
