@@ -1,0 +1,257 @@
+"""PV -> BEV lifting (Lift-Splat-Shoot style, METHOD.md §2.1) with precomputed voxel indices.
+
+Stages, named after the paper's: :func:`create_frustum` (pixel centres x depth bins),
+:func:`get_geometry` (their body-frame 3-D points through ``K^-1`` and ``T_body_cam``),
+:func:`voxel_indices` (which BEV cell each frustum point falls in), then
+:func:`voxel_pooling` (the fast ``scatter_add`` path used in ``forward``) beside
+:func:`voxel_pooling_reference` (a slow loop over frustum points, for tests).
+
+Everything that depends only on the calibration and the grid is computed once, in
+numpy, and stored as buffers; ``forward`` has no data-dependent masking, sorting or
+custom op, so the graph exports to ONNX.
+
+Pixel convention: pixel centres at integer coordinates (as in ``K``). A frustum cell
+(row iv, col iu) at lift stride s covers pixels ``[iu*s, iu*s + s)`` and sits at their
+centre ``u = iu*s + (s - 1)/2``. BEV cells: see :class:`network.config.NetworkConfig`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from bevfg.types import Camera
+from network.config import NetworkConfig, check_camera
+
+__all__ = [
+    "LiftSplat",
+    "VoxelIndex",
+    "create_frustum",
+    "get_geometry",
+    "ground_depth",
+    "ground_log_prior",
+    "voxel_indices",
+    "voxel_pooling",
+    "voxel_pooling_reference",
+]
+
+
+def create_frustum(cfg: NetworkConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frustum sample positions.
+
+    Returns:
+        u: (Wf,) pixel x of the frustum columns; v: (Hf,) pixel y of the rows;
+        d: (D,) depth bin centres, metres (camera z).
+    """
+    s = cfg.lift_stride
+    Hf, Wf = cfg.feature_size
+    u = np.arange(Wf) * s + (s - 1) / 2.0
+    v = np.arange(Hf) * s + (s - 1) / 2.0
+    return u, v, cfg.depth_values()
+
+
+def _rays_body(camera: Camera, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame directions (Hf, Wf, 3) of K^-1 [u, v, 1] (camera z = 1) and the camera centre (3,)."""
+    uu, vv = np.meshgrid(u, v)  # (Hf, Wf)
+    pix = np.stack([uu, vv, np.ones_like(uu)], axis=-1)  # (Hf, Wf, 3)
+    rays_cam = pix @ np.linalg.inv(np.asarray(camera.K, dtype=np.float64)).T  # z component is 1
+    T = np.asarray(camera.T_body_cam, dtype=np.float64)
+    return rays_cam @ T[:3, :3].T, T[:3, 3]
+
+
+def get_geometry(camera: Camera, cfg: NetworkConfig) -> np.ndarray:
+    """Body-frame points (D, Hf, Wf, 3), metres, of every frustum cell (pixel centre at bin depth)."""
+    u, v, d = create_frustum(cfg)
+    rays, centre = _rays_body(camera, u, v)
+    return centre + d[:, None, None, None] * rays[None]  # (D, Hf, Wf, 3)
+
+
+def ground_depth(camera: Camera, cfg: NetworkConfig) -> np.ndarray:
+    """Camera-z depth (Hf, Wf), metres, where each frustum ray meets the ground z = 0; inf above the horizon."""
+    u, v, _ = create_frustum(cfg)
+    rays, centre = _rays_body(camera, u, v)
+    rz = rays[..., 2]
+    with np.errstate(divide="ignore"):
+        depth = np.where(rz < -1e-9, -centre[2] / np.where(rz < -1e-9, rz, -1.0), np.inf)
+    return np.where(depth > 0, depth, np.inf)
+
+
+def ground_log_prior(cfg: NetworkConfig, d_ground: np.ndarray) -> np.ndarray:
+    """Flat-ground Gaussian log-prior (D, Hf, Wf) over the depth bins (0 at the ground depth).
+
+    ``-0.5 ((d - d_g) / sigma)^2`` with ``sigma = max(sigma_rel * d_g, bin spacing at d_g)``,
+    clamped below at ``cfg.depth_prior_floor``; zero for pixels whose ground depth lies
+    beyond the last bin (sky, horizon, objects far away): no prior there.
+    """
+    d = cfg.depth_values()  # (D,)
+    spacing = np.gradient(d)  # (D,) local bin spacing
+    finite = np.isfinite(d_ground) & (d_ground <= d[-1] + spacing[-1])
+    dg = np.where(finite, d_ground, d[-1])  # (Hf, Wf)
+    bin_step = np.interp(dg, d, spacing)
+    sigma = np.maximum(cfg.depth_prior_sigma_rel * dg, bin_step)
+    logp = -0.5 * ((d[:, None, None] - dg[None]) / sigma[None]) ** 2  # (D, Hf, Wf)
+    logp = np.maximum(logp, cfg.depth_prior_floor)
+    return np.where(finite[None], logp, 0.0)
+
+
+@dataclass(frozen=True)
+class VoxelIndex:
+    """Precomputed frustum -> BEV assignment of one camera and grid.
+
+    Attributes:
+        point: (P,) int64 flat index ``(d * Hf + iv) * Wf + iu`` of each frustum point inside the grid.
+        pixel: (P,) int64 flat frustum pixel ``iv * Wf + iu`` of those points.
+        cell: (P,) int64 flat BEV cell ``row * bev_cols + col`` they fall in.
+        count: (bev_rows * bev_cols,) number of frustum points per cell.
+    """
+
+    point: np.ndarray
+    pixel: np.ndarray
+    cell: np.ndarray
+    count: np.ndarray
+
+
+def _cell_of(pts: np.ndarray, cfg: NetworkConfig) -> np.ndarray:
+    """Flat BEV cell index of body points (..., 3), -1 outside the grid or the z range."""
+    r = np.floor((pts[..., 0] - cfg.x_min) / cfg.cell).astype(np.int64)
+    c = np.floor((pts[..., 1] - cfg.y_min) / cfg.cell).astype(np.int64)
+    z = pts[..., 2]
+    inside = (r >= 0) & (r < cfg.bev_rows) & (c >= 0) & (c < cfg.bev_cols) & (z >= cfg.z_min) & (z < cfg.z_max)
+    return np.where(inside, r * cfg.bev_cols + c, -1)
+
+
+def voxel_indices(camera: Camera, cfg: NetworkConfig) -> VoxelIndex:
+    """Assign every frustum point of ``camera`` to its BEV cell (points outside are dropped).
+
+    Points are ordered by cell so the scatter writes memory in order.
+    """
+    check_camera(cfg, camera)
+    pts = get_geometry(camera, cfg)  # (D, Hf, Wf, 3)
+    cell = _cell_of(pts, cfg).reshape(-1)  # (D*Hf*Wf,)
+    point = np.nonzero(cell >= 0)[0]
+    order = np.argsort(cell[point], kind="stable")
+    point = point[order]
+    Hf, Wf = cfg.feature_size
+    count = np.bincount(cell[point], minlength=cfg.bev_rows * cfg.bev_cols)
+    return VoxelIndex(point=point, pixel=point % (Hf * Wf), cell=cell[point], count=count)
+
+
+def voxel_pooling(
+    depth: torch.Tensor,
+    context: torch.Tensor,
+    point: torch.Tensor,
+    pixel: torch.Tensor,
+    cell: torch.Tensor,
+    n_cells: int,
+) -> torch.Tensor:
+    """Fast sum pooling of the frustum features ``depth ⊗ context`` into BEV cells.
+
+    Only the frustum points inside the grid are formed (never the full (C, D, Hf, Wf) tensor).
+
+    Args:
+        depth: (B, D, Hf, Wf) depth probabilities.
+        context: (B, C, Hf, Wf) context features.
+        point, pixel, cell: (P,) int64 indices from :func:`voxel_indices`.
+        n_cells: bev_rows * bev_cols.
+    Returns:
+        (B, C, n_cells) summed features.
+    """
+    B, C = context.shape[:2]
+    d_pts = depth.reshape(B, -1).index_select(1, point)  # (B, P)
+    c_pts = context.reshape(B, C, -1).index_select(2, pixel)  # (B, C, P)
+    vals = c_pts * d_pts.unsqueeze(1)  # (B, C, P)
+    out = torch.zeros(B, C, n_cells, dtype=vals.dtype, device=vals.device)
+    # Export note: scatter_add -> ONNX ScatterElements(reduction="add"), opset >= 16.
+    return out.scatter_add(2, cell.view(1, 1, -1).expand(B, C, -1), vals)
+
+
+def voxel_pooling_reference(
+    depth: torch.Tensor, context: torch.Tensor, camera: Camera, cfg: NetworkConfig
+) -> torch.Tensor:
+    """Slow reference pooling: the full outer product, then one frustum point at a time.
+
+    Each point's cell is computed on its own from the camera (not from the precomputed
+    index). Same shapes as :func:`voxel_pooling`; use only on tiny inputs.
+    """
+    B, C = context.shape[:2]
+    frustum = depth.unsqueeze(1) * context.unsqueeze(2)  # (B, C, D, Hf, Wf)
+    u, v, d = create_frustum(cfg)
+    K_inv = np.linalg.inv(camera.K)
+    T = np.asarray(camera.T_body_cam)
+    out = torch.zeros(B, C, cfg.bev_rows * cfg.bev_cols, dtype=context.dtype, device=context.device)
+    for k, dk in enumerate(d):
+        for iv, vv in enumerate(v):
+            for iu, uu in enumerate(u):
+                p_cam = dk * (K_inv @ np.array([uu, vv, 1.0]))
+                p_body = T[:3, :3] @ p_cam + T[:3, 3]
+                x, y, z = p_body
+                r = int(np.floor((x - cfg.x_min) / cfg.cell))
+                c = int(np.floor((y - cfg.y_min) / cfg.cell))
+                if 0 <= r < cfg.bev_rows and 0 <= c < cfg.bev_cols and cfg.z_min <= z < cfg.z_max:
+                    out[:, :, r * cfg.bev_cols + c] += frustum[:, :, k, iv, iu]
+    return out
+
+
+class LiftSplat(nn.Module):
+    """Depth/context heads + lift + splat: image features -> BEV features.
+
+    ``forward(feat: (B, F, Hf, Wf))`` returns ``(bev: (B, C_PV, bev_rows, bev_cols),
+    depth: (B, D, Hf, Wf) probabilities)``.
+
+    The depth logits are the 1x1 head's output plus, with ``depth_prior="ground"``,
+    ``strength * ground_log_prior`` (a buffer from the camera); ``strength`` is a trained
+    scalar when ``depth_prior_learnable``.
+    """
+
+    def __init__(self, cfg: NetworkConfig, camera: Camera, in_channels: int):
+        super().__init__()
+        self.cfg = cfg
+        D = cfg.depth_bins
+        self.depth_head = nn.Conv2d(in_channels, D, 1)
+        self.context_head = nn.Conv2d(in_channels, cfg.c_pv, 1)
+        if cfg.depth_prior == "ground" and cfg.depth_prior_learnable:
+            self.prior_strength = nn.Parameter(torch.tensor(float(cfg.depth_prior_strength)))
+        else:
+            self.register_buffer("prior_strength", torch.tensor(float(cfg.depth_prior_strength)), persistent=False)
+        self.set_camera(camera)
+
+    def set_camera(self, camera: Camera) -> None:
+        """(Re)build the camera-dependent buffers on the module's current device."""
+        cfg = self.cfg
+        dev = self.depth_head.weight.device
+        vi = voxel_indices(camera, cfg)
+        self.camera = camera
+        self.register_buffer("point_idx", torch.from_numpy(vi.point).to(dev), persistent=False)
+        self.register_buffer("pixel_idx", torch.from_numpy(vi.pixel).to(dev), persistent=False)
+        self.register_buffer("cell_idx", torch.from_numpy(vi.cell).to(dev), persistent=False)
+        inv_count = 1.0 / np.maximum(vi.count, 1).astype(np.float32)
+        self.register_buffer("inv_count", torch.from_numpy(inv_count).to(dev), persistent=False)
+        Hf, Wf = cfg.feature_size
+        prior = np.zeros((cfg.depth_bins, Hf, Wf), dtype=np.float32)
+        if cfg.depth_prior == "ground":
+            prior = ground_log_prior(cfg, ground_depth(camera, cfg)).astype(np.float32)
+        self.register_buffer("log_prior", torch.from_numpy(prior).to(dev).unsqueeze(0), persistent=False)
+
+    def depth_logits(self, feat: torch.Tensor) -> torch.Tensor:
+        """(B, D, Hf, Wf) depth logits (head + prior)."""
+        logits = self.depth_head(feat)
+        if self.cfg.depth_prior == "ground":
+            logits = logits + self.prior_strength.to(feat.dtype) * self.log_prior.to(feat.dtype)
+        return logits
+
+    def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cfg = self.cfg
+        Hf, Wf = cfg.feature_size
+        if feat.shape[-2:] != (Hf, Wf):
+            raise ValueError(f"features are {tuple(feat.shape[-2:])}, expected {(Hf, Wf)} for the config")
+        depth = F.softmax(self.depth_logits(feat), dim=1)  # (B, D, Hf, Wf)
+        context = self.context_head(feat)  # (B, C, Hf, Wf)
+        n_cells = cfg.bev_rows * cfg.bev_cols
+        bev = voxel_pooling(depth, context, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, C, n)
+        if cfg.bev_norm == "count":
+            bev = bev * self.inv_count.to(bev.dtype)
+        return bev.view(bev.shape[0], cfg.c_pv, cfg.bev_rows, cfg.bev_cols), depth

@@ -1,0 +1,164 @@
+"""BEVOdometryNet: image -> BEV keypoint maps (``encode``), map pair -> SE(2) pose (``match``).
+
+``encode`` runs once per frame; its :class:`BEVMaps` can be cached and paired with
+several other frames by ``match``, which is cheap. ``forward(img_i, img_j)`` is
+``match(encode(img_i), encode(img_j))``.
+
+Frames and the one inversion (METHOD.md §1): keypoints ``p`` of frame i and their
+matches ``q`` in frame j are body-frame BEV metres. Procrustes solves ``q = R p + t``,
+which is ``T_ji``; :meth:`BEVOdometryNet.match` inverts it once (marked
+``# THE inversion``) to return ``T_ij = inv(T_wi) @ T_wj``, the pose of j seen from i.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from bevfg.types import Camera
+from network.backbone import ImageEncoder
+from network.config import NetworkConfig
+from network.keypoints import block_soft_argmax, cell_centres, grid_of, sample_bilinear
+from network.lift_splat import LiftSplat
+from network.matcher import soft_match
+from network.procrustes import procrustes_covariance, se2_inverse, se2_matrix, weighted_procrustes
+from network.unet import UNetHead
+
+__all__ = ["BEVMaps", "BEVOdometryNet", "PoseEstimate"]
+
+
+class BEVMaps(NamedTuple):
+    """BEV keypoint maps of a batch of frames (``encode``'s output).
+
+    Attributes:
+        w_pos: (B, 1, rows, cols) keypoint position logits.
+        w_valid: (B, 1, rows, cols) keypoint validity in [0, 1].
+        desc: (B, 248, rows, cols) dense descriptors (un-normalised).
+        depth: (B, D, Hf, Wf) depth probabilities, only with ``encode(return_depth=True)``.
+    """
+
+    w_pos: torch.Tensor
+    w_valid: torch.Tensor
+    desc: torch.Tensor
+    depth: torch.Tensor | None = None
+
+
+class PoseEstimate(NamedTuple):
+    """``match``'s output for a batch of frame pairs (i, j).
+
+    Attributes:
+        T_ij: (B, 3, 3) SE(2) pose of frame j seen from frame i (body frame, metres).
+        cov: (B, 3, 3) covariance of T_ij, local tangent order (x, y, theta), m^2 / rad^2.
+        ok: (B,) bool, False when the Procrustes input was degenerate.
+        kpts_i: (B, N, 2) keypoints of frame i, metres.
+        kpts_j: (B, N, 2) their soft matches in frame j, metres.
+        weights: (B, N) Procrustes weights ``S_final = M * W_valid(p_c) * W_valid(p_m)``.
+        score: (B, N) match score ``M(p_c, p_m)`` alone.
+    """
+
+    T_ij: torch.Tensor
+    cov: torch.Tensor
+    ok: torch.Tensor
+    kpts_i: torch.Tensor
+    kpts_j: torch.Tensor
+    weights: torch.Tensor
+    score: torch.Tensor
+
+
+class BEVOdometryNet(nn.Module):
+    """The BEV-DWPVO front end.
+
+    Args:
+        cfg: the network settings.
+        camera: a camera of exactly ``cfg.image_width x cfg.image_height`` pixels; its
+            voxel indices (and ground prior) are precomputed into buffers.
+            :meth:`set_camera` rebuilds them for another camera.
+    """
+
+    def __init__(self, cfg: NetworkConfig, camera: Camera):
+        super().__init__()
+        self.cfg = cfg
+        self.grid = grid_of(cfg)
+        self.image_encoder = ImageEncoder(cfg)
+        self.lift = LiftSplat(cfg, camera, cfg.fpn_channels)
+        self.head = UNetHead(cfg.c_pv, cfg.unet_widths, cfg.norm)
+        self.register_buffer("centres", cell_centres(self.grid), persistent=False)  # (rows, cols, 2) metres
+
+    @property
+    def camera(self) -> Camera:
+        return self.lift.camera
+
+    def set_camera(self, camera: Camera) -> None:
+        """Use another camera (same input size): rebuild the voxel index buffers."""
+        self.lift.set_camera(camera)
+
+    # ------------------------------------------------------------------ encode
+    def encode(self, images: torch.Tensor, return_depth: bool = False) -> BEVMaps:
+        """Images (B, 3, H, W) float in [0, 1] (H, W = the config's input size) -> :class:`BEVMaps`."""
+        cfg = self.cfg
+        if images.ndim != 4 or images.shape[1] != 3 or tuple(images.shape[-2:]) != (cfg.image_height, cfg.image_width):
+            raise ValueError(
+                f"images must be (B, 3, {cfg.image_height}, {cfg.image_width}) for config {cfg.name!r}, "
+                f"got {tuple(images.shape)}"
+            )
+        feat = self.image_encoder(images)  # (B, F, Hf, Wf)
+        bev, depth = self.lift(feat)  # (B, C, rows, cols), (B, D, Hf, Wf)
+        w_pos, w_valid, desc = self.head(bev)
+        return BEVMaps(w_pos, w_valid, desc, depth if return_depth else None)
+
+    # ------------------------------------------------------------------ match
+    def match(
+        self,
+        maps_i: BEVMaps,
+        maps_j: BEVMaps,
+        *,
+        R_ij_gt: torch.Tensor | None = None,
+        use_valid: bool = True,
+    ) -> PoseEstimate:
+        """Relative pose of frame j seen from frame i from their BEV maps.
+
+        Args:
+            maps_i, maps_j: :class:`BEVMaps` of the same batch size B.
+            R_ij_gt: optional (B, 2, 2) ground-truth rotation of T_ij (GCT, paper Sec. III-D):
+                the translation is solved with this rotation; the returned rotation is
+                still the predicted one (so the rotation loss trains the prediction).
+            use_valid: False sets W_valid ≡ 1 (GKP, and the UKVW ablation).
+        """
+        cfg, grid = self.cfg, self.grid
+        centres = self.centres.to(maps_i.desc.dtype)
+        kp_i = block_soft_argmax(maps_i.w_pos, centres, cfg.block)  # (B, N, 2)
+        desc_kp = sample_bilinear(maps_i.desc, kp_i, grid)  # (B, N, 248)
+        m = soft_match(desc_kp, maps_j.desc, kp_i, centres, grid, cfg.tau, cfg.window_m)
+        if use_valid:
+            v_i = sample_bilinear(maps_i.w_valid, kp_i, grid)[..., 0]  # (B, N)
+            v_j = sample_bilinear(maps_j.w_valid, m.xy, grid)[..., 0]
+            w = m.score * v_i * v_j  # Eq. S_final
+        else:
+            w = m.score
+        sol = weighted_procrustes(kp_i, m.xy, w)  # q = R p + t  ->  T_ji
+        T_ij = se2_inverse(se2_matrix(sol.R, sol.t))  # THE inversion: T_ij = inv(T_ji)
+        if R_ij_gt is not None:
+            if R_ij_gt.shape != (kp_i.shape[0], 2, 2):
+                raise ValueError(f"R_ij_gt must be (B, 2, 2), got {tuple(R_ij_gt.shape)}")
+            gct = weighted_procrustes(kp_i, m.xy, w, R_fixed=R_ij_gt.transpose(1, 2))  # R_ji = R_ij^T
+            T_gct = se2_inverse(se2_matrix(gct.R, gct.t))
+            cov = self._covariance(kp_i, m.xy, w, T_gct, sol.ok)
+            # Predicted rotation, translation from the ground-truth-rotation solve.
+            T_ij = torch.cat([torch.cat([T_ij[:, :2, :2], T_gct[:, :2, 2:]], dim=-1), T_ij[:, 2:]], dim=1)
+        else:
+            cov = self._covariance(kp_i, m.xy, w, T_ij, sol.ok)
+        return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score)
+
+    def _covariance(self, p, q, w, T_ij, ok):
+        cfg = self.cfg
+        return procrustes_covariance(p, q, w, T_ij, ok, cfg.cov_floor_xy, cfg.cov_floor_theta, cfg.cov_scale)
+
+    def forward(self, img_i: torch.Tensor, img_j: torch.Tensor, **kw) -> PoseEstimate:
+        """``match(encode(img_i), encode(img_j), **kw)`` (both frames encoded in one batch)."""
+        B = img_i.shape[0]
+        maps = self.encode(torch.cat([img_i, img_j], dim=0))
+        mi = BEVMaps(maps.w_pos[:B], maps.w_valid[:B], maps.desc[:B])
+        mj = BEVMaps(maps.w_pos[B:], maps.w_valid[B:], maps.desc[B:])
+        return self.match(mi, mj, **kw)
