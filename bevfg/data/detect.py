@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 
@@ -60,7 +61,12 @@ def open_sequence(path: str | Path, layout: str | None = None, **kw) -> Sequence
         )
     if name not in layouts:
         raise ValueError(f"unknown layout {name!r}; choose from {', '.join(LAYOUTS)}")
-    return layouts[name][1](path, **kw)
+    reader = layouts[name][1]
+    allowed = [p for p in inspect.signature(reader).parameters if p != "path"]
+    unknown = sorted(set(kw) - set(allowed))
+    if unknown:
+        raise ValueError(f"{name} reader has no option(s) {', '.join(unknown)}; it accepts {', '.join(allowed)}")
+    return reader(path, **kw)
 
 
 def list_sequences(root: str | Path, max_depth: int = 3) -> list[Path]:
