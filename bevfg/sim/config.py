@@ -1,0 +1,139 @@
+"""Settings of the simulator: frozen dataclasses mirrored by ``configs/sim/*.yaml``.
+
+Every field has a default with its unit. Random quantities are given as ranges
+``(low, high)`` that each sequence draws from with its own seed, so one config yields
+many different worlds; the drawn values are recorded in ``meta.yaml``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+#: Bumped whenever the bytes written for a given seed and config change.
+SIM_VERSION = "1.0"
+
+
+class Facing(enum.Enum):
+    """Which way the camera looks along the vehicle."""
+
+    FORWARD = "forward"
+    REAR = "rear"
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    width: int = 640  # image width, pixels (KITTI-like option: 1216)
+    height: int = 192  # image height, pixels (KITTI-like option: 384)
+    hfov_deg: float = 82.0  # horizontal field of view, degrees (KITTI: ~81)
+    height_m: float = 1.65  # camera height above the ground (body origin), metres
+    pitch_deg: float = 3.0  # downward pitch of the optical axis, degrees
+    facing: Facing = Facing.FORWARD  # forward- or rear-facing
+
+    def __post_init__(self):
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"camera size {self.width}x{self.height} is too small (>= 8x8)")
+        if not 10.0 <= self.hfov_deg <= 150.0:
+            raise ValueError(f"hfov_deg {self.hfov_deg} outside [10, 150]")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    extent_m: float = 700.0  # side of the square city, metres
+    block_m: tuple[float, float] = (45.0, 110.0)  # block side length range, metres
+    lane_width_m: tuple[float, float] = (3.0, 3.7)  # lane width range, metres
+    two_lane_prob: float = 0.4  # chance a road has two lanes per direction
+    parking_prob: float = 0.5  # chance a road side has a parking strip
+    pavement_m: tuple[float, float] = (2.0, 4.5)  # pavement (sidewalk) width range, metres
+    kerb_m: tuple[float, float] = (0.10, 0.16)  # kerb height range, metres
+    building_prob: float = 0.8  # chance a lot along a block edge carries a building
+    building_height_m: tuple[float, float] = (5.0, 35.0)  # building heights, metres
+    tree_spacing_m: tuple[float, float] = (7.0, 25.0)  # gap between trees along pavements, metres
+    pole_spacing_m: tuple[float, float] = (20.0, 45.0)  # gap between street lamps, metres
+    parked_car_prob: float = 0.55  # chance a parking slot is taken
+    moving_cars: int = 24  # cars driving on the road network
+    slope: float = 0.0  # max road grade of the rolling terrain (0 = flat ground, 0.06 = 6 %)
+    slope_wavelength_m: float = 220.0  # wavelength of the terrain undulation, metres
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    wheelbase_m: float = 2.7  # bicycle-model wheelbase, metres
+    track_m: float = 1.6  # distance between the left and right wheels, metres
+    cruise_mps: tuple[float, float] = (4.0, 12.0)  # cruise speed range per block, m/s
+    fast_prob: float = 0.15  # chance a block is driven fast (up to max_mps)
+    slow_prob: float = 0.15  # chance a block is driven slowly (1.5-4 m/s, traffic)
+    max_mps: float = 15.0  # top speed, m/s
+    accel_mps2: float = 1.8  # max acceleration, m/s^2
+    decel_mps2: float = 3.0  # max braking, m/s^2
+    lateral_acc_mps2: float = 2.2  # curvature speed limit, m/s^2
+    stop_prob: float = 0.35  # chance of a full stop before a crossing
+    stop_s: tuple[float, float] = (0.8, 4.0)  # dwell time of a stop, seconds
+    turn_prob: float = 0.5  # chance of turning at a crossing
+    lane_change_prob: float = 0.5  # chance of a lane change on a two-lane block
+    start_mps: tuple[float, float] = (0.0, 8.0)  # initial speed range, m/s
+    jitter: bool = True  # pitch/roll/height vibration of the body
+    pitch_jitter_deg: float = 0.25  # vibration pitch std, degrees
+    roll_jitter_deg: float = 0.15  # vibration roll std, degrees
+    z_jitter_m: float = 0.01  # vibration height std, metres
+    jitter_hz: float = 1.5  # vibration bandwidth, Hz
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    rate_hz: float = 100.0  # wheel / IMU / ground-truth log rate, Hz
+    wheel_scale_error: tuple[float, float] = (-0.02, 0.02)  # common wheel-speed scale error range (fraction)
+    wheel_scale_asym: float = 0.003  # std of the left/right scale difference (fraction)
+    wheel_noise_mps: float = 0.05  # white noise per wheel-speed sample, m/s
+    slip: bool = True  # occasional wheel slip episodes
+    slip_rate_hz: float = 0.03  # slip episodes per second
+    slip_frac: tuple[float, float] = (0.03, 0.12)  # extra wheel speed during a slip, fraction of v
+    slip_s: tuple[float, float] = (0.3, 1.5)  # slip episode duration, seconds
+    gyro_noise_rps: float = 0.002  # white noise per gyro sample, rad/s
+    gyro_bias_rps: float = 0.003  # std of the initial gyro bias, rad/s
+    gyro_bias_rw: float = 0.0002  # gyro bias random walk, rad/s/sqrt(s)
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    sun_elevation_deg: tuple[float, float] = (12.0, 65.0)  # sun elevation range, degrees
+    exposure: tuple[float, float] = (0.8, 1.25)  # exposure multiplier range
+    contrast: tuple[float, float] = (0.75, 1.25)  # contrast (gamma-like) range
+    haze_m: tuple[float, float] = (120.0, 600.0)  # haze distance range (1/e), metres
+    overcast_prob: float = 0.3  # chance of a flat, overcast light
+    dusk_prob: float = 0.15  # chance of a low, warm sun
+    sensor_noise: float = 0.012  # image noise std (fraction of full scale)
+    vignetting: float = 0.25  # brightness loss at the image corners (fraction)
+    max_depth_m: float = 65.0  # depth PNG saturates here (uint16 millimetres)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    frames: int = 300  # camera frames per sequence
+    camera_rate_hz: float = 10.0  # camera frame rate, Hz
+    depth: bool = False  # also write depth_2/ (uint16 PNG, millimetres along camera z)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def __post_init__(self):
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if self.sensors.rate_hz % self.camera_rate_hz > 1e-9 and self.sensors.rate_hz % self.camera_rate_hz < (
+            self.camera_rate_hz - 1e-9
+        ):
+            raise ValueError(
+                f"sensor rate {self.sensors.rate_hz} Hz must be a multiple of the camera rate {self.camera_rate_hz} Hz"
+            )
+
+
+@dataclass(frozen=True)
+class PresetConfig:
+    """A named set of sequences: names ``name0, name0+1, ...`` with seeds ``seed0, seed0+1, ...``."""
+
+    count: int = 1  # number of sequences
+    seed0: int = 0  # seed of the first sequence (presets use disjoint seed ranges)
+    name0: int = 0  # number of the first sequence directory (sequences/NN)
+    sim: SimConfig = field(default_factory=SimConfig)

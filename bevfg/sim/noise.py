@@ -1,0 +1,118 @@
+"""Procedural texture maths: integer hashes, tiled value noise and band-limited fBm.
+
+All functions are vectorised over points and deterministic for a given seed. Noise is
+*band-limited* by the pixel footprint (``fp``, metres per pixel at the hit point): an
+octave whose wavelength is shorter than about two footprints fades out instead of
+aliasing, which is a cheap analytic substitute for supersampling.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_TABLE = 512  # side of the value-noise lattice table (power of two)
+
+
+def hash_u32(*ints: np.ndarray) -> np.ndarray:
+    """Mix integer arrays (broadcast together) into well-spread uint32 values."""
+    h = np.uint32(0x9E3779B9)
+    with np.errstate(over="ignore"):
+        for k, a in enumerate(ints):
+            a = np.asarray(a).astype(np.int64).astype(np.uint32)
+            h = h ^ (a * np.uint32((0x85EBCA6B + 0x27D4EB2F * k) & 0xFFFFFFFF))
+            h = (h ^ (h >> np.uint32(15))) * np.uint32(0x2C1B3C6D)
+            h = (h ^ (h >> np.uint32(12))) * np.uint32(0x297A2D39)
+            h = h ^ (h >> np.uint32(15))
+    return h
+
+
+def hash_unit(*ints: np.ndarray) -> np.ndarray:
+    """Hash integer arrays to floats in [0, 1) (float32)."""
+    return (hash_u32(*ints) >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+
+
+def smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
+    """Hermite step from 0 at ``e0`` to 1 at ``e1`` (e0 > e1 gives the falling step)."""
+    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def soft_band(d: np.ndarray, half_width: float | np.ndarray, fp: np.ndarray) -> np.ndarray:
+    """Anti-aliased indicator of ``|d| < half_width`` with an edge one footprint ``fp`` wide."""
+    return np.clip((half_width - np.abs(d)) / np.maximum(fp, 1e-4) + 0.5, 0.0, 1.0)
+
+
+class NoiseBank:
+    """Value noise on a random lattice table; each ``channel`` is a rotated, shifted copy.
+
+    Several octaves at incommensurate scales and rotations hide the table's period
+    (``512 * wavelength``), so textures do not visibly repeat.
+    """
+
+    def __init__(self, seed: int):
+        rng = np.random.default_rng([seed, 0xB0A7])
+        self.table = rng.random(_TABLE * _TABLE, dtype=np.float32)
+        n = 64
+        ang = rng.uniform(0, 2 * np.pi, n)
+        self._rot = np.stack([np.cos(ang), np.sin(ang)], -1).astype(np.float32)
+        self._off = rng.uniform(0, _TABLE, (n, 2)).astype(np.float32)
+
+    def value(self, x: np.ndarray, y: np.ndarray, wavelength: float, channel: int = 0) -> np.ndarray:
+        """Smooth value noise in [0, 1) at points (x, y) (metres), feature size ``wavelength`` metres."""
+        c, s = self._rot[channel % len(self._rot)]
+        ox, oy = self._off[channel % len(self._off)]
+        f = np.float32(1.0 / wavelength)
+        u = (c * x - s * y) * f + ox
+        v = (s * x + c * y) * f + oy
+        iu = np.floor(u)
+        iv = np.floor(v)
+        fu = u - iu
+        fv = v - iv
+        fu = fu * fu * (3.0 - 2.0 * fu)
+        fv = fv * fv * (3.0 - 2.0 * fv)
+        m = _TABLE - 1
+        i0 = iu.astype(np.int64) & m
+        j0 = iv.astype(np.int64) & m
+        i1 = (i0 + 1) & m
+        j1 = (j0 + 1) & m
+        t = self.table
+        a = t[j0 * _TABLE + i0]
+        b = t[j0 * _TABLE + i1]
+        cc = t[j1 * _TABLE + i0]
+        d = t[j1 * _TABLE + i1]
+        ab = a + (b - a) * fu
+        cd = cc + (d - cc) * fu
+        return ab + (cd - ab) * fv
+
+    def fbm(
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        wavelength: float,
+        octaves: int,
+        fp: np.ndarray | None = None,
+        channel: int = 0,
+        gain: float = 0.55,
+        lacunarity: float = 2.13,
+    ) -> np.ndarray:
+        """Fractal sum of ``octaves`` noise octaves, zero-mean, roughly in [-1, 1].
+
+        Octave k has wavelength ``wavelength / lacunarity**k``; with a footprint ``fp``
+        (metres per pixel, per point) octaves finer than ~2 footprints fade out.
+        """
+        out = np.zeros(np.shape(x), dtype=np.float32)
+        # The normalisation covers every octave, faded or not, so a point's value never
+        # depends on which other points are in the batch.
+        norm = sum(gain**k for k in range(octaves))
+        amp, lam = 1.0, wavelength
+        for k in range(octaves):
+            n = self.value(x, y, lam, channel * 8 + k) - 0.5
+            if fp is not None:
+                w = smoothstep(1.5, 3.5, lam / np.maximum(fp, 1e-4))
+                if not np.any(w > 0):
+                    break
+                n = n * w
+            out += amp * n
+            amp *= gain
+            lam /= lacunarity
+        return out * np.float32(2.0 / max(norm, 1e-6))

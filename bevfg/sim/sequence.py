@@ -1,0 +1,311 @@
+"""Simulate one sequence end to end and write it in the KITTI odometry layout; presets.
+
+Layout written under ``out_root`` (see ``docs/sim.md``)::
+
+    sequences/NN/image_2/000000.png ...  RGB
+    sequences/NN/depth_2/000000.png ...  uint16 mm along camera z (when cfg.depth)
+    sequences/NN/calib.txt  times.txt  wheel.csv  imu.csv  gt_motion.csv  meta.yaml
+    poses/NN.txt                         T_w_cam(k), world = camera frame 0
+
+A sequence is rendered into ``out_root/.partial/NN`` and moved to ``sequences/NN``
+only when complete (after ``poses/NN.txt`` is written), so an interrupted run leaves
+nothing that looks finished and is simply rendered again.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from bevfg.config import from_dict, load_config, load_yaml, to_dict
+from bevfg.errors import ConfigError, InputFileError
+from bevfg.geometry import R_BODY_CAM, se3_inverse
+from bevfg.io import (
+    KittiCalib,
+    atomic_write_text,
+    write_imu_csv,
+    write_kitti_calib,
+    write_kitti_poses,
+    write_times,
+    write_wheel_csv,
+)
+from bevfg.io.atomic import atomic_write_bytes
+from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, SimConfig
+from bevfg.sim.render import Renderer, make_look
+from bevfg.sim.sensors import simulate_sensors
+from bevfg.sim.vehicle import body_poses, drive, plan_route
+from bevfg.sim.world import MovingCars, Terrain, World, build_world, make_roads
+from bevfg.types import Camera
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "sim"
+PRESETS = ("train", "val", "test", "demo")
+GT_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v", "omega")
+
+
+def make_camera(cfg: SimConfig) -> Camera:
+    """Pinhole camera of the config: square pixels, principal point at the image centre.
+
+    ``T_body_cam = [Rz(pi if rear) @ Ry(pitch) @ R_BODY_CAM, (0, 0, height)]``: a positive
+    pitch about the body y (left) axis tips the optical axis down.
+    """
+    c = cfg.camera
+    fx = (c.width / 2) / np.tan(np.radians(c.hfov_deg) / 2)
+    K = np.array([[fx, 0.0, (c.width - 1) / 2], [0.0, fx, (c.height - 1) / 2], [0.0, 0.0, 1.0]])
+    p = np.radians(c.pitch_deg)
+    Ry = np.array([[np.cos(p), 0.0, np.sin(p)], [0.0, 1.0, 0.0], [-np.sin(p), 0.0, np.cos(p)]])
+    R = Ry @ R_BODY_CAM
+    if c.facing is Facing.REAR:
+        R = np.diag([-1.0, -1.0, 1.0]) @ R
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[2, 3] = c.height_m
+    return Camera(K, T, c.width, c.height)
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """Everything simulated for one sequence, before writing (also used by tests and the benchmark)."""
+
+    world: World
+    camera: Camera
+    renderer: Renderer
+    t_log: np.ndarray  # (M,) seconds at the sensor rate
+    T_Wb: np.ndarray  # (M, 4, 4) body poses in the city frame
+    roll: np.ndarray
+    pitch: np.ndarray
+    v: np.ndarray
+    omega: np.ndarray
+    gyro_true: np.ndarray
+    frame_log_idx: np.ndarray  # (frames,) index into the log of each camera frame
+    T_Wc: np.ndarray  # (frames, 4, 4) camera poses in the city frame
+
+
+def _rng(seed: int, stream: int, *more: int) -> np.random.Generator:
+    return np.random.default_rng([seed, stream, *more])
+
+
+def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
+    """Build the world, drive the route and set up the renderer (no images yet)."""
+    ratio = round(cfg.sensors.rate_hz / cfg.camera_rate_hz)
+    n_log = (cfg.frames - 1) * ratio + 1
+    duration = (n_log - 1) / cfg.sensors.rate_hz
+    roads = make_roads(cfg.world, _rng(seed, 1))
+    terrain = Terrain.make(cfg.world, _rng(seed, 1, 1))
+    route = plan_route(roads, cfg.vehicle, _rng(seed, 2), duration * cfg.vehicle.max_mps + 200.0)
+    motion = drive(route, cfg.vehicle, _rng(seed, 3), n_log, cfg.sensors.rate_hz)
+    body = body_poses(motion, terrain, cfg.vehicle, _rng(seed, 4))
+    world = build_world(cfg.world, roads, terrain, np.c_[motion.x, motion.y], _rng(seed, 5), seed)
+    frame_idx = np.arange(cfg.frames) * ratio
+    world.moving = _drop_colliding(world.moving, motion, frame_idx, 1.0 / cfg.camera_rate_hz)
+    camera = make_camera(cfg)
+    T_Wc = body.T_Wb[frame_idx] @ camera.T_body_cam
+    look = make_look(cfg.render, _rng(seed, 6))
+    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads)
+    return SimResult(
+        world,
+        camera,
+        renderer,
+        motion.t,
+        body.T_Wb,
+        body.roll,
+        body.pitch,
+        motion.v,
+        motion.omega,
+        body.gyro_z,
+        frame_idx,
+        T_Wc,
+    )
+
+
+def _drop_colliding(cars: MovingCars, motion, frame_idx: np.ndarray, dt_frame: float) -> MovingCars:
+    """Remove moving cars that would overlap the ego car at any camera frame."""
+    if len(cars) == 0:
+        return cars
+    keep = np.ones(len(cars), dtype=bool)
+    for f, k in enumerate(frame_idx):
+        cx, cy, _ = cars.pose(f * dt_frame)
+        dx, dy = cx - motion.x[k], cy - motion.y[k]
+        c, s = np.cos(motion.yaw[k]), np.sin(motion.yaw[k])
+        lon, lat = c * dx + s * dy, -s * dx + c * dy
+        keep &= ~((np.abs(lon - 1.3) < cars.half_len + 3.2) & (np.abs(lat) < cars.half_wid + 1.6))
+    sel = np.nonzero(keep)[0]
+    return MovingCars(
+        cars.axis[sel],
+        cars.offset[sel],
+        cars.s0[sel],
+        cars.speed[sel],
+        cars.half_len[sel],
+        cars.half_wid[sel],
+        cars.obj[sel],
+        cars.span,
+    )
+
+
+def _euler_zyx(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(roll, pitch, yaw) of rotations (N, 3, 3) with R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    return roll, pitch, yaw
+
+
+def _png(img: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def _meta(cfg: SimConfig, seed: int, name: str, sim: SimResult, draw) -> dict:
+    K = sim.camera.K
+    dist = float(np.sum(np.linalg.norm(np.diff(sim.T_Wb[:, :2, 3], axis=0), axis=1)))
+    return {
+        "version": SIM_VERSION,
+        "name": name,
+        "seed": int(seed),
+        "frames": int(cfg.frames),
+        "camera_rate_hz": float(cfg.camera_rate_hz),
+        "sensor_rate_hz": float(cfg.sensors.rate_hz),
+        "camera": {"width": sim.camera.width, "height": sim.camera.height, "K": K.tolist()},
+        "T_body_cam": sim.camera.T_body_cam.tolist(),
+        "sensor_noise": {**to_dict(cfg.sensors), "drawn": draw.to_dict()},
+        "gt_motion_columns": list(GT_COLUMNS),
+        "look": sim.renderer.look.to_dict(),
+        "stats": {
+            "path_length_m": dist,
+            "mean_speed_mps": float(np.mean(sim.v)),
+            "max_speed_mps": float(np.max(sim.v)),
+            "stopped_fraction": float(np.mean(sim.v < 0.1)),
+            "max_yaw_rate_rps": float(np.max(np.abs(sim.omega))),
+            "triangles": len(sim.world.triangles),
+            "moving_cars": len(sim.world.moving),
+        },
+        "config": to_dict(cfg),
+    }
+
+
+def is_complete(out_root: str | Path, name: str, seed: int, cfg: SimConfig) -> bool:
+    """Whether ``sequences/<name>`` holds a finished sequence of this seed and config."""
+    out_root = Path(out_root)
+    seq = out_root / "sequences" / name
+    meta_path = seq / "meta.yaml"
+    if not meta_path.is_file() or not (out_root / "poses" / f"{name}.txt").is_file():
+        return False
+    try:
+        meta = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+    except yaml.YAMLError:
+        return False
+    if not isinstance(meta, dict):
+        return False
+    if meta.get("version") != SIM_VERSION or meta.get("seed") != seed or meta.get("config") != to_dict(cfg):
+        return False
+    return len(list((seq / "image_2").glob("*.png"))) == cfg.frames
+
+
+def simulate(
+    cfg: SimConfig, out_root: str | Path, name: str, seed: int, *, nthreads: int = 0, progress: bool = True
+) -> Path:
+    """Render one sequence into ``out_root/sequences/<name>`` (+ ``poses/<name>.txt``); returns the sequence dir.
+
+    Output bytes depend only on ``cfg`` and ``seed``.
+    """
+    out_root = Path(out_root)
+    final = out_root / "sequences" / name
+    tmp = out_root / ".partial" / name
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "image_2").mkdir(parents=True)
+    if cfg.depth:
+        (tmp / "depth_2").mkdir()
+    sim = prepare(cfg, seed, nthreads=nthreads)
+    for f in tqdm(range(cfg.frames), desc=f"sim {name}", unit="frame", disable=not progress, leave=False):
+        rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
+        atomic_write_bytes(tmp / "image_2" / f"{f:06d}.png", _png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)))
+        if cfg.depth:
+            mm = np.where(depth <= cfg.render.max_depth_m, np.round(depth * 1000.0), 0.0).astype(np.uint16)
+            atomic_write_bytes(tmp / "depth_2" / f"{f:06d}.png", _png(mm))
+    P = np.hstack([sim.camera.K, np.zeros((3, 1))])
+    write_kitti_calib(tmp / "calib.txt", KittiCalib({f"P{i}": P for i in range(4)}, np.eye(4)))
+    write_times(tmp / "times.txt", np.arange(cfg.frames) / cfg.camera_rate_hz)
+    wheel, imu, draw = simulate_sensors(
+        sim.t_log, sim.v, sim.omega, sim.gyro_true, cfg.sensors, cfg.vehicle.track_m, _rng(seed, 9)
+    )
+    write_wheel_csv(tmp / "wheel.csv", wheel)
+    write_imu_csv(tmp / "imu.csv", imu)
+    T_0b = se3_inverse(sim.T_Wb[0]) @ sim.T_Wb
+    roll, pitch, yaw = _euler_zyx(T_0b[:, :3, :3])
+    gt = np.column_stack(
+        [sim.t_log, T_0b[:, 0, 3], T_0b[:, 1, 3], T_0b[:, 2, 3], roll, pitch, np.unwrap(yaw), sim.v, sim.omega]
+    )
+    lines = [",".join(GT_COLUMNS)] + [",".join(repr(float(v)) for v in row) for row in gt]
+    atomic_write_text(tmp / "gt_motion.csv", "\n".join(lines) + "\n")
+    meta = _meta(cfg, seed, name, sim, draw)
+    atomic_write_text(tmp / "meta.yaml", yaml.safe_dump(meta, sort_keys=False, default_flow_style=None))
+    # KITTI camera poses: world = camera frame 0
+    T_wc = se3_inverse(sim.T_Wc[0]) @ sim.T_Wc
+    T_wc[0] = np.eye(4)  # exactly, not up to round-off
+    write_kitti_poses(out_root / "poses" / f"{name}.txt", T_wc)
+    if final.exists():
+        shutil.rmtree(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp.rename(final)
+    try:
+        (out_root / ".partial").rmdir()
+    except OSError:
+        pass
+    return final
+
+
+def load_sim_config(path: str | Path | None = None, overrides=()) -> SimConfig:
+    """SimConfig from a YAML file (default ``configs/sim/default.yaml``) plus ``key=value`` overrides."""
+    return load_config(SimConfig, path if path is not None else CONFIG_DIR / "default.yaml", overrides)
+
+
+def load_preset(name: str, overrides=()) -> PresetConfig:
+    """PresetConfig ``configs/sim/presets/<name>.yaml``; overrides address the sim section
+    (``camera.width=320``) unless prefixed with ``preset.`` (``preset.count=2``)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
+    path = CONFIG_DIR / "presets" / f"{name}.yaml"
+    from bevfg.config import apply_overrides
+
+    data = load_yaml(path)
+    top = [o[len("preset.") :] for o in overrides if o.startswith("preset.")]
+    sim = [o for o in overrides if not o.startswith("preset.")]
+    data = apply_overrides(data, top)
+    data["sim"] = apply_overrides(data.get("sim") or {}, sim)
+    try:
+        return from_dict(PresetConfig, data, str(path))
+    except ConfigError as e:
+        raise InputFileError(path, str(e)) from None
+
+
+def preset_sequences(preset: PresetConfig) -> list[tuple[str, int]]:
+    """(name, seed) of each sequence of a preset."""
+    return [(f"{preset.name0 + k:02d}", preset.seed0 + k) for k in range(preset.count)]
+
+
+def render_preset(
+    name: str, out_root: str | Path, overrides=(), *, force: bool = False, nthreads: int = 0
+) -> list[Path]:
+    """Render every sequence of a preset, skipping those already complete (resumable).
+
+    Also writes ``out_root/splits/<name>.txt`` listing the preset's sequence names.
+    """
+    preset = load_preset(name, overrides)
+    out_root = Path(out_root)
+    seqs = preset_sequences(preset)
+    paths = []
+    for seq_name, seed in tqdm(seqs, desc=f"preset {name}", unit="seq"):
+        if not force and is_complete(out_root, seq_name, seed, preset.sim):
+            paths.append(out_root / "sequences" / seq_name)
+            continue
+        paths.append(simulate(preset.sim, out_root, seq_name, seed, nthreads=nthreads))
+    atomic_write_text(out_root / "splits" / f"{name}.txt", "".join(f"{s}\n" for s, _ in seqs))
+    return paths
