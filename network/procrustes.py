@@ -197,8 +197,8 @@ def procrustes_covariance(
     cov = scale * (chi2 / dof).view(-1, 1, 1) * inverse_3x3(H)
     cov = 0.5 * (cov + cov.transpose(1, 2))
     floor = torch.tensor([floor_xy**2, floor_xy**2, floor_theta**2], dtype=p.dtype, device=p.device)
-    cov = cov + torch.diag_embed(floor.expand(H.shape[0], 3))
+    cov = cov + eye * floor  # (diag_embed has no ONNX export; eye * row vector is diagonal)
     if ok is not None:
         bad = torch.tensor([s**2 for s in DEGENERATE_STD], dtype=p.dtype, device=p.device)
-        cov = torch.where(ok.view(-1, 1, 1), cov, torch.diag_embed(bad.expand(H.shape[0], 3)))
+        cov = torch.where(ok.view(-1, 1, 1), cov, eye * bad)
     return cov

@@ -1,0 +1,94 @@
+"""Run the exported encoder/matcher pair with onnxruntime (CPU), torch-free at run time.
+
+:class:`OnnxOdometry` mirrors :class:`network.model.BEVOdometryNet`: ``encode(images)``
+returns a :class:`OnnxMaps` of numpy arrays, ``match(maps_i, maps_j)`` an
+:class:`OnnxPose` with the same fields as ``PoseEstimate`` (numpy).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from bevfg.errors import InputFileError, require_file
+
+__all__ = ["OnnxMaps", "OnnxOdometry", "OnnxPose"]
+
+_ENC_OUT = ("w_pos", "w_valid", "desc")
+_MATCH_IN = ("w_pos_i", "w_valid_i", "desc_i", "w_pos_j", "w_valid_j", "desc_j")
+
+
+class OnnxMaps(NamedTuple):
+    """BEV maps (numpy float32): w_pos, w_valid (B, 1, rows, cols), desc (B, 248, rows, cols)."""
+
+    w_pos: np.ndarray
+    w_valid: np.ndarray
+    desc: np.ndarray
+
+
+class OnnxPose(NamedTuple):
+    """``match`` output (numpy); see :class:`network.model.PoseEstimate` for meanings and shapes."""
+
+    T_ij: np.ndarray
+    cov: np.ndarray
+    ok: np.ndarray
+    kpts_i: np.ndarray
+    kpts_j: np.ndarray
+    weights: np.ndarray
+    score: np.ndarray
+
+
+class OnnxOdometry:
+    """The exported network under onnxruntime.
+
+    Args:
+        encoder_path, matcher_path: the files written by :func:`network.export.export_onnx`.
+        threads: intra-op threads (0 = onnxruntime's default).
+    """
+
+    def __init__(self, encoder_path: str | Path, matcher_path: str | Path, threads: int = 0):
+        import onnxruntime as ort
+
+        enc, mat = require_file(encoder_path, "ONNX encoder"), require_file(matcher_path, "ONNX matcher")
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+        opts.log_severity_level = 3
+        providers = ["CPUExecutionProvider"]
+        try:
+            self.encoder = ort.InferenceSession(str(enc), opts, providers=providers)
+            self.matcher = ort.InferenceSession(str(mat), opts, providers=providers)
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise InputFileError(enc if "encoder" in str(e) else mat, f"cannot load ONNX model: {e}") from None
+        self._match_inputs = [i.name for i in self.matcher.get_inputs()]
+        shape = self.encoder.get_inputs()[0].shape  # [batch, 3, H, W]
+        self.image_size = (int(shape[3]), int(shape[2]))  # (width, height)
+        meta = Path(enc).with_name("network.json")
+        self.meta = json.loads(meta.read_text(encoding="utf-8")) if meta.is_file() else {}
+
+    @classmethod
+    def from_dir(cls, directory: str | Path, threads: int = 0) -> OnnxOdometry:
+        """Load ``encoder.onnx`` and ``matcher.onnx`` from one directory."""
+        d = Path(directory)
+        return cls(d / "encoder.onnx", d / "matcher.onnx", threads)
+
+    def encode(self, images: np.ndarray) -> OnnxMaps:
+        """Images (B, 3, H, W) float in [0, 1] -> :class:`OnnxMaps`."""
+        images = np.ascontiguousarray(images, dtype=np.float32)
+        w, h = self.image_size
+        if images.ndim != 4 or images.shape[1:] != (3, h, w):
+            raise ValueError(f"images must be (B, 3, {h}, {w}), got {images.shape}")
+        return OnnxMaps(*self.encoder.run(list(_ENC_OUT), {"images": images}))
+
+    def match(self, maps_i: OnnxMaps, maps_j: OnnxMaps) -> OnnxPose:
+        """Relative pose T_ij (pose of j seen from i) of two batches of maps."""
+        feeds = dict(zip(_MATCH_IN, (*maps_i, *maps_j), strict=True))
+        # (w_pos_j is unused by the matcher, and the exporter drops unused inputs.)
+        feeds = {k: np.ascontiguousarray(feeds[k], dtype=np.float32) for k in self._match_inputs}
+        return OnnxPose(*self.matcher.run(list(OnnxPose._fields), feeds))
+
+    def __call__(self, img_i: np.ndarray, img_j: np.ndarray) -> OnnxPose:
+        return self.match(self.encode(img_i), self.encode(img_j))
