@@ -11,7 +11,7 @@ import enum
 from dataclasses import dataclass, field
 
 #: Bumped whenever the bytes written for a given seed and config change.
-SIM_VERSION = "1.0"
+SIM_VERSION = "1.1"
 
 
 class Facing(enum.Enum):

@@ -51,7 +51,8 @@ class NoiseBank:
 
     def __init__(self, seed: int):
         rng = np.random.default_rng([seed, 0xB0A7])
-        self.table = rng.random(_TABLE * _TABLE, dtype=np.float32)
+        base = rng.random((_TABLE, _TABLE), dtype=np.float32)
+        self.table = np.pad(base, ((0, 1), (0, 1)), mode="wrap").ravel()  # (513 * 513,)
         n = 64
         ang = rng.uniform(0, 2 * np.pi, n)
         self._rot = np.stack([np.cos(ang), np.sin(ang)], -1).astype(np.float32)
@@ -70,16 +71,15 @@ class NoiseBank:
         fv = v - iv
         fu = fu * fu * (3.0 - 2.0 * fu)
         fv = fv * fv * (3.0 - 2.0 * fv)
+        # the table is padded by one row and column (copies of the first), so the four
+        # corners of a cell are idx, idx + 1, idx + W, idx + W + 1 without wrapping
         m = _TABLE - 1
-        i0 = iu.astype(np.int64) & m
-        j0 = iv.astype(np.int64) & m
-        i1 = (i0 + 1) & m
-        j1 = (j0 + 1) & m
+        idx = (iv.astype(np.int32) & m) * (_TABLE + 1) + (iu.astype(np.int32) & m)
         t = self.table
-        a = t[j0 * _TABLE + i0]
-        b = t[j0 * _TABLE + i1]
-        cc = t[j1 * _TABLE + i0]
-        d = t[j1 * _TABLE + i1]
+        a = t[idx]
+        b = t[idx + 1]
+        cc = t[idx + (_TABLE + 1)]
+        d = t[idx + (_TABLE + 2)]
         ab = a + (b - a) * fu
         cd = cc + (d - cc) * fu
         return ab + (cd - ab) * fv
@@ -105,14 +105,20 @@ class NoiseBank:
         # depends on which other points are in the batch.
         norm = sum(gain**k for k in range(octaves))
         amp, lam = 1.0, wavelength
+        n_pts = out.size
         for k in range(octaves):
-            n = self.value(x, y, lam, channel * 8 + k) - 0.5
-            if fp is not None:
-                w = smoothstep(1.5, 3.5, lam / np.maximum(fp, 1e-4))
-                if not np.any(w > 0):
-                    break
-                n = n * w
-            out += amp * n
+            if fp is None:
+                out += np.float32(amp) * (self.value(x, y, lam, channel * 8 + k) - np.float32(0.5))
+            else:
+                w = smoothstep(1.5, 3.5, np.float32(lam) / np.maximum(fp, np.float32(1e-4)))
+                live = np.nonzero(w > 0)[0]
+                if len(live) == 0:
+                    break  # finer octaves fade out even sooner
+                if len(live) < 0.7 * n_pts:  # evaluate only where the octave is resolved
+                    v = self.value(x[live], y[live], lam, channel * 8 + k) - np.float32(0.5)
+                    out[live] += np.float32(amp) * w[live] * v
+                else:
+                    out += np.float32(amp) * w * (self.value(x, y, lam, channel * 8 + k) - np.float32(0.5))
             amp *= gain
             lam /= lacunarity
         return out * np.float32(2.0 / max(norm, 1e-6))

@@ -23,6 +23,8 @@ from bevfg.sim.world import PARK_W, Mat, World
 from bevfg.types import Camera
 
 _INVALID = np.uint32(0xFFFFFFFF)
+_LUT_SCALE = 1024.0  # tone-curve table entries per unit of linear radiance
+_LUT_MAX = 8.0  # linear radiance saturates here
 # Moving-car parts as (half length factor, half width factor, z0, z1, material).
 _DYN_PARTS = ((0.92, 0.95, 0.12, 0.32, Mat.TYRE), (1.0, 1.0, 0.32, 1.0, Mat.CAR), (0.55, 0.9, 1.0, 1.48, Mat.GLASS))
 
@@ -102,10 +104,19 @@ class Renderer:
         W, H = camera.width, camera.height
         u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
         self.uv = np.stack([u.ravel(), v.ravel()], -1)  # (H*W, 2) pixel centres at integers
-        self.dirs_cam = self.pixel_rays(self.uv)  # (H*W, 3), z = 1
+        self.dirs_cam = self.pixel_rays(self.uv).astype(np.float32)  # (H*W, 3), z = 1
+        self.dir_norm = np.linalg.norm(self.dirs_cam, axis=1)  # (H*W,) ray length per unit depth
+        L = look
+        self._ambient = L.ambient_rgb.astype(np.float32)[None]
+        self._sun = L.sun_rgb.astype(np.float32)[None]
+        self._haze = (L.horizon_rgb * 0.9).astype(np.float32)[None]
+        # tone curve 1 - exp(-k x), gamma 1/2.2, contrast about mid grey, in 0..255
+        x = np.arange(int(_LUT_MAX * _LUT_SCALE) + 1, dtype=np.float64) / _LUT_SCALE
+        c = np.power(1.0 - np.exp(-x * 1.35 * L.exposure), 1 / 2.2)
+        self._lut = (np.clip(0.5 + (c - 0.5) * L.contrast, 0, 1) * 255).astype(np.float32)
         self.fx = float(camera.K[0, 0])
         r = np.hypot((u - (W - 1) / 2) / (W / 2), (v - (H - 1) / 2) / (H / 2)).ravel() / np.sqrt(2)
-        self.vignette = (1.0 - cfg.vignetting * r**2).astype(np.float32)[:, None]
+        self.vignette = (1.0 - cfg.vignetting * r**2).astype(np.float32)[:, None]  # (H*W, 1)
 
     # ------------------------------------------------------------------ geometry
 
@@ -119,24 +130,29 @@ class Renderer:
     def cast(self, T_Wc: np.ndarray, dirs_cam: np.ndarray, t: float = 0.0) -> dict[str, np.ndarray]:
         """Cast rays (N, 3) of camera pose T_Wc (4, 4) at time t (s) against the static scene and the cars.
 
-        Returns arrays of shape (N,) / (N, 3): ``t`` (depth along camera z, inf for the sky),
-        ``mat`` (uint8 material code), ``obj`` (object index), ``normal`` (world, unit),
-        ``origin`` (3,) and ``dirs`` (world ray directions).
+        Returns arrays of shape (N,) / (N, 3): ``t`` (float32 depth along camera z for rays
+        with z = 1, inf for the sky), ``mat`` (uint8 material code), ``obj`` (object index),
+        ``normal`` (float32 world unit normals), ``origin`` (3,) and ``dirs`` (float32 world
+        ray directions).
         """
         R, o = T_Wc[:3, :3], T_Wc[:3, 3]
-        d = dirs_cam @ R.T
-        rays = np.empty((len(d), 6), dtype=np.float32)
+        rays = np.empty((len(dirs_cam), 6), dtype=np.float32)
         rays[:, :3] = o
-        rays[:, 3:] = d
-        ans = self.scene.cast_rays(o3c.Tensor(rays), nthreads=self.nthreads)
-        th = ans["t_hit"].numpy().astype(np.float64)
+        dc = np.asarray(dirs_cam, dtype=np.float32)
+        R32 = R.astype(np.float32)
+        for a in range(3):  # d = R @ d_cam per ray, written column by column (a strided matmul is slow)
+            rays[:, 3 + a] = dc[:, 0] * R32[a, 0] + dc[:, 1] * R32[a, 1] + dc[:, 2] * R32[a, 2]
+        ans = self.scene.cast_rays(o3c.Tensor.from_numpy(rays), nthreads=self.nthreads)
+        th = ans["t_hit"].numpy()
         prim = ans["primitive_ids"].numpy()
-        normal = ans["primitive_normals"].numpy().astype(np.float64)
+        normal = ans["primitive_normals"].numpy()
         hit = prim != _INVALID
-        mat = np.full(len(d), Mat.SKY, dtype=np.uint8)
-        obj = np.zeros(len(d), dtype=np.int64)
-        mat[hit] = self.world.tri_mat[prim[hit]]
-        obj[hit] = self.world.tri_obj[prim[hit]]
+        prim_hit = prim[hit]
+        mat = np.full(len(rays), Mat.SKY, dtype=np.uint8)
+        obj = np.zeros(len(rays), dtype=np.int32)
+        mat[hit] = self.world.tri_mat[prim_hit]
+        obj[hit] = self.world.tri_obj[prim_hit]
+        d = rays[:, 3:]
         self._cast_cars(T_Wc, d, t, th, mat, obj, normal)
         return {"t": th, "mat": mat, "obj": obj, "normal": normal, "origin": o, "dirs": d}
 
@@ -227,37 +243,32 @@ class Renderer:
         hit = self.cast(T_Wc, self.dirs_cam, t)
         th, mat = hit["t"], hit["mat"]
         d = hit["dirs"]
-        dnorm = np.linalg.norm(d, axis=1)
-        dist = th * dnorm
         valid = np.isfinite(th)
-        col = np.empty((len(th), 3), dtype=np.float32)
         vi = np.nonzero(valid)[0]
-        p = hit["origin"] + d[vi] * th[vi, None]
+        dist = th[vi] * self.dir_norm[vi]  # metres along the ray
+        p = hit["origin"].astype(np.float32) + d[vi] * th[vi, None]
         n = hit["normal"][vi]
-        view = d[vi] / dnorm[vi, None]
+        view = d[vi] / self.dir_norm[vi, None]
         cosv = np.einsum("ij,ij->i", n, view)
         n = np.where(cosv[:, None] > 0, -n, n)  # face the camera
         # pixel footprint on the surface, metres (geometric mean of the two axes)
-        fp = (dist[vi] / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))).astype(np.float32)
+        fp = dist / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))
         albedo = self._albedo(p, n, fp, mat[vi], hit["obj"][vi])
         L = self.look
-        lam = np.clip(n @ L.sun_dir, 0.0, None)[:, None]
-        sky_up = (0.6 + 0.4 * n[:, 2:3]).astype(np.float32)
-        light = (L.ambient_rgb[None] * sky_up + L.sun_rgb[None] * lam).astype(np.float32)
-        c = albedo * light
-        fog = np.exp(-dist[vi] / L.haze_m).astype(np.float32)[:, None]
-        c = c * fog + (1 - fog) * L.horizon_rgb.astype(np.float32) * 0.9
-        col[vi] = c
+        lam = np.clip(n @ L.sun_dir.astype(np.float32), 0.0, None)[:, None]
+        sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2:3]
+        light = self._ambient * sky_up + self._sun * lam
+        fog = np.exp(-dist / np.float32(L.haze_m))[:, None]
+        col = np.empty((len(th), 3), dtype=np.float32)
+        col[vi] = (albedo * light - self._haze) * fog + self._haze
         si = np.nonzero(~valid)[0]
         if len(si):
-            col[si] = self._sky(d[si] / dnorm[si, None])
-        # tone curve, contrast, vignetting, noise
-        col = 1.0 - np.exp(-col * (1.35 * L.exposure))
-        col = np.power(np.clip(col, 0, 1), 1 / 2.2)
-        col = 0.5 + (col - 0.5) * L.contrast
-        col = col * self.vignette
-        col += rng.normal(0.0, self.cfg.sensor_noise, col.shape).astype(np.float32)
-        rgb = (np.clip(col, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(H, W, 3)
+            col[si] = self._sky(d[si] / self.dir_norm[si, None])
+        # tone curve and contrast through a lookup table, then vignetting and noise
+        q = np.minimum(col * np.float32(_LUT_SCALE), np.float32(len(self._lut) - 1)).astype(np.int32)
+        out = self._lut[q] * self.vignette
+        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(self.cfg.sensor_noise * 255)
+        rgb = np.clip(out + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
         depth = np.where(valid, th, 0.0).astype(np.float32).reshape(H, W)
         return rgb, depth
 
@@ -300,20 +311,19 @@ class Renderer:
     # ---- ground
 
     def _asphalt(self, x, y, fp, base):
+        """Asphalt: coarse tone, aggregate at 1 m .. 4 cm, repair patches, cracks, stains."""
         N = self.noise
-        g = base * (1.0 + 0.22 * N.fbm(x, y, 9.0, 3, fp, channel=1))
-        g = g * (1.0 + 0.28 * N.fbm(x, y, 0.9, 4, fp, channel=2))
-        g = g * (1.0 + 0.35 * N.fbm(x, y, 0.09, 3, fp, channel=3))
+        coarse = N.value(x, y, 11.0, channel=1)  # 0..1, also drives patch tone and wear
+        g = base * (0.8 + 0.4 * coarse)
+        g = g * (1.0 + 0.45 * N.fbm(x, y, 1.6, 3, fp, channel=2))
+        g = g * (1.0 + 0.5 * N.fbm(x, y, 0.12, 2, fp, channel=3))
         # repair patches: blotches of a different tone with sharp-ish edges
-        pn = N.value(x, y, 6.0, channel=40)
-        patch = smoothstep(0.7, 0.72, pn)
-        tone = np.where(N.value(x, y, 40.0, channel=41) > 0.5, 0.75, 1.3).astype(np.float32)
-        g = g * (1.0 + patch * (tone - 1.0))
-        # cracks: thin lines where a noise field crosses a level, only in worn areas
-        cn = N.fbm(x, y, 3.5, 2, channel=42)
-        worn = smoothstep(0.55, 0.7, N.value(x, y, 30.0, channel=43))
-        crack = soft_band(cn, 0.02, fp * 0.35) * worn
-        g = g * (1.0 - 0.55 * crack)
+        patch = smoothstep(0.7, 0.72, N.value(x, y, 6.0, channel=40))
+        g = g * (1.0 + patch * np.where(coarse > 0.5, np.float32(-0.25), np.float32(0.3)))
+        # cracks: thin lines where a noise field crosses mid level, only in worn areas
+        cn = N.value(x, y, 3.5, channel=42) - np.float32(0.5)
+        crack = soft_band(cn, 0.012, fp * 0.3) * smoothstep(0.6, 0.75, coarse)
+        g = g * (1.0 - 0.5 * crack)
         # oil stains
         stain = smoothstep(0.8, 0.86, N.value(x, y, 2.5, channel=44))
         return g * (1.0 - 0.3 * stain)
@@ -352,7 +362,7 @@ class Renderer:
         track = np.exp(-(((np.abs(au - lc) - 0.8) / 0.35) ** 2)) * (au < lanes * lw)
         g = g * (1.0 - 0.13 * track * lane_road)
         # markings
-        wear = 0.65 + 0.35 * self.noise.value(x, y, 1.7, channel=45)
+        wear = 0.65 + 0.35 * self.noise.value(x, y, 1.7, channel=45)  # worn paint
         dash9 = (np.mod(a, 9.0) < 3.0).astype(np.float32)
         dash12 = (np.mod(a, 12.0) < 4.0).astype(np.float32)
         two = lanes > 1
@@ -388,13 +398,13 @@ class Renderer:
         return out
 
     def _grass(self, x, y, fp):
+        """Grass with clumps at several scales and patches of bare dirt."""
         N = self.noise
-        g = 1.0 + 0.35 * N.fbm(x, y, 5.0, 3, fp, channel=10) + 0.3 * N.fbm(x, y, 0.35, 4, fp, channel=11)
-        blade = 1.0 + 0.35 * N.fbm(x, y, 0.05, 2, fp, channel=12)
-        col = np.stack([0.16 * g, 0.3 * g, 0.09 * g], -1) * blade[:, None]
+        g = 1.0 + 0.35 * N.fbm(x, y, 5.0, 2, fp, channel=10) + 0.35 * N.fbm(x, y, 0.35, 3, fp, channel=11)
+        col = g[:, None] * np.array([0.16, 0.3, 0.09], np.float32)
         dirt = smoothstep(0.62, 0.75, N.value(x, y, 7.0, channel=13))[:, None]
-        dcol = np.stack([0.36, 0.29, 0.2]) * (1.0 + 0.3 * N.fbm(x, y, 0.4, 3, fp, channel=14))[:, None]
-        return (col * (1 - dirt) + dirt * dcol).astype(np.float32)
+        dcol = np.array([0.36, 0.29, 0.2], np.float32) * (1.0 + 0.3 * N.fbm(x, y, 0.4, 2, fp, channel=14))[:, None]
+        return col * (1 - dirt) + dirt * dcol
 
     def _slab(self, x, y, z, n, fp, obj):
         R = self.world.roads
@@ -462,8 +472,10 @@ class Renderer:
         u = x * tx + y * ty
         zr = z - self.world.terrain.height(x, y).astype(np.float32) - self.world.roads.kerb_h
         floor_h, win, ww, wh, style = P[:, 3], P[:, 4], P[:, 5], P[:, 6], P[:, 7]
-        base = P[:, :3] * (1.0 + 0.12 * N.fbm(u, z, 2.0, 3, fp, channel=30))[:, None]
-        base = base * (1.0 + 0.1 * N.fbm(u, z, 0.15, 2, fp, channel=31))[:, None]
+        base = (
+            P[:, :3]
+            * (1.0 + 0.12 * N.fbm(u, z, 2.0, 2, fp, channel=30) + 0.1 * N.fbm(u, z, 0.3, 2, fp, channel=31))[:, None]
+        )
         # bricks for style 2
         brick_row = np.floor(z / 0.075)
         bu = u / 0.24 + 0.5 * np.mod(brick_row, 2)
@@ -497,7 +509,7 @@ class Renderer:
         N = self.noise
         a = x + 0.5 * z
         b = y - 0.6 * z
-        leaf = 1.0 + 0.45 * N.fbm(a, b, 0.5, 4, fp, channel=34) + 0.25 * N.fbm(b, a, 0.08, 2, fp, channel=35)
+        leaf = 1.0 + 0.5 * N.fbm(a, b, 0.5, 3, fp, channel=34)
         return (P[:, :3] * leaf[:, None]).clip(0, 1).astype(np.float32)
 
     def _plain(self, x, y, z, n, fp, obj):
