@@ -24,6 +24,7 @@ __all__ = [
     "GraphConfig",
     "GyroNoiseConfig",
     "RobustKernel",
+    "ScaleModel",
     "SensorsConfig",
     "SmootherKind",
     "VisualNoiseConfig",
@@ -50,6 +51,13 @@ class RobustKernel(str, enum.Enum):
     NONE = "none"
     HUBER = "huber"
     CAUCHY = "cauchy"
+
+
+class ScaleModel(str, enum.Enum):
+    """How a systematic wheel-odometry scale error is handled."""
+
+    ALLOWANCE = "allowance"  # covariance += (scale_error * |t|)^2 along the translation of each increment
+    STATE = "state"  # one scale state S (wheel distance = (1 + s) x true distance) estimated with the poses
 
 
 class BiasModel(str, enum.Enum):
@@ -92,10 +100,11 @@ class WheelNoiseConfig:
     """Wheel odometry: random-walk noise growing with distance and turn, plus a scale error."""
 
     sigma_along: float = 0.02  # forward noise, m/sqrt(m): variance grows by sigma^2 per metre driven
-    sigma_lateral: float = 0.01  # lateral (slip) noise, m/sqrt(m)
+    sigma_lateral: float = 0.05  # lateral noise (slip, lever arm to the axle), m/sqrt(m)
     sigma_yaw_per_m: float = 0.002  # yaw noise from driving, rad/sqrt(m)
     sigma_yaw_per_rad: float = 0.05  # yaw noise from turning, rad/sqrt(rad)
-    scale_error: float = 0.02  # allowance for a systematic scale error (fraction of distance, 1 sigma)
+    scale_model: ScaleModel = ScaleModel.STATE
+    scale_error: float = 0.02  # 1-sigma systematic scale error: the allowance, or the prior sigma of the state
     sigma_floor: Sigmas3 = (0.002, 0.002, 0.0002)  # m, m, rad added in quadrature to every increment
     max_gap: float = 0.5  # s; a longer gap between wheel samples inside an interval is an error
 
@@ -106,6 +115,8 @@ class WheelNoiseConfig:
             allow_zero=True,
         )
         _check_sigmas("wheel sigma_floor", self.sigma_floor, allow_zero=True)
+        if self.scale_model is ScaleModel.STATE and self.scale_error <= 0:
+            raise ValueError("scale_model 'state' needs scale_error > 0 (the prior sigma of the scale state)")
         if self.max_gap <= 0:
             raise ValueError(f"wheel max_gap must be > 0, got {self.max_gap}")
 

@@ -6,7 +6,8 @@ of (v, omega) held over each sub-interval and the exact constant-curvature arc
 composition ``T <- T @ dT``: in GTSAM's local (right-perturbation) tangent,
 ``Sigma <- Ad(dT)^-1 Sigma Ad(dT)^-T + Q(dT)`` with a random-walk noise ``Q`` that grows with
 the distance driven and the angle turned (variances per metre and per radian), and at
-the end a systematic scale-error allowance along the travelled translation.
+the end (``scale_model: allowance``) a systematic scale-error allowance along the
+travelled translation; with ``scale_model: state`` the smoother estimates the scale.
 
 Gyro yaw increments are the midpoint-rule integral of ``gyro_z``; the variance is the
 angle random walk ``noise_density^2 * dt`` plus, for ``BiasModel.ALLOWANCE``, the
@@ -21,7 +22,7 @@ import numpy as np
 
 from bevfg.geometry import se2_exp, se2_inverse
 from bevfg.types import ImuLog, WheelLog
-from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, WheelNoiseConfig
+from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, ScaleModel, WheelNoiseConfig
 from graph.errors import SensorCoverageError
 
 __all__ = ["GyroIncrement", "WheelIncrement", "integrate_gyro", "integrate_wheel", "se2_adjoint"]
@@ -154,9 +155,12 @@ def integrate_wheel(log: WheelLog, t0: float, t1: float, cfg: GraphConfig | Whee
         cov = A @ cov @ A.T + np.diag(qk)
         T = T @ dT
     # Systematic scale error s: the translation t_ij becomes (1 + s) t_ij, i.e. a local
-    # perturbation rho = R^T (s t_ij) of T_ij @ exp(rho).
-    u = np.concatenate([T[:2, :2].T @ T[:2, 2], [0.0]])
-    cov = cov + wc.scale_error**2 * np.outer(u, u) + np.diag(np.square(wc.sigma_floor))
+    # perturbation rho = R^T (s t_ij) of T_ij @ exp(rho). With a scale state the smoother
+    # estimates s instead.
+    if wc.scale_model is ScaleModel.ALLOWANCE:
+        u = np.concatenate([T[:2, :2].T @ T[:2, 2], [0.0]])
+        cov = cov + wc.scale_error**2 * np.outer(u, u)
+    cov = cov + np.diag(np.square(wc.sigma_floor))
     cov = 0.5 * (cov + cov.T)
     return WheelIncrement(T, cov, float(t0), float(t1), float(np.abs(ds).sum()))
 

@@ -23,7 +23,9 @@ negligible beside any visual or wheel edge. ``bias_model: state`` needs the bias
 residual, which no built-in Pose2 factor has, so it is a ``gtsam.CustomFactor`` on
 ``(X(p), X(k), B(k))`` with residual ``wrap(theta_k - theta_p - (dtheta - b_k dt))``; the
 scalar bias states ``B(k)`` form a random walk (``BetweenFactorDouble``) with a prior on
-the first one. A ``BetweenFactorRot2`` on auxiliary rotation keys would need its own
+the first one. Wheel odometry with ``scale_model: state`` is likewise a CustomFactor on
+``(X(p), X(k), S)`` with one scale state ``S`` for the sequence (re-stamped every frame so
+the fixed-lag smoother never marginalises it). A ``BetweenFactorRot2`` on auxiliary rotation keys would need its own
 Pose2-Rot2 link factor and bias handling all the same, so it buys nothing here.
 
 The fixed-lag smoother's clock is the number of frames added so far (not the frame id
@@ -41,11 +43,11 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, X
+from gtsam.symbol_shorthand import B, S, X
 
 from bevfg.geometry import se2, se2_exp, se2_inverse, se2_log, se2_xyt, wrap_angle
 from bevfg.types import RelativePose, Trajectory
-from graph.config import BiasModel, GraphConfig, RobustKernel, SmootherKind
+from graph.config import BiasModel, GraphConfig, RobustKernel, ScaleModel, SmootherKind
 from graph.errors import GraphInputError
 from graph.measurements import GyroIncrement, WheelIncrement
 
@@ -167,6 +169,34 @@ def _gyro_bias_factor(noise, keys: Sequence[int], dtheta: float, dt: float) -> g
     return gtsam.CustomFactor(noise, list(keys), error)
 
 
+def _wheel_scale_factor(noise, keys: Sequence[int], T_meas: np.ndarray) -> gtsam.CustomFactor:
+    """Wheel between factor with a scale state: on (X(i), X(j), S), wheel distance = (1 + s) x true.
+
+    Residual ``Log(M(s)^-1 X_i^-1 X_j)`` with ``M(s) = (R_meas, t_meas / (1 + s))``; the pose
+    Jacobians are those of a BetweenFactorPose2, the scale one is a central difference.
+    """
+    x, y, th = (float(v) for v in se2_xyt(T_meas))
+
+    def residual(D: gtsam.Pose2, s: float) -> tuple[np.ndarray, gtsam.Pose2]:
+        E = gtsam.Pose2(x / (1.0 + s), y / (1.0 + s), th).between(D)
+        return gtsam.Pose2.Logmap(E), E
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        ki, kj, ks = this.keys()
+        Xi, Xj, s = values.atPose2(ki), values.atPose2(kj), values.atDouble(ks)
+        D = Xi.between(Xj)
+        e, E = residual(D, s)
+        if H is not None:
+            J = gtsam.Pose2.LogmapDerivative(E)
+            H[0] = -J @ D.inverse().AdjointMap()
+            H[1] = J
+            h = 1e-6
+            H[2] = ((residual(D, s + h)[0] - residual(D, s - h)[0]) / (2 * h)).reshape(3, 1)
+        return e
+
+    return gtsam.CustomFactor(noise, list(keys), error)
+
+
 class SlidingWindowSmoother:
     """Causal fixed-lag Pose2 smoother plus an offline batch solve over the same factors.
 
@@ -213,6 +243,7 @@ class SlidingWindowSmoother:
         self.edges: list[EdgeRecord] = []
         self._pending_stamp = 0.0  # stamp of the frame being added
         self._prev_stamp_bad = False  # the previous frame's stamp was not after its predecessor's
+        self._has_scale = False  # the wheel scale state S(0) exists
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -505,7 +536,15 @@ class SlidingWindowSmoother:
             if use_wheel:
                 cov = _spd(np.asarray(wheel.cov, dtype=np.float64) + np.diag(np.square(self.cfg.wheel.sigma_floor)))
                 noise = gtsam.noiseModel.Gaussian.Covariance(cov)
-                graph.add(gtsam.BetweenFactorPose2(X(kp), X(k), _pose2(np.asarray(wheel.T_ij)), noise))
+                if self.cfg.wheel.scale_model is ScaleModel.STATE:
+                    if not self._has_scale:
+                        sig = gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.wheel.scale_error)
+                        graph.add(gtsam.PriorFactorDouble(S(0), 0.0, sig))
+                        values.insert(S(0), 0.0)
+                        self._has_scale = True
+                    graph.add(_wheel_scale_factor(noise, [X(kp), X(k), S(0)], np.asarray(wheel.T_ij)))
+                else:
+                    graph.add(gtsam.BetweenFactorPose2(X(kp), X(k), _pose2(np.asarray(wheel.T_ij)), noise))
                 self._record(kp, k, "wheel")
                 st.wheel_factors += 1
                 if not edges and self.cfg.sensors.visual:
@@ -528,6 +567,8 @@ class SlidingWindowSmoother:
                 self._add_gyro(graph, values, stamps, k, kp, n, gyro)
             self._raw[k] = self._raw_step(k, kp, edges, wheel)
         values.insert(X(k), _pose2(init))
+        if self._has_scale:
+            stamps[S(0)] = float(n)  # the one scale state never leaves the window
         self._fls.update(graph, values, stamps)
         self._all.push_back(graph)
         self._batch = None
@@ -620,6 +661,8 @@ class SlidingWindowSmoother:
         for k, b in self._final_bias.items():
             if k not in bias_window:
                 init.insert(B(k), b)
+        if self._has_scale:
+            init.insert(S(0), self._fls.calculateEstimateDouble(S(0)))
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.batch_max_iterations)
         result = gtsam.LevenbergMarquardtOptimizer(self._all, init, params).optimize()
@@ -639,6 +682,14 @@ class SlidingWindowSmoother:
         out = dict(self._final_bias)
         out.update({k: self._fls.calculateEstimateDouble(B(k)) for k in self._bias_window})
         return out
+
+    def wheel_scale(self, which: str = "smoothed") -> float | None:
+        """Estimated wheel scale ``1 + s`` (wheel distance / true distance), None without a scale state."""
+        if not self._has_scale:
+            return None
+        if which == "batch":
+            return 1.0 + self._batch_values().atDouble(S(0))
+        return 1.0 + self._fls.calculateEstimateDouble(S(0))
 
     def _marginal(self, k: int) -> np.ndarray:
         if self.cfg.smoother is SmootherKind.INCREMENTAL:

@@ -7,10 +7,11 @@ visual:
   kernel_param: 3.0
 wheel:
   sigma_along: 0.02
-  sigma_lateral: 0.01
+  sigma_lateral: 0.05     # m/sqrt(m): KITTI's body origin is not on the rear axle
   sigma_yaw_per_m: 0.002
   sigma_yaw_per_rad: 0.05
-  scale_error: 0.02
+  scale_model: state      # estimate one scale state S (allowance: inflate each increment)
+  scale_error: 0.02       # prior sigma of the scale state
 gyro:
   noise_density: 0.001     # rad/s/sqrt(Hz)
   bias_model: state        # none | allowance | state

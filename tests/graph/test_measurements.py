@@ -11,7 +11,7 @@ import pytest
 from bevfg.errors import BevfgError
 from bevfg.geometry import se2, se2_exp, se2_inverse, se2_log
 from bevfg.types import ImuLog, WheelLog
-from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, WheelNoiseConfig
+from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, ScaleModel, WheelNoiseConfig
 from graph.errors import SensorCoverageError
 from graph.measurements import integrate_gyro, integrate_wheel, se2_adjoint
 from graph.simulate import simulate_imu_log, simulate_wheel_log
@@ -48,11 +48,14 @@ def test_covariance_grows_with_distance_and_turn():
 
 
 def test_scale_allowance_lies_along_the_translation():
-    base = dataclasses.replace(GraphConfig().wheel, scale_error=0.0)
+    base = dataclasses.replace(GraphConfig().wheel, scale_model=ScaleModel.ALLOWANCE, scale_error=0.0)
     scaled = dataclasses.replace(base, scale_error=0.05)
+    state = dataclasses.replace(base, scale_model=ScaleModel.STATE, scale_error=0.05)
     log = _const_log(5.0, 0.0, 100.0)
     d = integrate_wheel(log, 0.0, 1.0, scaled).cov - integrate_wheel(log, 0.0, 1.0, base).cov
     np.testing.assert_allclose(d, np.diag([(0.05 * 5.0) ** 2, 0.0, 0.0]), atol=1e-12)
+    # With a scale state the smoother estimates the scale: no allowance in the increment.
+    np.testing.assert_allclose(integrate_wheel(log, 0.0, 1.0, state).cov, integrate_wheel(log, 0.0, 1.0, base).cov)
 
 
 def test_adjoint_matches_gtsam():
@@ -64,6 +67,7 @@ def test_wheel_covariance_is_calibrated_by_monte_carlo():
     """Empirical covariance of simulated noisy odometry matches the propagated one."""
     cfg = WheelNoiseConfig(
         sigma_along=0.05, sigma_lateral=0.0, sigma_yaw_per_m=0.01, sigma_yaw_per_rad=0.05, scale_error=0.0,
+        scale_model=ScaleModel.ALLOWANCE,
         sigma_floor=(0.0, 1e-4, 0.0),
     )  # fmt: skip
     stamps = np.array([0.0, 2.0])
