@@ -6,8 +6,9 @@ Prints frames per second for, on the same frames of one world:
 - a full frame (cast + procedural shading + tone curve + noise), with all threads and with one;
 - a full frame plus RGB->BGR and PNG encoding (what ``bevfg sim`` does per frame);
 
-and the 1-minute load average before and after, since the machine is shared and timings
-are noisy. Compare the rows with each other rather than with runs made at other times.
+with the wall-clock rate, the process CPU time per frame (independent of other load on
+a shared machine) and the 1-minute load average before and after. Compare the rows with
+each other rather than with runs made at other times.
 
 Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S]
 """
@@ -24,11 +25,12 @@ import numpy as np
 from bevfg.sim import load_sim_config, prepare
 
 
-def _fps(fn, frames: range) -> float:
-    t0 = time.perf_counter()
+def _fps(fn, frames: range) -> tuple[float, float]:
+    """(wall-clock frames/s, CPU ms per frame summed over this process's threads)."""
+    t0, c0 = time.perf_counter(), time.process_time()
     for f in frames:
         fn(f)
-    return len(frames) / (time.perf_counter() - t0)
+    return len(frames) / (time.perf_counter() - t0), (time.process_time() - c0) / len(frames) * 1000
 
 
 def main() -> None:
@@ -68,8 +70,9 @@ def main() -> None:
     load1 = os.getloadavg()[0]
     print(f"bench_sim: {args.width}x{args.height}, seed {args.seed}, {n} frames, {len(sim.world.triangles)} triangles")
     print(f"world + route + scene build: {t_prep:.2f} s; cores: {os.cpu_count()}; load avg {load0:.1f} -> {load1:.1f}")
-    for name, fps in rows:
-        print(f"  {name:<28} {fps:7.1f} frames/s  {1000 / fps:7.1f} ms/frame")
+    print("  (CPU ms = process CPU time per frame: what the frame costs regardless of other load)")
+    for name, (fps, cpu_ms) in rows:
+        print(f"  {name:<28} {fps:7.1f} frames/s  {1000 / fps:7.1f} ms/frame wall  {cpu_ms:7.1f} CPU ms/frame")
 
 
 if __name__ == "__main__":

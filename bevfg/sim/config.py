@@ -40,7 +40,7 @@ class CameraConfig:
 @dataclass(frozen=True)
 class WorldConfig:
     extent_m: float = 700.0  # side of the square city, metres
-    block_m: tuple[float, float] = (45.0, 110.0)  # block side length range, metres
+    block_m: tuple[float, float] = (40.0, 90.0)  # block side length range, metres
     lane_width_m: tuple[float, float] = (3.0, 3.7)  # lane width range, metres
     two_lane_prob: float = 0.4  # chance a road has two lanes per direction
     parking_prob: float = 0.5  # chance a road side has a parking strip
@@ -60,16 +60,16 @@ class WorldConfig:
 class VehicleConfig:
     wheelbase_m: float = 2.7  # bicycle-model wheelbase, metres
     track_m: float = 1.6  # distance between the left and right wheels, metres
-    cruise_mps: tuple[float, float] = (4.0, 12.0)  # cruise speed range per block, m/s
-    fast_prob: float = 0.15  # chance a block is driven fast (up to max_mps)
-    slow_prob: float = 0.15  # chance a block is driven slowly (1.5-4 m/s, traffic)
+    cruise_mps: tuple[float, float] = (5.0, 12.0)  # cruise speed range per block, m/s
+    fast_prob: float = 0.2  # chance a block is driven fast (up to max_mps)
+    slow_prob: float = 0.04  # chance a block is driven slowly (2.5-4.5 m/s, traffic)
     max_mps: float = 15.0  # top speed, m/s
     accel_mps2: float = 1.8  # max acceleration, m/s^2
     decel_mps2: float = 3.0  # max braking, m/s^2
     lateral_acc_mps2: float = 2.2  # curvature speed limit, m/s^2
     stop_prob: float = 0.35  # chance of a full stop before a crossing
     stop_s: tuple[float, float] = (0.8, 4.0)  # dwell time of a stop, seconds
-    turn_prob: float = 0.5  # chance of turning at a crossing
+    turn_prob: float = 0.6  # chance of turning at a crossing
     lane_change_prob: float = 0.5  # chance of a lane change on a two-lane block
     start_mps: tuple[float, float] = (0.0, 8.0)  # initial speed range, m/s
     jitter: bool = True  # pitch/roll/height vibration of the body

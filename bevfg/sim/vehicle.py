@@ -98,7 +98,7 @@ def plan_route(roads: RoadNetwork, cfg: VehicleConfig, rng: np.random.Generator,
         if u < cfg.fast_prob:
             return float(rng.uniform(max(cfg.cruise_mps[1], 10.0), cfg.max_mps))
         if u < cfg.fast_prob + cfg.slow_prob:
-            return float(rng.uniform(1.5, 4.0))
+            return float(rng.uniform(2.5, 4.5))
         return float(rng.uniform(*cfg.cruise_mps))
 
     first = True  # the start is a point part way along the first block
@@ -158,10 +158,12 @@ def plan_route(roads: RoadNetwork, cfg: VehicleConfig, rng: np.random.Generator,
             w = np.clip((a - (c - span / 2)) / span, 0, 1)
             off = o0 + (o1 - o0) * (0.5 - 0.5 * np.cos(np.pi * w))
         p = A + a[:, None] * d + off[:, None] * r
-        v = np.full(len(a), cruise())
-        if rng.random() < 0.2 and a1 - a0 > 40:  # a slow zone (traffic ahead)
+        # cruise speed with a slow +-20 % modulation (traffic flow), sometimes a slow zone
+        wave = 1.0 + 0.2 * np.sin(2 * np.pi * a / rng.uniform(40.0, 90.0) + rng.uniform(0, 2 * np.pi))
+        v = cruise() * wave
+        if rng.random() < 0.15 and a1 - a0 > 40:  # a slow zone (traffic ahead)
             c = rng.uniform(a0 + 10, a1 - 10)
-            v[np.abs(a - c) < rng.uniform(8, 18)] = rng.uniform(1.5, 4.0)
+            v[np.abs(a - c) < rng.uniform(5, 12)] = rng.uniform(1.5, 4.0)
         emit(p, v)
         if inside(nxt) and rng.random() < cfg.stop_prob:
             stops.append(total - 1.5)

@@ -1,0 +1,107 @@
+"""Pictures of the simulator for the docs: rendered frames and a top view of the route over the map.
+
+    .venv/bin/python -m bevfg.sim.figures --out docs/img
+
+writes ``sim_frames.png`` (frames of several seeds, also a sloped world and the rear
+camera) and ``sim_topview.png`` (roads, buildings, trees, parked cars, the driven path
+coloured by speed, and the speed profile).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bevfg.sim.sequence import load_sim_config, prepare
+from bevfg.sim.world import Mat
+
+
+def frames_figure(path: Path, tile=(320, 96)) -> Path:
+    """A grid of rendered frames: 4 seeds, a 6 % slope world and a rear-facing camera."""
+    cases = [
+        (9001, [], "seed 9001"),
+        (9002, [], "seed 9002"),
+        (9003, [], "seed 9003"),
+        (9004, [], "seed 9004"),
+        (9005, ["world.slope=0.06"], "slope 6 %"),
+        (9006, ["camera.facing=rear"], "rear camera"),
+    ]
+    tiles = []
+    for seed, ov, label in cases:
+        cfg = load_sim_config(None, ["frames=120", *ov])
+        sim = prepare(cfg, seed)
+        f = 100
+        rgb, _ = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, np.random.default_rng(0))
+        img = cv2.resize(rgb, tile, interpolation=cv2.INTER_AREA)
+        cv2.putText(img, label, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(img)
+    rows = [np.concatenate(tiles[k : k + 3], 1) for k in range(0, len(tiles), 3)]
+    grid = np.concatenate(rows, 0)
+    grid = (grid // 4) * 4 + 2  # fewer levels: a smaller PNG, invisible at this size
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    return path
+
+
+def topview_figure(path: Path, seed: int = 9000, frames: int = 300) -> Path:
+    """Top view of one world with the driven path coloured by speed, and the speed profile."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    cfg = load_sim_config(None, [f"frames={frames}"])
+    sim = prepare(cfg, seed)
+    W = sim.world
+    V, F = W.vertices, W.triangles
+    xy = sim.T_Wb[:, :2, 3]
+    lo, hi = xy.min(0) - 40, xy.max(0) + 40
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9, 4.2), gridspec_kw={"width_ratios": [1.25, 1]})
+    ax.set_facecolor("#4a4a4e")  # terrain = roads
+    for mat, colour in ((Mat.SLAB, "#b9b4a8"), (Mat.ROOF, "#7d5a50"), (Mat.FOLIAGE, "#2f6b2a"), (Mat.CAR, "#3050a0")):
+        tri = F[W.tri_mat == mat]
+        cen = V[tri].mean(1)
+        keep = np.all((cen[:, :2] > lo) & (cen[:, :2] < hi), axis=1)
+        if mat == Mat.FOLIAGE:
+            c = cen[keep]
+            ax.scatter(c[:, 0], c[:, 1], s=1, c=colour, linewidths=0)
+            continue
+        tri = tri[keep]
+        up = np.cross(V[tri[:, 1]] - V[tri[:, 0]], V[tri[:, 2]] - V[tri[:, 0]])[:, 2] > 0
+        polys = V[tri[up]][:, :, :2]
+        ax.add_collection(PolyCollection(polys, facecolors=colour, edgecolors="none"))
+    sc = ax.scatter(xy[:, 0], xy[:, 1], c=sim.v, s=2, cmap="plasma", vmin=0, vmax=15)
+    ax.plot(*xy[0], "wo", ms=5)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(f"seed {seed}: roads (dark), blocks (light), roofs, trees, parked cars", fontsize=8)
+    ax.tick_params(labelsize=7)
+    fig.colorbar(sc, ax=ax, fraction=0.04, label="speed (m/s)")
+    ax2.plot(sim.t_log, sim.v, lw=1, label="speed (m/s)")
+    ax2.plot(sim.t_log, np.degrees(sim.omega), lw=1, label="yaw rate (deg/s)")
+    ax2.set_xlabel("t (s)", fontsize=8)
+    ax2.legend(fontsize=7)
+    ax2.tick_params(labelsize=7)
+    ax2.grid(alpha=0.3)
+    ax2.set_title("speed and yaw rate (stops, turns)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description="write the simulator pictures of docs/")
+    ap.add_argument("--out", type=Path, default=Path("docs/img"))
+    args = ap.parse_args()
+    for p in (frames_figure(args.out / "sim_frames.png"), topview_figure(args.out / "sim_topview.png")):
+        print(f"wrote {p} ({p.stat().st_size / 1024:.0f} KiB)")
+
+
+if __name__ == "__main__":
+    main()
