@@ -2,7 +2,8 @@
 
 For a frame pair (i, j): features of frame i are found in frame j (GFTT corners tracked
 by pyramidal Lucas-Kanade, or ORB descriptors matched with a ratio test), the essential
-matrix is estimated with RANSAC (five-point, ``cv2.findEssentialMat``) and decomposed by
+matrix is estimated robustly (five-point in MAGSAC++, ``cv2.findEssentialMat``; plain RANSAC
+was 5-10° worse in translation direction with ORB on rendered pairs) and decomposed by
 ``cv2.recoverPose`` into the 6-DoF camera motion, which is conjugated into the body frame
 (``T_body_cam``) and projected onto the ground plane (``se3_to_se2``).
 
@@ -108,7 +109,7 @@ class ClassicFrontEnd:
         max_features: corners/keypoints per image.
         scale: ``"triangulated"`` (relative scale from shared triangulated points) or
             ``"unit"`` (every T_ij has a unit translation).
-        ransac_px: essential-matrix RANSAC threshold, pixels.
+        ransac_px: essential-matrix inlier threshold (MAGSAC++), pixels.
         min_matches: fewer matches (or essential inliers) gives ok=False.
         min_parallax_px: median feature displacement below this gives ok=False (no baseline).
         model, backend: accepted and ignored (training-free; the pipeline passes them to
@@ -243,7 +244,9 @@ class ClassicFrontEnd:
         if parallax < self.min_parallax_px:
             return self._failed(code_i, code_j, "low_parallax", diag)
         try:
-            E, mask = cv2.findEssentialMat(p_i, p_j, self.K, method=cv2.RANSAC, prob=0.999, threshold=self.ransac_px)
+            E, mask = cv2.findEssentialMat(
+                p_i, p_j, self.K, method=cv2.USAC_MAGSAC, prob=0.999, threshold=self.ransac_px
+            )
         except cv2.error:
             E, mask = None, None
         if E is None or mask is None or E.ndim != 2 or E.shape[0] < 3 or E.shape[1] != 3:

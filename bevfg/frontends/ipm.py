@@ -3,15 +3,19 @@
 Each image is warped onto the ground plane of the body frame (z = 0) through the ground
 homography given by the intrinsics K and the camera mounting ``T_body_cam`` (height and
 pitch), giving a metric bird's-eye image (default 0.05 m per pixel, x 3..25 m ahead,
-y ±10 m). Classic features are matched between the two BEV images (GFTT corners tracked
-with pyramidal Lucas-Kanade, seeded by a phase-correlation shift, or ORB descriptors),
-converted to body metres, and a 2-D rigid motion is fitted by weighted Procrustes inside
-RANSAC. The covariance is the Gauss-Newton one of the weighted alignment at the solution,
-``s² (JᵀWJ)⁻¹``, with ``s²`` the inlier residual variance (floored) plus a sigma floor.
+y ±6 m). Classic features are matched between the two BEV images (GFTT corners tracked
+with pyramidal Lucas-Kanade, seeded by a template search, or ORB descriptors), converted
+to body metres, and a 2-D rigid motion is fitted by weighted Procrustes inside RANSAC.
+A camera pitch offset shared by the two frames is refined jointly with the motion (the
+forward scale of an IPM is very sensitive to pitch: 1° at 10 m ahead is ~25 % of the
+motion). The covariance is the Gauss-Newton one of the weighted alignment at the
+solution, ``s² (JᵀWJ)⁻¹`` with the pitch marginalised, ``s²`` the inlier residual
+variance factor (floored), plus a sigma floor.
 
 Assumptions: the ground in front of the vehicle is a plane through the body origin (the
-body origin lies on the ground below the camera), the camera mounting is known and the
-vehicle's pitch/roll relative to the road do not change much between the two frames.
+body origin lies on the ground below the camera), the camera height and roll are known,
+its pitch is known up to the refined offset, and the vehicle's pitch relative to the
+road changes little between the two frames.
 Things above the ground (cars, walls) are smeared in the BEV and rejected by RANSAC.
 
 Solver direction (the one documented place): the alignment solves ``p_i ≈ R q_j + t``
@@ -402,7 +406,9 @@ class IpmFrontEnd:
     Args:
         camera: camera of the native images given to :meth:`encode`.
         res: BEV metres per pixel.
-        x_range, y_range: BEV extent in body metres (forward, left).
+        x_range, y_range: BEV extent in body metres (forward, left). The default ±6 m keeps
+            to the road corridor: verges, kerbs and pavements off the road plane biased
+            pitch and yaw on KITTI with ±10 m (docs/baselines.md).
         features: ``"klt"`` (GFTT corners of frame i tracked into frame j by pyramidal
             Lucas-Kanade, seeded by a template search of the road ahead) or ``"orb"`` (ORB
             descriptors, mutual nearest neighbours with a ratio test).
@@ -436,7 +442,7 @@ class IpmFrontEnd:
         camera: Camera,
         res: float = 0.05,
         x_range: tuple[float, float] = (3.0, 25.0),
-        y_range: tuple[float, float] = (-10.0, 10.0),
+        y_range: tuple[float, float] = (-6.0, 6.0),
         features: str = "klt",
         max_features: int = 1500,
         max_motion: float = 5.0,
@@ -577,7 +583,6 @@ class IpmFrontEnd:
         Template search (normalised cross-correlation, at half resolution) of the visible
         band of frame i around ``x_min + 1/3 extent`` in frame j, over ±max_motion.
         """
-        rows, cols = fi.bev.shape
         half_i, half_j = cv2.pyrDown(fi.bev), cv2.pyrDown(fj.bev)
         vis = cv2.pyrDown(self._mask) > 0
         m = int(np.ceil(self.max_motion / (2 * self.grid.res)))
@@ -607,7 +612,6 @@ class IpmFrontEnd:
         _, score, _, loc = cv2.minMaxLoc(ncc)
         du = 2.0 * (loc[0] + sc0 - c0)
         dv = 2.0 * (loc[1] + sr0 - r0)
-        del rows, cols
         return np.array([du, dv]), float(score)
 
     def _track_klt(self, fi: IpmFrame, fj: IpmFrame):
