@@ -580,8 +580,8 @@ class IpmFrontEnd:
     def _seed_shift(self, fi: IpmFrame, fj: IpmFrame) -> tuple[np.ndarray, float]:
         """Shift (du, dv) BEV pixels of frame i's content in frame j, and its NCC score.
 
-        Template search (normalised cross-correlation, at half resolution) of the visible
-        band of frame i around ``x_min + 1/3 extent`` in frame j, over ±max_motion.
+        Template search (normalised cross-correlation, at half resolution) of a band of
+        frame i's visible rows in frame j, over ±max_motion.
         """
         half_i, half_j = cv2.pyrDown(fi.bev), cv2.pyrDown(fj.bev)
         vis = cv2.pyrDown(self._mask) > 0
@@ -590,9 +590,10 @@ class IpmFrontEnd:
         c_idx = np.nonzero(vis.any(axis=0))[0]
         if len(r_idx) < 3 * m or len(c_idx) < 8:
             return np.zeros(2), 0.0
-        # A band of rows in the middle of the visible range, the columns visible in all of it.
-        r0 = max(int(r_idx[0]), m)
-        r1 = min(int(r_idx[-1]) + 1, half_i.shape[0] - m)
+        # A band of rows inside the visible range with room to move: m/2 rows above it
+        # (reversing) and m below it (driving forward moves the ground towards the car).
+        r0 = int(r_idx[0]) + m // 2
+        r1 = int(r_idx[-1]) + 1 - m
         if r1 - r0 < 8:
             return np.zeros(2), 0.0
         band = vis[r0:r1]
