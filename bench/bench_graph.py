@@ -36,16 +36,17 @@ def trajectory(frames: int) -> tuple[np.ndarray, str]:
     return se2(30 * np.sin(a), 30 * (1 - np.cos(a)), a), f"synthetic loop, {frames} poses"
 
 
-def time_setting(poses, edges, window: int, K: int, kind: SmootherKind) -> float:
-    """Mean add_frame time in ms over the frames after the window has filled."""
+def time_setting(poses, edges, window: int, K: int, kind: SmootherKind) -> tuple[float, float]:
+    """Mean add_frame wall and process-CPU time in ms over the frames after the window has filled."""
     cfg = GraphConfig(window=window, max_visual_edges=K, smoother=kind)
     s = SlidingWindowSmoother(cfg, T_w0=poses[0])
-    times = []
+    times, cpu = [], []
     for k in range(len(poses)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         s.add_frame(k, 0.1 * k, edges[k])
         times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.mean(times[window:]))
+        cpu.append(time.process_time() - c0)
+    return 1e3 * float(np.mean(times[window:])), 1e3 * float(np.mean(cpu[window:]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,19 +63,23 @@ def main(argv: list[str] | None = None) -> int:
     settings += [(w, 3, SmootherKind.INCREMENTAL) for w in (5, 10, 40, 80, 160)]
     settings += [(20, K, SmootherKind.INCREMENTAL) for K in (1, 2, 5, 8)]
     settings += [(w, 3, SmootherKind.BATCH) for w in (10, 20, 40)]
-    results: dict[tuple, list[float]] = {s: [] for s in settings}
+    results: dict[tuple, list[tuple[float, float]]] = {s: [] for s in settings}
     for _ in range(args.repeats):
         for st in settings:
             results[st].append(time_setting(poses, edges, *st))
     # The median over repeats damps a repeat disturbed by other work on the machine.
-    ms = {st: float(np.median(v)) for st, v in results.items()}
-    ref = ms[REFERENCE]
+    ms = {st: np.median(np.array(v), axis=0) for st, v in results.items()}
+    ref, ref_cpu = ms[REFERENCE]
     print(f"add_frame cost, {source}, 2 % outliers, Huber kernel, {args.repeats} repeats (median)")
-    print(f"{'smoother':<12} {'window':>6} {'K':>3} {'ms/frame':>9} {'ratio':>6}")
-    for (w, K, kind), v in ms.items():
-        print(f"{kind.value:<12} {w:>6} {K:>3} {v:>9.3f} {v / ref:>6.2f}")
+    print(f"{'smoother':<12} {'window':>6} {'K':>3} {'wall ms':>8} {'cpu ms':>7} {'ratio':>6}")
+    for (w, K, kind), (v, c) in ms.items():
+        print(f"{kind.value:<12} {w:>6} {K:>3} {v:>8.3f} {c:>7.3f} {c / ref_cpu:>6.2f}")
     verdict = "meets" if ref <= 2.0 else "MISSES"
-    print(f"reference (window 20, K 3, incremental): {ref:.3f} ms/frame -> {verdict} the 2 ms target")
+    print(
+        f"reference (window 20, K 3, incremental): {ref:.3f} ms/frame wall, {ref_cpu:.3f} ms CPU "
+        f"-> {verdict} the 2 ms target (wall)"
+    )
+    print("ratio = CPU time / reference CPU time (CPU time is less disturbed by other load on the machine)")
     return 0
 
 

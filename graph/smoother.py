@@ -432,13 +432,15 @@ class SlidingWindowSmoother:
         if len(self._ids) >= 2:
             T_cv = self._current(kp) @ self._velocity_step({f: self._current(f) for f in self._ids[-2:]}, k)
             voters.append((T_cv, np.diag(1.0 / np.square(self.cfg.bridge_sigma))))
-        best, best_score = preds[0], None
-        for P in preds:
-            d2 = np.array([(r := se2_log(se2_inverse(V) @ P)) @ W @ r for V, W in voters])
-            score = (-int(np.sum(d2 < 9.0)), float(np.minimum(d2, 9.0).sum()))
-            if best_score is None or score < best_score:
-                best, best_score = P, score
-        return best
+        P = np.array(preds)  # (p, 3, 3)
+        V = np.array([v for v, _ in voters])  # (v, 3, 3)
+        W = np.array([w for _, w in voters])  # (v, 3, 3) information matrices
+        r = se2_log(se2_inverse(V)[None] @ P[:, None])  # (p, v, 3) residual of each prediction
+        d2 = np.einsum("pvi,vij,pvj->pv", r, W, r)  # (p, v) squared Mahalanobis distances
+        inliers = np.sum(d2 < 9.0, axis=1)
+        cost = np.minimum(d2, 9.0).sum(axis=1)
+        best = min(range(len(preds)), key=lambda a: (-inliers[a], cost[a]))
+        return preds[best]
 
     def _edge_cov(self, e: RelativePose) -> np.ndarray:
         vc = self.cfg.visual
