@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import logging
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -93,7 +94,8 @@ def test_nees_of_window_final_poses_is_near_3(gt, caplog):
 
 @pytest.mark.slow
 def test_study_script_runs(tmp_path, kitti00_gt):
-    spec = importlib.util.spec_from_file_location("graph_kitti_sim", "scripts/graph_kitti_sim.py")
+    script = Path(__file__).resolve().parents[2] / "scripts" / "graph_kitti_sim.py"
+    spec = importlib.util.spec_from_file_location("graph_kitti_sim", script)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     out = tmp_path / "study.md"
