@@ -91,6 +91,7 @@ class NetworkConfig:
     # --- keypoints and matching ------------------------------------------------------------
     block: int = 8  # keypoint block size, cells (one keypoint per block x block cells)
     tau: float = 0.01  # softmax temperature of the cosine-similarity matching, 1
+    tau_learnable: bool = False  # train log(tau) (init: tau), clamped to [1e-3, 0.5]; lets matches go sub-cell
     window_m: float = 6.4  # half-width of the square search window around a keypoint, metres
 
     # --- covariance ---------------------------------------------------------------------------

@@ -12,6 +12,7 @@ which is ``T_ji``; :meth:`BEVOdometryNet.match` inverts it once (marked
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -85,6 +86,14 @@ class BEVOdometryNet(nn.Module):
         self.lift = LiftSplat(cfg, camera, cfg.fpn_channels)
         self.head = UNetHead(cfg.c_pv, cfg.unet_widths, cfg.norm)
         self.register_buffer("centres", cell_centres(self.grid), persistent=False)  # (rows, cols, 2) metres
+        if cfg.tau_learnable:
+            self.log_tau = nn.Parameter(torch.tensor(math.log(cfg.tau)))
+
+    def temperature(self) -> torch.Tensor | float:
+        """The matching softmax temperature: cfg.tau, or its trained value (tau_learnable)."""
+        if not self.cfg.tau_learnable:
+            return self.cfg.tau
+        return self.log_tau.clamp(math.log(1e-3), math.log(0.5)).exp()
 
     @property
     def camera(self) -> Camera:
@@ -130,7 +139,7 @@ class BEVOdometryNet(nn.Module):
         centres = self.centres.to(maps_i.desc.dtype)
         kp_i = block_soft_argmax(maps_i.w_pos, centres, cfg.block)  # (B, N, 2)
         desc_kp = sample_bilinear(maps_i.desc, kp_i, grid)  # (B, N, 248)
-        m = soft_match(desc_kp, maps_j.desc, kp_i, centres, grid, cfg.tau, cfg.window_m)
+        m = soft_match(desc_kp, maps_j.desc, kp_i, centres, grid, self.temperature(), cfg.window_m)
         if use_valid:
             v_i = sample_bilinear(maps_i.w_valid, kp_i, grid)[..., 0]  # (B, N)
             v_j = sample_bilinear(maps_j.w_valid, m.xy, grid)[..., 0]

@@ -25,3 +25,37 @@ def kitti00_gt(shared_data) -> Path:
 @pytest.fixture(scope="session")
 def kitti06_snippet(shared_data) -> Path:
     return shared_data / "kitti06_snippet"
+
+
+#: A tiny simulated sequence (160x48, 40 frames) shared by training and pipeline tests.
+TINY_SIM = ["frames=40", "camera.width=160", "camera.height=48"]
+TINY_SIM_SEED = 4343
+
+#: A tiny network (128x48 input, 32x32 BEV at 0.8 m, 16 keypoints) for fast tests.
+TINY_NET = [
+    "name=tiny",
+    "image_width=128",
+    "image_height=48",
+    "backbone_widths=[8, 8, 16, 16]",
+    "fpn_channels=16",
+    "lift_stride=4",
+    "depth_min=2.0",
+    "depth_max=24.0",
+    "depth_bins=23",
+    "c_pv=8",
+    "cell=0.8",
+    "unet_widths=[4, 4, 8, 8, 8]",
+    "desc_dim=32",
+    "block=8",
+    "window_m=6.4",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_sim_root(tmp_path_factory) -> Path:
+    """Dataset root with one tiny simulated sequence ``sequences/00``."""
+    from bevfg.sim import load_sim_config, simulate
+
+    root = tmp_path_factory.mktemp("tiny_sim")
+    simulate(load_sim_config(None, TINY_SIM), root, "00", TINY_SIM_SEED, progress=False)
+    return root

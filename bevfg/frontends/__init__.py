@@ -49,7 +49,12 @@ class FrontEnd(Protocol):
 #: name -> (module, class). Each class is built as ``cls(camera=..., **options)``.
 FRONTENDS: dict[str, tuple[str, str]] = {
     "bev-dwpvo": ("bevfg.frontends.network", "NetworkFrontEnd"),
+    "ipm": ("bevfg.frontends.ipm", "IpmFrontEnd"),
+    "classic": ("bevfg.frontends.classic", "ClassicFrontEnd"),
 }
+
+#: Front ends that load a trained model (they take ``model=`` and ``backend=`` options).
+LEARNED = frozenset({"bev-dwpvo"})
 
 
 def make_frontend(name: str, camera: Camera, **options) -> FrontEnd:
@@ -57,4 +62,6 @@ def make_frontend(name: str, camera: Camera, **options) -> FrontEnd:
     if name not in FRONTENDS:
         raise BevfgError(f"unknown front end {name!r} (choose from {', '.join(FRONTENDS)})")
     module, cls = FRONTENDS[name]
+    if name not in LEARNED:
+        options = {k: v for k, v in options.items() if k not in ("model", "backend")}
     return getattr(importlib.import_module(module), cls)(camera=camera, **options)

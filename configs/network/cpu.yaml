@@ -28,4 +28,5 @@ unet_widths: [8, 16, 32, 64, 128]
 desc_dim: 248
 block: 8
 tau: 0.01
+tau_learnable: true   # deviation from the paper's fixed 0.01: lets matches interpolate between cells
 window_m: 6.4

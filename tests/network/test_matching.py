@@ -15,7 +15,7 @@ from network.model import BEVMaps, BEVOdometryNet
 
 @pytest.fixture(scope="module")
 def net():
-    cfg = load_network_config("cpu")
+    cfg = load_network_config("cpu", ["tau_learnable=false"])  # hand-made maps at the paper's fixed tau
     return BEVOdometryNet(cfg, load_camera("sim", cfg)).eval()
 
 

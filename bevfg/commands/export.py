@@ -1,0 +1,29 @@
+"""Export a training checkpoint as a model directory: ONNX encoder + matcher and a model card.
+
+OUT gets model.pt (weights and configs, no optimiser state), encoder.onnx and
+matcher.onnx (run by ONNX Runtime; the camera's voxel indices are baked in) and
+model_card.json. --camera SEQUENCE_DIR exports for another sequence's camera.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", help="training checkpoint (runs/NAME/final.ckpt) or model.pt")
+    parser.add_argument("--out", required=True, help="model directory to write (e.g. models/NAME)")
+    parser.add_argument("--camera", default=None, help="export for the camera of this sequence directory")
+
+
+def run(args: argparse.Namespace) -> int:
+    from network.package import package_model
+
+    camera = None
+    if args.camera:
+        from bevfg.data import open_sequence
+
+        camera = open_sequence(args.camera).camera
+    out = package_model(args.checkpoint, args.out, camera=camera)
+    print(f"model written to {out} (model.pt, encoder.onnx, matcher.onnx, model_card.json)")
+    return 0

@@ -1,0 +1,88 @@
+"""Run odometry over one recorded sequence.
+
+SEQUENCE_DIR is a sequence in any supported layout (simulator output, KITTI odometry,
+NCLT, Oxford RobotCar; see `bevfg data check`). Each frame is encoded once and matched
+with up to K previous frames (the graph config's max_visual_edges); the relative poses
+feed the GTSAM sliding-window graph. OUT receives raw/online/smoothed/batch trajectories
+(KITTI and TUM), edges.csv, metrics.json and a printed table when ground truth exists,
+plots, the resolved config and report.md.
+
+Defaults: the shipped model (models/bevdwpvo-cpu) through ONNX Runtime, the default
+graph config, every frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from bevfg.pipeline.run import RunOptions
+
+
+def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--backend") -> None:
+    """Flags shared by `bevfg run` and `bevfg batch` (where --backend picks local/Ray workers)."""
+    d = RunOptions()
+    parser.add_argument("--frontend", default=d.frontend, help=f"front end (default {d.frontend})")
+    parser.add_argument("--model", default=d.model, help="model directory or checkpoint (default: the shipped model)")
+    parser.add_argument(
+        backend_flag, dest="backend", default=d.backend, choices=("onnx", "torch"), help="inference backend"
+    )
+    parser.add_argument("--graph", default=d.graph, help="graph config name in configs/graph/ or a YAML path")
+    parser.add_argument(
+        "--set",
+        dest="graph_overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a graph config value (repeatable), e.g. --set window=30",
+    )
+    parser.add_argument("--wheel", default=d.wheel, help="wheel.csv to fuse, or 'auto' for the sequence's own log")
+    parser.add_argument("--imu", default=d.imu, help="imu.csv (gyro) to fuse, or 'auto' for the sequence's own log")
+    parser.add_argument("--stride", type=int, default=d.stride, help="use every Nth frame")
+    parser.add_argument("--start", type=int, default=d.start, help="first frame index")
+    parser.add_argument("--end", type=int, default=d.end, help="last frame index (exclusive)")
+    parser.add_argument(
+        "--lengths",
+        type=float,
+        nargs="+",
+        default=list(d.lengths),
+        help="RTE/RRE segment lengths in metres (default: KITTI's 100..800, shorter paths adapt)",
+    )
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def options_from_args(args: argparse.Namespace) -> RunOptions:
+    return RunOptions(
+        frontend=args.frontend,
+        model=args.model,
+        backend=args.backend,
+        graph=args.graph,
+        graph_overrides=tuple(args.graph_overrides),
+        wheel=args.wheel,
+        imu=args.imu,
+        stride=args.stride,
+        start=args.start,
+        end=args.end,
+        lengths=tuple(args.lengths),
+        plots=not args.no_plots,
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("sequence", help="sequence directory")
+    parser.add_argument("--out", required=True, help="output directory")
+    add_run_options(parser)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from bevfg.pipeline.run import run_sequence
+
+    result = run_sequence(args.sequence, args.out, options_from_args(args), progress=not args.no_progress)
+    if result.skipped:
+        print(f"skipped {len(result.skipped)} frame(s): " + "; ".join(f"{k}: {r}" for k, r in result.skipped[:5]))
+    if result.table:
+        print(result.table)
+    else:
+        print("no ground truth: trajectories written, no metrics")
+    print(f"{result.frames_per_s:.1f} frames/s; report: {result.out / 'report.md'}")
+    return 0

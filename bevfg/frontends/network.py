@@ -1,0 +1,158 @@
+"""The BEV-DWPVO network as a front end: ONNX Runtime (default) or PyTorch.
+
+A model is a directory written by ``bevfg export`` (``model.pt``, ``encoder.onnx``,
+``matcher.onnx``, ``model_card.json``) or, for the torch backend, any training
+checkpoint. Images are resized to the network's input size and the intrinsics scaled
+with them; the sequence's camera must then match the camera the ONNX graphs were
+exported for (their voxel indices are baked in), otherwise the error says how to fix it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from bevfg.errors import BevfgError, MissingFileError
+from bevfg.frontends import FrameCode
+from bevfg.types import Camera, RelativePose
+
+MODEL_FILES = ("model.pt", "encoder.onnx", "matcher.onnx", "model_card.json")
+
+
+def _same_camera(a: Camera, b: Camera) -> tuple[bool, str]:
+    if (a.width, a.height) != (b.width, b.height):
+        return False, f"size {a.width}x{a.height} vs {b.width}x{b.height}"
+    dK = np.abs(np.asarray(a.K) - np.asarray(b.K)).max()
+    dT = np.abs(np.asarray(a.T_body_cam) - np.asarray(b.T_body_cam)).max()
+    if dK > 0.5 or dT > 1e-3:
+        return False, f"intrinsics differ by up to {dK:.3g} px, T_body_cam by up to {dT:.3g}"
+    return True, ""
+
+
+class NetworkFrontEnd:
+    """Front end running a trained BEVOdometryNet.
+
+    Args:
+        camera: the camera of the images that :meth:`encode` receives (native size).
+        model: model directory (``bevfg export`` output) or a training checkpoint.
+        backend: "onnx" (onnxruntime, CPU) or "torch".
+        device: torch device for the torch backend ("cpu" by default).
+    """
+
+    name = "bev-dwpvo"
+    metric_scale = True
+    has_covariance = True
+
+    def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
+        import torch
+
+        from network.train import model_from_checkpoint
+
+        model = Path(model)
+        if not model.exists():
+            raise MissingFileError(model, "model directory or checkpoint")
+        ckpt_path = model / "model.pt" if model.is_dir() else model
+        if not ckpt_path.is_file():
+            raise MissingFileError(ckpt_path, "model checkpoint (model.pt) of the model directory")
+        self.backend = backend
+        self.device = torch.device(device)
+        self.net, self.ckpt = model_from_checkpoint(ckpt_path)
+        cfg = self.net.cfg
+        self.cfg = cfg
+        self.input_size = (cfg.image_width, cfg.image_height)
+        self.input_camera = camera.resized(*self.input_size)
+        self.model_path = model
+        self.card = {}
+        if model.is_dir() and (model / "model_card.json").is_file():
+            self.card = json.loads((model / "model_card.json").read_text())
+        if backend == "torch":
+            self.net.set_camera(self.input_camera)
+            self.net.to(self.device)
+            self._onnx = None
+        elif backend == "onnx":
+            if not model.is_dir():
+                raise BevfgError(f"{model}: the onnx backend needs a model directory from 'bevfg export'")
+            from network.onnx_runner import OnnxOdometry
+
+            trained = self.net.camera
+            ok, why = _same_camera(self.input_camera, trained)
+            if not ok:
+                raise BevfgError(
+                    f"{model}: the model was exported for another camera ({why} at the network input "
+                    f"{cfg.image_width}x{cfg.image_height}); use --backend torch, or re-export the model "
+                    f"for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR'"
+                )
+            self._onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
+        else:
+            raise BevfgError(f"unknown backend {backend!r} (onnx or torch)")
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "model": str(self.model_path),
+            "backend": self.backend,
+            "network": self.cfg.name,
+            "input": f"{self.input_size[0]}x{self.input_size[1]}",
+            "trained_steps": self.ckpt.get("state", {}).get("step"),
+        }
+
+    def _prepare(self, image: np.ndarray) -> np.ndarray:
+        import cv2
+
+        if image.ndim != 3 or image.shape[2] != 3:
+            raise BevfgError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
+        if (image.shape[1], image.shape[0]) != self.input_size:
+            image = cv2.resize(image, self.input_size, interpolation=cv2.INTER_AREA)
+        return (image.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]  # (1, 3, H, W)
+
+    def encode(self, image: np.ndarray, k: int, t: float) -> FrameCode:
+        x = self._prepare(image)
+        if self._onnx is not None:
+            return FrameCode(k, t, self._onnx.encode(x))
+        import torch
+
+        with torch.no_grad():
+            maps = self.net.encode(torch.from_numpy(x).to(self.device))
+        return FrameCode(k, t, maps)
+
+    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+        if self._onnx is not None:
+            est = self._onnx.match(code_i.data, code_j.data)
+            T, cov, ok = np.asarray(est.T_ij)[0], np.asarray(est.cov)[0], bool(np.asarray(est.ok)[0])
+            w = np.asarray(est.weights)[0]
+        else:
+            import torch
+
+            with torch.no_grad():
+                est = self.net.match(code_i.data, code_j.data)
+            T = est.T_ij[0].double().cpu().numpy()
+            cov = est.cov[0].double().cpu().numpy()
+            ok = bool(est.ok[0])
+            w = est.weights[0].double().cpu().numpy()
+        T = np.asarray(T, dtype=np.float64)
+        cov = np.asarray(cov, dtype=np.float64)
+        w_sum = float(np.sum(w))
+        n_eff = float(w_sum**2 / max(float(np.sum(w**2)), 1e-12))
+        diag = {"weight_sum": w_sum, "n_eff": n_eff}
+        return RelativePose(code_i.k, code_j.k, T, cov, score=w_sum, ok=ok, diagnostics=diag)
+
+    def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
+        """The paper's figure: keypoints of frame i and their matches on the BEV maps."""
+        from bevfg.pipeline.plots import plot_bev_matches
+
+        if self._onnx is not None:
+            est = self._onnx.match(code_i.data, code_j.data)
+            maps_i = code_i.data
+            w_valid = np.asarray(maps_i.w_valid)[0, 0]
+            kp_i, kp_j, w = (np.asarray(est.kpts_i)[0], np.asarray(est.kpts_j)[0], np.asarray(est.weights)[0])
+        else:
+            import torch
+
+            with torch.no_grad():
+                est = self.net.match(code_i.data, code_j.data)
+            w_valid = code_i.data.w_valid[0, 0].cpu().numpy()
+            kp_i, kp_j, w = (est.kpts_i[0].cpu().numpy(), est.kpts_j[0].cpu().numpy(), est.weights[0].cpu().numpy())
+        extent = (self.cfg.x_min, self.cfg.x_max, self.cfg.y_min, self.cfg.y_max)
+        return plot_bev_matches(w_valid, kp_i, kp_j, w, extent, path, title=f"frames {code_i.k} -> {code_j.k}")

@@ -1,0 +1,91 @@
+"""Metrics, plots and the short ``report.md`` of one run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from bevfg.errors import BevfgError
+from bevfg.io import atomic_write_text
+from bevfg.types import Trajectory
+
+#: Order of the trajectory variants in tables and plots.
+VARIANT_ORDER = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
+
+
+def evaluate_run(
+    gt: Trajectory, trajs: dict[str, Trajectory], lengths=(), metric_scale: bool = True
+) -> tuple[dict, str, dict]:
+    """Evaluate every variant against ground truth -> ({name: to_dict()}, table, {name: EvalResult}).
+
+    Front ends without metric scale are scaled by the first 10 m of ground truth (the
+    paper's protocol for monocular methods) before every metric.
+    """
+    from bevfg.eval import evaluate, format_table
+
+    results = {}
+    for name in [n for n in VARIANT_ORDER if n in trajs]:
+        try:
+            results[name] = evaluate(
+                gt,
+                trajs[name],
+                associate="time",
+                tol=1e-3,
+                lengths=tuple(lengths) or None,
+                scale_first_m=None if metric_scale else 10.0,
+            )
+        except BevfgError as e:
+            results[name] = e
+    ok = {n: r for n, r in results.items() if not isinstance(r, Exception)}
+    table = format_table(ok) if ok else ""
+    failed = [f"{n}: {r}" for n, r in results.items() if isinstance(r, Exception)]
+    if failed:
+        table += "\n" + "\n".join(f"not evaluated [{line}]" for line in failed)
+    metrics = {n: (r.to_dict() if not isinstance(r, Exception) else {"error": str(r)}) for n, r in results.items()}
+    return metrics, table, ok
+
+
+def write_plots(plot_dir: Path, gt, trajs: dict, results: dict, frontend, match_codes: dict) -> list[Path]:
+    """Trajectories, segment errors, scale along the path, and BEV keypoint matches."""
+    from bevfg.eval import plots
+    from bevfg.pipeline.plots import plot_trajectories_no_gt
+
+    plot_dir = Path(plot_dir)
+    ests = {n: trajs[n] for n in VARIANT_ORDER if n in trajs and n != "online"}
+    if gt is None:
+        out = [plot_trajectories_no_gt(ests, plot_dir / "trajectories.png")]
+    else:
+        out = [plots.plot_trajectories(gt, ests, plot_dir / "trajectories.png")]
+        out.append(plots.plot_scale_along_path(gt, ests, plot_dir / "scale.png", by="time", tol=1e-3))
+        if results:
+            out.append(plots.plot_segment_errors(results, plot_dir / "segment_errors.png"))
+    draw = getattr(frontend, "plot_matches", None)
+    if draw is not None:
+        for k, (code_i, code_j) in match_codes.items():
+            out.append(draw(code_i, code_j, plot_dir / f"matches_{k:06d}.png"))
+    return [p for p in out if p is not None]
+
+
+def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
+    """A short markdown report that links every output."""
+    lines = [
+        f"# bevfg run: {seq.name}",
+        "",
+        f"- sequence: `{seq.root}` ({seq.kind}, {len(seq)} frames, {seq.camera.width}x{seq.camera.height})",
+        f"- frames used: {info['frames_used']} of {info['frames']} selected; {info['frames_per_s']:.1f} frames/s",
+        f"- front end: {info['frontend']}",
+        f"- fused sensors: {', '.join(info['fused']) or 'none (visual only)'}",
+    ]
+    if info["skipped"]:
+        lines.append(f"- skipped frames ({len(info['skipped'])}):")
+        lines += [f"  - {s['frame']}: {s['reason']}" for s in info["skipped"]]
+    if info["sensor_notes"]:
+        lines.append(f"- sensor notes ({len(info['sensor_notes'])}): first: {info['sensor_notes'][0]}")
+    lines += ["", "## Metrics", ""]
+    lines += ["```", result.table, "```"] if result.table else ["No ground truth: no metrics."]
+    lines += ["", "## Files", ""]
+    lines += [f"- `{n}.txt` / `{n}.tum`" for n in result.trajectories]
+    lines += ["- `edges.csv`: every relative pose with covariance and diagnostics", "- `metrics.json`, `config.yaml`"]
+    if plots:
+        lines += ["", "## Plots", ""]
+        lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
+    return atomic_write_text(Path(out) / "report.md", "\n".join(lines) + "\n")

@@ -1,0 +1,130 @@
+"""Frames of training sequences, resized to the network's input, with photometric jitter.
+
+Every sequence comes through :func:`bevfg.data.open_sequence` (simulator output, KITTI,
+NCLT, Oxford), so training reads all of them the same way. Images are resized (not
+cropped) to the network's input size and the intrinsics adjusted with
+:meth:`bevfg.types.Camera.resized`; resized frames are cached in memory as uint8.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from bevfg.errors import BevfgError, ConfigError
+from bevfg.types import Camera
+
+
+def input_size(net_cfg) -> tuple[int, int]:
+    """(width, height) of the network's input images."""
+    return int(net_cfg.image_width), int(net_cfg.image_height)
+
+
+def open_training_sequences(specs, where: str) -> list:
+    """Open every sequence named by ``specs``; all need ground truth.
+
+    Each spec is a sequence directory, a dataset root (all its sequences), or a glob
+    pattern of either (``data/sim/sequences/1?``).
+    """
+    import glob
+
+    from bevfg.data import list_sequences, open_sequence
+
+    seqs = []
+    for spec in specs:
+        matches = sorted(glob.glob(str(spec))) if glob.has_magic(str(spec)) else [str(spec)]
+        if not matches or not Path(matches[0]).exists():
+            raise ConfigError(f"{where}: {spec} does not exist (render it first, e.g. 'bevfg sim --preset train')")
+        dirs = [d for m in matches for d in list_sequences(Path(m))]
+        if not dirs:
+            raise ConfigError(f"{where}: no sequences found under {spec}")
+        for d in dirs:
+            seq = open_sequence(d)
+            if seq.gt_se2 is None:
+                raise ConfigError(f"{where}: sequence {d} has no ground-truth poses; training needs them")
+            seqs.append(seq)
+    return seqs
+
+
+def same_camera(a: Camera, b: Camera, rtol: float = 1e-3) -> bool:
+    return (
+        a.width == b.width
+        and a.height == b.height
+        and np.allclose(a.K, b.K, rtol=rtol, atol=1e-3)
+        and np.allclose(a.T_body_cam, b.T_body_cam, atol=1e-4)
+    )
+
+
+def preprocess(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an (H, W, 3) uint8 RGB image to ``size`` = (width, height), uint8."""
+    if image.shape[1] == size[0] and image.shape[0] == size[1]:
+        return image
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+
+
+def to_tensor(images: np.ndarray, device) -> torch.Tensor:
+    """(B, H, W, 3) uint8 or float [0, 1] -> (B, 3, H, W) float32 tensor in [0, 1]."""
+    x = torch.from_numpy(np.ascontiguousarray(images))
+    x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
+    return x.permute(0, 3, 1, 2).contiguous().to(device)
+
+
+def photometric_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Brightness, contrast, gamma and sensor noise on an (H, W, 3) uint8 image -> float [0, 1]."""
+    x = img.astype(np.float32) / 255.0
+    x = x ** rng.uniform(0.8, 1.25)
+    mean = x.mean()
+    x = (x - mean) * rng.uniform(0.75, 1.3) + mean * rng.uniform(0.7, 1.3)
+    x = x * rng.uniform(0.9, 1.1, size=3).astype(np.float32)  # white balance
+    x = x + rng.normal(0.0, rng.uniform(0.0, 0.02), size=x.shape).astype(np.float32)
+    return np.clip(x, 0.0, 1.0)
+
+
+class FrameStore:
+    """Resized frames of a list of sequences sharing one camera model.
+
+    Args:
+        seqs: bevfg.data.Sequence objects.
+        net_cfg: the NetworkConfig (gives the input size).
+        augment: apply :func:`photometric_jitter` in :meth:`batch` when a seed is given.
+        camera: the camera the model is built for (default: the first sequence's, resized).
+    """
+
+    def __init__(self, seqs, net_cfg, augment: bool = False, seed: int = 0, camera: Camera | None = None):
+        if not seqs:
+            raise ConfigError("no sequences to train on")
+        self.seqs = seqs
+        self.size = input_size(net_cfg)
+        self.augment = augment
+        self.seed = seed
+        cams = [s.camera.resized(*self.size) for s in seqs]
+        self.camera = camera or cams[0]
+        for s, c in zip(seqs, cams, strict=True):
+            if not same_camera(c, self.camera):
+                raise BevfgError(
+                    f"{s.root}: camera differs from the model's camera (K {np.round(c.K, 2).tolist()} vs "
+                    f"{np.round(self.camera.K, 2).tolist()}); train one camera model per run"
+                )
+        self._cache: dict[tuple[int, int], np.ndarray] = {}
+
+    def frame(self, seq: int, k: int) -> np.ndarray:
+        key = (int(seq), int(k))
+        img = self._cache.get(key)
+        if img is None:
+            img = preprocess(self.seqs[seq].image(k), self.size)
+            self._cache[key] = img
+        return img
+
+    def batch(self, rows: np.ndarray, augment_seed, device) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors."""
+        a = np.stack([self.frame(s, i) for s, i, _ in rows])
+        b = np.stack([self.frame(s, j) for s, _, j in rows])
+        if self.augment and augment_seed is not None:
+            seed = augment_seed if isinstance(augment_seed, tuple | list) else (augment_seed,)
+            rng = np.random.default_rng([self.seed, *[int(v) for v in seed]])
+            a = np.stack([photometric_jitter(x, rng) for x in a])
+            b = np.stack([photometric_jitter(x, rng) for x in b])
+        return to_tensor(a, device), to_tensor(b, device)

@@ -1,0 +1,71 @@
+"""A shippable model directory from a training checkpoint (``bevfg export``).
+
+``OUT/model.pt`` (weights, network config, camera, training state and metrics; no
+optimiser), ``OUT/encoder.onnx`` + ``OUT/matcher.onnx`` (separate graphs so each frame
+is encoded once), and ``OUT/model_card.json`` (config, data, steps, metrics, sizes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+
+from bevfg.config import to_dict
+from bevfg.io import atomic_write_text
+from network.train import camera_to_dict, load_checkpoint, model_from_checkpoint
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def package_model(checkpoint: str | Path, out_dir: str | Path, camera=None, extra_card: dict | None = None) -> Path:
+    """Write model.pt, the ONNX pair and model_card.json into ``out_dir``.
+
+    Args:
+        checkpoint: a training checkpoint (``last.ckpt`` / ``final.ckpt``) or a model.pt.
+        camera: export for this camera (bevfg.types.Camera at any size; it is resized to the
+            network input). Default: the camera the model was trained with.
+        extra_card: more fields for the model card (e.g. held-out metrics).
+    """
+    from network.export import export_onnx
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = load_checkpoint(checkpoint)
+    model, _ = model_from_checkpoint(checkpoint)
+    if camera is not None:
+        model.set_camera(camera.resized(model.cfg.image_width, model.cfg.image_height))
+    slim = {k: ckpt[k] for k in ("format", "network_config", "train_config", "state", "metrics", "data") if k in ckpt}
+    slim["camera"] = camera_to_dict(model.camera)
+    slim["model"] = model.state_dict()
+    tmp = out / ".model.pt.tmp"
+    torch.save(slim, tmp)
+    os.replace(tmp, out / "model.pt")
+    enc, mat = export_onnx(model, out)
+    n_params = sum(p.numel() for p in model.parameters())
+    card = {
+        "name": out.name,
+        "created": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "network": ckpt["network_config"].get("name"),
+        "network_config": ckpt["network_config"],
+        "camera": slim["camera"],
+        "training": {
+            "config": ckpt.get("train_config"),
+            "data": ckpt.get("data"),
+            "steps": ckpt.get("state", {}).get("step"),
+            "pairs_seen": ckpt.get("state", {}).get("pairs_seen"),
+            "train_seconds": ckpt.get("state", {}).get("train_seconds"),
+        },
+        "validation": ckpt.get("metrics"),
+        "parameters": n_params,
+        "files": {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in (out / "model.pt", enc, mat)},
+    }
+    card.update(extra_card or {})
+    atomic_write_text(out / "model_card.json", json.dumps(to_dict(card), indent=2, default=str) + "\n")
+    return out

@@ -1,0 +1,165 @@
+"""The forward-motion study (issue 11): train variants for the same wall-clock budget on
+the same data, evaluate all of them and the no-image baselines on held-out sequences,
+and write one table.
+
+Each variant is a training config plus ``key=value`` overrides; training runs through
+``bevfg train`` in subprocesses (resumable: rerunning the study continues unfinished
+runs and skips finished ones).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bevfg.eval import evaluate
+from bevfg.eval.steps import baseline_steps, chain_steps, gt_steps, mean_step, step_errors
+from bevfg.io import atomic_write_text
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    config: str  # training config name or path
+    overrides: tuple[str, ...] = ()
+    note: str = ""
+
+
+#: The study's variants; the first is the shipped design.
+VARIANTS = (
+    Variant("cpu", "cpu_sim", (), "shipped: ground-plane depth prior, stride-4 lift, 0.2 m bins, learnable tau"),
+    Variant("cpu_ukvw", "cpu_sim", ("use_valid=false",), "as cpu, validity weights off (paper's UKVW ablation)"),
+    Variant("cpu_noprior", "cpu_sim", ("network=cpu_noprior",), "paper-faithful pose-only lifting (no prior)"),
+)
+
+
+def train_variants(variants, out: Path, budget_min: float, parallel: int, threads: int = 1) -> dict[str, Path]:
+    """Train every variant (``parallel`` at a time) into ``out/<name>``; returns final checkpoints."""
+    pending = list(variants)
+    running: list[tuple[Variant, subprocess.Popen]] = []
+    finals = {}
+    while pending or running:
+        while pending and len(running) < parallel:
+            v = pending.pop(0)
+            run_dir = out / v.name
+            final = run_dir / "final.ckpt"
+            if final.exists():
+                finals[v.name] = final
+                continue
+            run_dir.mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, "-m", "bevfg", "train", v.config, *v.overrides, f"out={run_dir}",
+                   f"optim.time_budget_min={budget_min}", f"threads={threads}", "--no-progress"]  # fmt: skip
+            log = open(run_dir / "train.log", "a")  # closed when the process ends
+            print(f"study: training {v.name}: {' '.join(cmd[2:])}")
+            running.append((v, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))
+        for v, p in list(running):
+            if p.poll() is not None:
+                running.remove((v, p))
+                if p.returncode != 0:
+                    raise RuntimeError(f"training {v.name} failed (exit {p.returncode}); see {out / v.name}/train.log")
+                finals[v.name] = out / v.name / "final.ckpt"
+        time.sleep(5)
+    return finals
+
+
+def _pool(errs: list) -> dict:
+    """Pool per-sequence step errors weighted by step count (percentages re-weighted by length)."""
+    n = np.array([e.n_steps for e in errs], dtype=float)
+    L = np.array([e.mean_step_m * e.n_steps for e in errs])
+    out = {
+        "trans_err_pct": float(np.sum([e.trans_err_pct * w for e, w in zip(errs, L, strict=True)]) / L.sum()),
+        "forward_err_pct": float(np.sum([e.forward_err_pct * w for e, w in zip(errs, L, strict=True)]) / L.sum()),
+        "yaw_err_deg": float(np.sum([e.yaw_err_deg * w for e, w in zip(errs, n, strict=True)]) / n.sum()),
+    }
+    corrs = [e.forward_corr for e in errs if np.isfinite(e.forward_corr)]
+    out["forward_corr"] = float(np.mean(corrs)) if corrs else float("nan")
+    return out
+
+
+def _mean_eval(evals: list) -> dict:
+    rows = [e.row() for e in evals]
+    out = {}
+    for k in ("rte2d_pct", "rre2d_deg_per_100m", "d_scale"):
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        out[k] = float(np.mean(vals)) if vals else None
+    return out
+
+
+def evaluate_study(finals: dict[str, Path], train_seqs, test_seqs, stride: int, lengths) -> list[dict]:
+    """One row per variant and per baseline, pooled over the test sequences."""
+    import torch
+
+    from network.heldout import predict_steps
+    from network.train import load_checkpoint, model_from_checkpoint
+
+    lengths = tuple(lengths) or None
+    rows = []
+
+    def add(name, per_seq_steps, extra=None):
+        errs, evals = [], []
+        for seq, (frames, steps) in zip(test_seqs, per_seq_steps, strict=True):
+            T_gt = gt_steps(seq.gt_se2, frames)
+            errs.append(step_errors(T_gt, steps))
+            gt = chain_steps(T_gt, seq.stamps[frames], frames)
+            evals.append(evaluate(gt, chain_steps(steps, seq.stamps[frames], frames), lengths=lengths))
+        m = _mean_eval(evals)
+        row = {"variant": name, **{f"step_{k}": v for k, v in _pool(errs).items()}}
+        row.update(rte_pct=m["rte2d_pct"], rre_deg_per_100m=m["rre2d_deg_per_100m"], d_scale=m["d_scale"])
+        row.update(extra or {})
+        rows.append(row)
+
+    torch.set_num_threads(2)
+    for name, ckpt_path in finals.items():
+        model, _ = model_from_checkpoint(ckpt_path)
+        preds = [predict_steps(model, seq, stride) for seq in test_seqs]
+        st = load_checkpoint(ckpt_path)["state"]
+        add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],
+                          "pairs": st["pairs_seen"]})  # fmt: skip
+    train_steps = [gt_steps(s.gt_se2, np.arange(0, len(s), stride)) for s in train_seqs]
+    mean = mean_step(train_steps)
+    for kind, label in (("zero", "baseline: zero motion"), ("constant", "baseline: constant mean step"),
+                        ("oracle_prev", "ceiling: previous GT step")):  # fmt: skip
+        per = []
+        for seq in test_seqs:
+            frames = np.arange(0, len(seq), stride)
+            per.append((frames, baseline_steps(kind, gt_steps(seq.gt_se2, frames), mean)))
+        add(label, per)
+    return rows
+
+
+COLUMNS = (
+    ("variant", "variant", "{}"),
+    ("step_trans_err_pct", "step t err %", "{:.1f}"),
+    ("step_forward_err_pct", "step fwd err %", "{:.1f}"),
+    ("step_yaw_err_deg", "step yaw err deg", "{:.3f}"),
+    ("step_forward_corr", "fwd corr", "{:.2f}"),
+    ("rte_pct", "RTE %", "{:.2f}"),
+    ("rre_deg_per_100m", "RRE deg/100m", "{:.2f}"),
+    ("d_scale", "D_scale", "{:.3f}"),
+    ("train_min", "train min", "{}"),
+    ("steps", "steps", "{}"),
+)
+
+
+def format_rows(rows: list[dict]) -> str:
+    def cell(r, k, fmt):
+        v = r.get(k)
+        if v is None or (isinstance(v, float) and not np.isfinite(v)):
+            return "-"
+        return fmt.format(v)
+
+    lines = ["| " + " | ".join(c[1] for c in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(cell(r, k, f) for k, _, f in COLUMNS) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_results(rows: list[dict], out: Path, meta: dict) -> Path:
+    atomic_write_text(out / "study.json", json.dumps({"meta": meta, "rows": rows}, indent=2, default=str) + "\n")
+    atomic_write_text(out / "study.md", format_rows(rows) + "\n")
+    return out / "study.md"

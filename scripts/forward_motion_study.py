@@ -1,0 +1,52 @@
+"""Forward-motion study (issue 11): train each variant for the same wall-clock budget,
+evaluate all of them and the no-image baselines on the simulator's test seeds.
+
+    .venv/bin/python scripts/forward_motion_study.py --budget-min 55 --parallel 3 --out runs/study
+
+Needs the simulator's train/val/test presets in data/sim (bevfg sim --preset train|val|test
+--out data/sim). Rerunning resumes unfinished trainings and skips finished ones; the
+table goes to OUT/study.md and OUT/study.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+from pathlib import Path
+
+from bevfg.data import open_sequence
+from network.study import VARIANTS, evaluate_study, format_rows, train_variants, write_results
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="runs/study")
+    ap.add_argument("--budget-min", type=float, default=55.0, help="training wall-clock budget per variant")
+    ap.add_argument("--parallel", type=int, default=3, help="variants trained at once (1 thread each)")
+    ap.add_argument("--variants", default=",".join(v.name for v in VARIANTS))
+    ap.add_argument("--train", default="data/sim/sequences/[01]?", help="glob of training sequences (mean step)")
+    ap.add_argument("--test", default="data/sim/sequences/3?", help="glob of held-out test sequences")
+    ap.add_argument("--stride", type=int, default=3, help="frames between the frames of a step")
+    ap.add_argument("--lengths", type=float, nargs="*", default=[25, 50, 75, 100, 150, 200])
+    ap.add_argument("--eval-only", action="store_true", help="skip training (use existing final.ckpt files)")
+    args = ap.parse_args()
+    out = Path(args.out)
+    chosen = [v for v in VARIANTS if v.name in args.variants.split(",")]
+    if args.eval_only:
+        finals = {v.name: out / v.name / "final.ckpt" for v in chosen if (out / v.name / "final.ckpt").exists()}
+    else:
+        finals = train_variants(chosen, out, args.budget_min, args.parallel)
+    train_seqs = [open_sequence(p) for p in sorted(glob.glob(args.train))]
+    test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
+    rows = evaluate_study(finals, train_seqs, test_seqs, args.stride, args.lengths)
+    variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note} for v in chosen}
+    meta = {"stride": args.stride, "test": [str(s.root) for s in test_seqs], "budget_min": args.budget_min}
+    meta["variants"] = variants
+    path = write_results(rows, out, meta)
+    print(format_rows(rows))
+    print(f"written: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""Training: the loss falls on a tiny simulated sequence; an interrupted run resumes exactly."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from bevfg.config import from_dict
+from network.train import TrainConfig, load_checkpoint, model_from_checkpoint, train
+from tests.conftest import TINY_NET
+
+
+def _cfg(root, out, **optim) -> TrainConfig:
+    seq = str(root / "sequences" / "00")
+    return from_dict(
+        TrainConfig,
+        {
+            "network": "cpu",
+            "network_overrides": TINY_NET,
+            "data": {
+                "train": [seq],
+                "val": [seq],
+                "pairs": {"min_m": 0.5, "max_m": 4.0, "max_gap": 10, "rot_prob": 0.3},
+                "pairs_per_epoch": optim.pop("pairs_per_epoch", 8),
+                "val_pairs": 8,
+                "augment": True,
+            },
+            "optim": {"batch_size": 4, "lr": 3e-3, "gkp_steps": 0, "gct_steps": 0, **optim},
+            "seed": 7,
+            "out": str(out),
+            "checkpoint_every": 2,
+            "val_every": 0,
+            "log_every": 1,
+            "threads": 2,
+        },
+    )
+
+
+def _losses(out):
+    with open(out / "log.csv") as f:
+        return np.array([float(r["loss"]) for r in csv.DictReader(f)])
+
+
+@pytest.mark.slow
+def test_loss_falls_on_tiny_sequence(tiny_sim_root, tmp_path):
+    cfg = _cfg(tiny_sim_root, tmp_path / "run", max_steps=40)
+    final = train(cfg, progress=False)
+    loss = _losses(tmp_path / "run")
+    assert len(loss) == 40
+    start, end = loss[:4].mean(), loss[-6:].mean()
+    assert end < 0.5 * start, f"loss did not fall well below its start: {start:.3f} -> {end:.3f}"
+    ckpt = load_checkpoint(final)
+    assert ckpt["state"]["step"] == 40
+    assert {"val_trans_err_pct", "val_yaw_err_deg"} <= set(ckpt["metrics"])
+    model, _ = model_from_checkpoint(final)
+    assert not model.training
+    assert (tmp_path / "run" / "config.yaml").is_file() and (tmp_path / "run" / "val.csv").is_file()
+
+
+@pytest.mark.slow
+def test_interrupted_then_resumed_equals_uninterrupted(tiny_sim_root, tmp_path):
+    # 12 pairs per epoch, batch 4: 3 steps per epoch, so the run crosses epoch boundaries
+    # (lr decay) and stops mid-epoch at step 4.
+    full = train(_cfg(tiny_sim_root, tmp_path / "full", max_steps=7, pairs_per_epoch=12), progress=False)
+    train(_cfg(tiny_sim_root, tmp_path / "cut", max_steps=4, pairs_per_epoch=12), progress=False)
+    assert load_checkpoint(tmp_path / "cut" / "last.ckpt")["state"]["step"] == 4
+    resumed = train(_cfg(tiny_sim_root, tmp_path / "cut", max_steps=7, pairs_per_epoch=12), progress=False)
+    a, b = load_checkpoint(full), load_checkpoint(resumed)
+    timing = ("train_seconds",)
+    assert {k: v for k, v in a["state"].items() if k not in timing} == {
+        k: v for k, v in b["state"].items() if k not in timing
+    }
+    for k, v in a["model"].items():
+        assert torch.equal(v, b["model"][k]), f"parameter {k} differs after resume"
+    np.testing.assert_array_equal(_losses(tmp_path / "full"), _losses(tmp_path / "cut"))
+    assert a["scheduler"] == b["scheduler"]
