@@ -1,0 +1,176 @@
+"""End to end: bevfg run / batch on a tiny simulated sequence; streaming use; bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bevfg.data import open_sequence
+from bevfg.errors import BevfgError, InputFileError
+from bevfg.frontends import FrameCode
+from bevfg.geometry import se2_exp, se2_relative
+from bevfg.io import read_kitti_poses, read_tum
+from bevfg.pipeline.batch import jobs_from_spec, run_batch
+from bevfg.pipeline.odometry import Odometry
+from bevfg.pipeline.run import RunOptions, run_sequence
+from bevfg.types import RelativePose
+from graph.config import load_graph_config
+
+SIGMA = np.array([0.05, 0.03, 0.004])  # m, m, rad per edge
+
+
+class OracleFrontEnd:
+    """Ground truth plus noise drawn from the stated covariance: a front end with known errors."""
+
+    name = "oracle"
+    metric_scale = True
+    has_covariance = True
+
+    def __init__(self, seq, seed=0):
+        self.gt = seq.gt_se2
+        self.rng = np.random.default_rng(seed)
+
+    def encode(self, image, k, t):
+        assert image.ndim == 3 and image.dtype == np.uint8
+        return FrameCode(k, t, None)
+
+    def match(self, ci, cj):
+        T = se2_relative(self.gt[ci.k], self.gt[cj.k]) @ se2_exp(self.rng.normal(size=3) * SIGMA)
+        return RelativePose(ci.k, cj.k, T, np.diag(SIGMA**2), 1.0, True, {"noise": 1.0})
+
+
+@pytest.fixture()
+def seq_dir(tiny_sim_root, tmp_path) -> Path:
+    """A private copy of the tiny sequence (tests may damage it)."""
+    dst = tmp_path / "data"
+    shutil.copytree(tiny_sim_root, dst)
+    return dst / "sequences" / "00"
+
+
+def test_run_writes_every_output(seq_dir, tmp_path):
+    seq = open_sequence(seq_dir)
+    out = tmp_path / "run"
+    res = run_sequence(seq_dir, out, RunOptions(wheel="auto", lengths=(5, 10, 15)), False, OracleFrontEnd(seq))
+    names = ["raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch", "gt"]
+    for n in names:
+        assert len(read_kitti_poses(out / f"{n}.txt")) == len(seq), n
+        assert len(read_tum(out / f"{n}.tum")) == len(seq), n
+    for f in ("edges.csv", "metrics.json", "metrics.txt", "config.yaml", "report.md"):
+        assert (out / f).is_file(), f
+    for f in ("trajectories.png", "scale.png", "segment_errors.png"):
+        assert (out / "plots" / f).stat().st_size > 1000, f
+    edges = np.genfromtxt(out / "edges.csv", delimiter=",", names=True)
+    K = load_graph_config("default").max_visual_edges
+    assert len(edges) == sum(min(k, K) for k in range(len(seq)))
+    assert np.all(edges["j"] > edges["i"]) and np.all(np.isfinite(edges["gt_x"]))
+    metrics = json.loads((out / "metrics.json").read_text())["metrics"]
+    for n in ("raw", "smoothed", "batch"):
+        row = metrics[n]["row"]
+        assert all(np.isfinite(row[k]) for k in ("rte_pct", "rre_deg_per_100m", "ate_se3_mean_m")), n
+    # Multi-interval edges and wheel fusion: smoothing must not be worse than the raw chain.
+    assert metrics["smoothed"]["row"]["rte_pct"] <= metrics["raw"]["row"]["rte_pct"]
+    assert metrics["batch"]["row"]["ate_se3_mean_m"] <= metrics["raw"]["row"]["ate_se3_mean_m"]
+    assert "raw" in res.table and "smoothed" in res.table
+
+
+def test_streaming_step_by_step(seq_dir):
+    seq = open_sequence(seq_dir)
+    odo = Odometry(OracleFrontEnd(seq, seed=1), load_graph_config("default"))
+    poses = [odo.step(seq.image(k), seq.stamps[k]) for k in range(len(seq))]
+    assert all(p.shape == (3, 3) for p in poses)
+    end_err = np.linalg.norm(poses[-1][:2, 2] - seq.gt_se2[-1][:2, 2])
+    assert end_err < 0.05 * max(np.linalg.norm(seq.gt_se2[-1][:2, 2]), 1.0)
+    tr = odo.trajectories()
+    assert set(tr) == {"raw", "online", "smoothed", "batch"}
+    np.testing.assert_array_equal(tr["raw"].frame_ids, np.arange(len(seq)))
+
+
+def test_stride_keeps_real_frame_ids(seq_dir, tmp_path):
+    seq = open_sequence(seq_dir)
+    res = run_sequence(seq_dir, tmp_path / "r", RunOptions(stride=3, plots=False), False, OracleFrontEnd(seq))
+    np.testing.assert_array_equal(res.trajectories["raw"].frame_ids, np.arange(0, len(seq), 3))
+    assert res.metrics["raw"]["n_matched"] == len(range(0, len(seq), 3))
+
+
+def test_corrupt_frame_is_skipped_and_reported(seq_dir, tmp_path):
+    seq = open_sequence(seq_dir)
+    (seq_dir / "image_2" / "000017.png").write_bytes(b"not a png")
+    res = run_sequence(seq_dir, tmp_path / "r", RunOptions(plots=False), False, OracleFrontEnd(seq))
+    assert [k for k, _ in res.skipped] == [17]
+    assert "000017.png" in res.skipped[0][1]
+    assert 17 not in res.trajectories["raw"].frame_ids and len(res.trajectories["raw"]) == len(seq) - 1
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert "skipped frames (1)" in report and "000017.png" in report
+
+
+def test_bad_sequence_dirs(seq_dir, tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputFileError, match="not a recognised sequence directory"):
+        run_sequence(empty, tmp_path / "o1", RunOptions(), False, object())
+    for p in (seq_dir / "image_2").glob("*.png"):
+        p.unlink()
+    with pytest.raises(BevfgError, match="image"):
+        run_sequence(seq_dir, tmp_path / "o2", RunOptions(), False, object())
+
+
+def test_missing_calibration(seq_dir, tmp_path):
+    (seq_dir / "meta.yaml").unlink()
+    (seq_dir / "calib.txt").unlink()
+    with pytest.raises(BevfgError):
+        run_sequence(seq_dir, tmp_path / "o", RunOptions(), False, object())
+
+
+def test_batch_resumes_after_interrupt(tiny_sim_root, tmp_path, monkeypatch):
+    from bevfg.pipeline import run as run_mod
+
+    root = tmp_path / "data"
+    for name in ("00", "01", "02"):
+        shutil.copytree(tiny_sim_root / "sequences" / "00", root / "sequences" / name)
+        (root / "poses").mkdir(exist_ok=True)
+        shutil.copy(tiny_sim_root / "poses" / "00.txt", root / "poses" / f"{name}.txt")
+    seqs = {name: open_sequence(root / "sequences" / name) for name in ("00", "01", "02")}
+    original = run_mod.run_sequence
+    calls, interrupt = [], {"on": "01"}
+
+    def fake_run(seq_dir, out, opts, progress=True, frontend=None):
+        name = Path(seq_dir).name
+        calls.append(name)
+        if name == interrupt["on"]:
+            Path(out).mkdir(parents=True, exist_ok=True)
+            (Path(out) / "raw.txt").write_text("half written")
+            raise KeyboardInterrupt  # Ctrl-C in the middle of a job
+        return original(seq_dir, out, opts, False, OracleFrontEnd(seqs[name]))
+
+    monkeypatch.setattr(run_mod, "run_sequence", fake_run)
+    jobs, _ = jobs_from_spec(root, RunOptions(plots=False, lengths=(5, 10)))
+    assert [j.name for j in jobs] == ["00", "01", "02"]
+    out = tmp_path / "batch"
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(jobs, out, progress=False)
+    assert (out / "default" / "00" / "metrics.json").is_file()
+    assert not (out / "default" / "01").exists() and not list((out / "default").glob(".01.tmp-*"))
+    mtime = (out / "default" / "00" / "metrics.json").stat().st_mtime_ns
+    calls.clear()
+    interrupt["on"] = None
+    table, summary = run_batch(jobs, out, progress=False)
+    assert calls == ["01", "02"]  # the finished job is not redone
+    assert (out / "default" / "00" / "metrics.json").stat().st_mtime_ns == mtime
+    assert not summary["failed"] and "default/mean (3)" in table
+    assert (out / "summary.txt").is_file() and json.loads((out / "summary.json").read_text())["means"]
+
+
+def test_batch_yaml_variants(tiny_sim_root, tmp_path):
+    spec = tmp_path / "batch.yaml"
+    spec.write_text(
+        f"sequences: [{tiny_sim_root}]\nvariants:\n  visual: {{}}\n  wheel: {{wheel: auto, graph: wheel}}\n"
+    )
+    jobs, out = jobs_from_spec(spec)
+    assert out is None and [(j.variant, j.options.wheel) for j in jobs] == [("visual", ""), ("wheel", "auto")]
+    spec.write_text(f"sequences: [{tiny_sim_root}]\nvariants:\n  bad: {{whel: auto}}\n")
+    with pytest.raises(BevfgError, match="unknown key 'whel'"):
+        jobs_from_spec(spec)
