@@ -37,7 +37,9 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
     )
     parser.add_argument("--wheel", default=d.wheel, help="wheel.csv to fuse, or 'auto' for the sequence's own log")
     parser.add_argument("--imu", default=d.imu, help="imu.csv (gyro) to fuse, or 'auto' for the sequence's own log")
-    parser.add_argument("--stride", type=int, default=d.stride, help="use every Nth frame")
+    parser.add_argument(
+        "--stride", type=int, default=d.stride, help="use every Nth frame (default 0: the model's recommended stride)"
+    )
     parser.add_argument("--start", type=int, default=d.start, help="first frame index")
     parser.add_argument("--end", type=int, default=d.end, help="last frame index (exclusive)")
     parser.add_argument(

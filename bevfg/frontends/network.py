@@ -67,6 +67,8 @@ class NetworkFrontEnd:
         self.card = {}
         if model.is_dir() and (model / "model_card.json").is_file():
             self.card = json.loads((model / "model_card.json").read_text())
+        #: Frame stride the model was trained and evaluated for (bevfg run --stride 0 uses it).
+        self.recommended_stride = int(self.card.get("recommended_stride", 1))
         if backend == "torch":
             self.net.set_camera(self.input_camera)
             self.net.to(self.device)

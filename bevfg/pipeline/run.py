@@ -41,7 +41,7 @@ class RunOptions:
     graph_overrides: tuple[str, ...] = ()  # key=value overrides of the graph config
     wheel: str = ""  # wheel.csv to fuse ("auto": the sequence's own log; "" = none)
     imu: str = ""  # imu.csv to fuse ("auto": the sequence's own log; "" = none)
-    stride: int = 1  # use every Nth frame
+    stride: int = 0  # use every Nth frame (0: the model's recommended stride, 1 when it has none)
     start: int = 0  # first frame index (inclusive)
     end: int | None = None  # last frame index (exclusive); None = to the end
     lengths: tuple[float, ...] = ()  # RTE segment lengths, metres ("" = automatic)
@@ -109,11 +109,8 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     if len(seq) == 0:
         raise InputFileError(seq.root, "sequence has no frames")
     end = len(seq) if opts.end is None else min(opts.end, len(seq))
-    if opts.stride < 1 or not 0 <= opts.start < end:
+    if opts.stride < 0 or not 0 <= opts.start < end:
         raise BevfgError(f"bad frame range: start={opts.start} end={end} stride={opts.stride} ({len(seq)} frames)")
-    frames = list(range(opts.start, end, opts.stride))
-    if len(frames) < 2:
-        raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
     wheel = _load_log(opts.wheel, seq.wheel, read_wheel_csv, "wheel")
     imu = _load_log(opts.imu, seq.imu, read_imu_csv, "imu")
     fused = []
@@ -124,6 +121,10 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     graph_cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *fused))
     if frontend is None:
         frontend = make_frontend(opts.frontend, camera=seq.camera, model=resolve_model(opts), backend=opts.backend)
+    stride = opts.stride or int(getattr(frontend, "recommended_stride", 1))
+    frames = list(range(opts.start, end, stride))
+    if len(frames) < 2:
+        raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
     out = Path(out)
     (out / "plots").mkdir(parents=True, exist_ok=True)
 
@@ -167,6 +168,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     info = {
         "sequence": str(seq.root),
         "frames": len(frames),
+        "stride": stride,
         "frames_used": n_used,
         "skipped": [{"frame": k, "reason": r} for k, r in odo.log.skipped],
         "sensor_notes": odo.log.sensor_notes,

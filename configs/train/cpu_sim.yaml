@@ -14,7 +14,7 @@ data:
     rot_prob: 0.4
     reverse_prob: 0.0
   pairs_per_epoch: 2000
-  val_pairs: 128
+  val_pairs: 64
   augment: true
 optim:
   batch_size: 4
@@ -23,12 +23,12 @@ optim:
   lr_decay: 0.95
   grad_clip: 5.0
   epochs: 1000
-  time_budget_min: 60
+  time_budget_min: 55
   alpha: 10.0
   gkp_steps: 300
   gct_steps: 150
 seed: 0
 out: runs/cpu_sim
 checkpoint_every: 100
-val_every: 250
+val_every: 400
 log_every: 10

@@ -34,7 +34,7 @@ def _cfg(root, out, **optim) -> TrainConfig:
             "checkpoint_every": 2,
             "val_every": 0,
             "log_every": 1,
-            "threads": 2,
+            "threads": 1,
         },
     )
 
