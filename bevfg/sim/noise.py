@@ -63,26 +63,50 @@ class NoiseBank:
         c, s = self._rot[channel % len(self._rot)]
         ox, oy = self._off[channel % len(self._off)]
         f = np.float32(1.0 / wavelength)
-        u = (c * x - s * y) * f + ox
-        v = (s * x + c * y) * f + oy
+        # u = (c x - s y) f + ox, v = (s x + c y) f + oy, computed in place (same float32 operations
+        # in the same order as the plain expressions; fewer temporaries)
+        u = c * x
+        u -= s * y
+        u *= f
+        u += ox
+        v = s * x
+        v += c * y
+        v *= f
+        v += oy
         iu = np.floor(u)
         iv = np.floor(v)
-        fu = u - iu
-        fv = v - iv
-        fu = fu * fu * (3.0 - 2.0 * fu)
-        fv = fv * fv * (3.0 - 2.0 * fv)
+        u -= iu  # fractional parts
+        v -= iv
+        fu = u * u * (3.0 - 2.0 * u)
+        fv = v * v * (3.0 - 2.0 * v)
         # the table is padded by one row and column (copies of the first), so the four
         # corners of a cell are idx, idx + 1, idx + W, idx + W + 1 without wrapping
         m = _TABLE - 1
-        idx = (iv.astype(np.int32) & m) * (_TABLE + 1) + (iu.astype(np.int32) & m)
+        idx = iv.astype(np.intp)
+        idx &= m
+        idx *= _TABLE + 1
+        iu_i = iu.astype(np.intp)
+        iu_i &= m
+        idx += iu_i
         t = self.table
-        a = t[idx]
-        b = t[idx + 1]
-        cc = t[idx + (_TABLE + 1)]
-        d = t[idx + (_TABLE + 2)]
-        ab = a + (b - a) * fu
-        cd = cc + (d - cc) * fu
-        return ab + (cd - ab) * fv
+        a = t.take(idx)
+        idx += 1
+        b = t.take(idx)
+        idx += _TABLE
+        cd = t.take(idx)
+        idx += 1
+        d = t.take(idx)
+        # ab = a + (b - a) fu, cd = c + (d - c) fu, result ab + (cd - ab) fv
+        b -= a
+        b *= fu
+        b += a
+        d -= cd
+        d *= fu
+        d += cd
+        d -= b
+        d *= fv
+        d += b
+        return d
 
     def fbm(
         self,

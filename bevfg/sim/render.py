@@ -11,6 +11,10 @@ vignetting and sensor noise. There are no cast shadows (one ray per pixel).
 
 from __future__ import annotations
 
+import ctypes
+import os
+import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +31,32 @@ _LUT_SCALE = 1024.0  # tone-curve table entries per unit of linear radiance
 _LUT_MAX = 8.0  # linear radiance saturates here
 # Moving-car parts as (half length factor, half width factor, z0, z1, material).
 _DYN_PARTS = ((0.92, 0.95, 0.12, 0.32, Mat.TYRE), (1.0, 1.0, 0.32, 1.0, Mat.CAR), (0.55, 0.9, 1.0, 1.48, Mat.GLASS))
+
+_M_TOP_PAD = -2  # glibc mallopt parameter
+_malloc_tuned = False
+
+
+def _tune_malloc() -> None:
+    """Let glibc keep 64 MiB of freed heap for reuse instead of handing it back to the OS.
+
+    Shading allocates many short-lived arrays of 0.1-1.5 MB per frame. With glibc's defaults
+    each of them comes from fresh pages (the heap is trimmed after the frees, or the block is
+    mmapped), and the page faults cost more than the arithmetic: value noise on 128k points
+    took ~3x longer than with the padding. Process-wide and harmless elsewhere (the process
+    keeps up to 64 MiB more per malloc arena); a no-op where glibc's ``mallopt`` is missing.
+    """
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+    mallopt(_M_TOP_PAD, 64 << 20)
 
 
 @dataclass(frozen=True)
@@ -92,12 +122,15 @@ class Renderer:
             :meth:`render` are camera poses in the world).
         cfg: render settings.
         look: lighting of this sequence.
-        nthreads: Open3D ray-casting threads (0 = all cores; results do not depend on it).
+        nthreads: ray-casting and shading threads (0 = one per core; results do not depend on it).
     """
 
     def __init__(self, world: World, camera: Camera, cfg: RenderConfig, look: Look, nthreads: int = 0):
+        _tune_malloc()
         self.world, self.camera, self.cfg, self.look = world, camera, cfg, look
         self.nthreads = nthreads
+        self._pool: ThreadPoolExecutor | None = None
+        self._pool_size = 0
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(o3c.Tensor(world.vertices), o3c.Tensor(world.triangles))
         self.noise = NoiseBank(world.seed)
@@ -232,6 +265,10 @@ class Renderer:
     def render(self, T_Wc: np.ndarray, t: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Render one frame.
 
+        The shading runs in ``nthreads`` threads (0 = one per core) over interleaved pixel sets
+        (numpy releases the GIL inside its loops); every pixel's colour depends only on its own
+        hit, so the output does not depend on the thread count.
+
         Args:
             T_Wc: (4, 4) camera pose in the world.
             t: time, seconds (moving cars).
@@ -241,42 +278,84 @@ class Renderer:
         """
         H, W = self.camera.height, self.camera.width
         hit = self.cast(T_Wc, self.dirs_cam, t)
-        th, mat = hit["t"], hit["mat"]
-        d = hit["dirs"]
+        th, d = hit["t"], hit["dirs"]
         valid = np.isfinite(th)
         vi = np.nonzero(valid)[0]
+        si = np.nonzero(~valid)[0]
+        # Camera-facing normals and the sun and glow terms for all pixels at once: the (N, 3) @ (3,)
+        # products go through BLAS, whose rounding can depend on the batch, so they are not split.
+        n = hit["normal"][vi]
+        cosv = np.einsum("ij,ij->i", n, d[vi] / self.dir_norm[vi, None])
+        n = np.where(cosv[:, None] > 0, -n, n)  # face the camera
+        lam = np.clip(n @ self.look.sun_dir.astype(np.float32), 0.0, None)
+        sky_dir = d[si] / self.dir_norm[si, None]
+        glow = sky_dir @ self.look.sun_dir
+        col = np.empty((len(th), 3), dtype=np.float32)
+        k = max(1, min(int(self.nthreads) or (os.cpu_count() or 1), len(vi) // 2048 + 1))
+
+        def shade(j: int) -> None:
+            sl = slice(j, None, k)
+            self._shade_hits(hit, vi[sl], n[sl], cosv[sl], lam[sl], col)
+            if len(si):
+                col[si[sl]] = self._sky(sky_dir[sl], glow[sl])
+
+        futures = [self._executor(k).submit(shade, j) for j in range(1, k)]
+        # this frame's sensor noise is drawn in one call (the same draws for any thread count)
+        noise = rng.standard_normal((len(th), 3), dtype=np.float32)
+        shade(0)
+        for fut in futures:
+            fut.result()
+        # tone curve and contrast through a lookup table, then vignetting and noise, over row bands
+        rgb = np.empty((H * W, 3), dtype=np.uint8)
+        rows = np.linspace(0, H, k + 1).round().astype(int) * W
+
+        def tone(j: int) -> None:
+            sl = slice(rows[j], rows[j + 1])
+            q = np.minimum(col[sl] * np.float32(_LUT_SCALE), np.float32(len(self._lut) - 1)).astype(np.int32)
+            out = self._lut[q] * self.vignette[sl]
+            out += noise[sl] * np.float32(self.cfg.sensor_noise * 255)
+            rgb[sl] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+        futures = [self._executor(k).submit(tone, j) for j in range(1, k)]
+        tone(0)
+        for fut in futures:
+            fut.result()
+        depth = np.where(valid, th, 0.0).astype(np.float32).reshape(H, W)
+        return rgb.reshape(H, W, 3), depth
+
+    def _executor(self, k: int) -> ThreadPoolExecutor:
+        """Worker threads for shading (k - 1 of them; the calling thread takes one share)."""
+        if self._pool is None or self._pool_size < k - 1:
+            if self._pool is not None:
+                self._pool.shutdown()
+            self._pool = ThreadPoolExecutor(max_workers=max(k - 1, 1), thread_name_prefix="bevfg-shade")
+            self._pool_size = max(k - 1, 1)
+        return self._pool
+
+    def _shade_hits(self, hit, vi, n, cosv, lam, col) -> None:
+        """Colour (before tone mapping) of the hit pixels vi (M,) into col (H*W, 3), in place.
+
+        n: (M, 3) camera-facing unit normals; cosv: (M,) cosine between the hit normal and the
+        ray; lam: (M,) Lambert factor of the sun.
+        """
+        th, d = hit["t"], hit["dirs"]
         dist = th[vi] * self.dir_norm[vi]  # metres along the ray
         p = hit["origin"].astype(np.float32) + d[vi] * th[vi, None]
-        n = hit["normal"][vi]
-        view = d[vi] / self.dir_norm[vi, None]
-        cosv = np.einsum("ij,ij->i", n, view)
-        n = np.where(cosv[:, None] > 0, -n, n)  # face the camera
         # pixel footprint on the surface, metres (geometric mean of the two axes)
         fp = dist / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))
-        albedo = self._albedo(p, n, fp, mat[vi], hit["obj"][vi])
+        albedo = self._albedo(p, n, fp, hit["mat"][vi], hit["obj"][vi])
         L = self.look
-        lam = np.clip(n @ L.sun_dir.astype(np.float32), 0.0, None)[:, None]
         sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2:3]
-        light = self._ambient * sky_up + self._sun * lam
+        light = self._ambient * sky_up + self._sun * lam[:, None]
         fog = np.exp(-dist / np.float32(L.haze_m))[:, None]
-        col = np.empty((len(th), 3), dtype=np.float32)
         col[vi] = (albedo * light - self._haze) * fog + self._haze
-        si = np.nonzero(~valid)[0]
-        if len(si):
-            col[si] = self._sky(d[si] / self.dir_norm[si, None])
-        # tone curve and contrast through a lookup table, then vignetting and noise
-        q = np.minimum(col * np.float32(_LUT_SCALE), np.float32(len(self._lut) - 1)).astype(np.int32)
-        out = self._lut[q] * self.vignette
-        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(self.cfg.sensor_noise * 255)
-        rgb = np.clip(out + 0.5, 0, 255).astype(np.uint8).reshape(H, W, 3)
-        depth = np.where(valid, th, 0.0).astype(np.float32).reshape(H, W)
-        return rgb, depth
 
-    def _sky(self, d: np.ndarray) -> np.ndarray:
+    def _sky(self, d: np.ndarray, sun_cos: np.ndarray) -> np.ndarray:
+        """Sky colour (M, 3) of unit world directions d (M, 3); sun_cos (M,) = d . sun direction."""
         L = self.look
         up = np.clip(d[:, 2], 0.0, 1.0)[:, None]
         c = L.horizon_rgb + (L.zenith_rgb - L.horizon_rgb) * np.sqrt(up)
-        glow = np.clip(d @ L.sun_dir, 0, 1)[:, None] ** 64
+        glow = np.clip(sun_cos, 0, 1)[:, None] ** 64
         c = c + glow * 0.6 * L.sun_rgb / max(L.sun_rgb.max(), 1e-3)
         if L.clouds > 0:
             z = np.maximum(d[:, 2], 0.03)
