@@ -3,26 +3,34 @@
 Prints frames per second for, on the same frames of one world:
 
 - ray casting only (Open3D ``RaycastingScene.cast_rays``, one ray per pixel, + moving cars);
-- a full frame (cast + procedural shading + tone curve + noise), with all threads and with one;
-- a full frame plus RGB->BGR and PNG encoding (what ``bevfg sim`` does per frame);
+- a full frame (cast + procedural shading + tone curve + noise) with one thread and with all;
+- a full frame plus RGB->BGR and PNG encoding, one after the other;
+- what ``bevfg sim`` does per frame (``bevfg.sim.sequence.write_frames``: render, then PNG
+  encoding and fsynced atomic writes in a writer thread, overlapped with the next frame);
 
-with the wall-clock rate, the process CPU time per frame (independent of other load on
-a shared machine) and the 1-minute load average before and after. Compare the rows with
-each other rather than with runs made at other times.
+with the wall-clock rate, the process CPU time per frame (summed over threads, so roughly
+independent of other load on a shared machine) and the 1-minute load average before and
+after. Compare the rows with each other rather than with runs made at other times. The
+issue's target is 20 frames/s at 640x192 for the full frame.
 
-Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S]
+Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from bevfg.sim import load_sim_config, prepare
+from bevfg.sim.sequence import write_frames
+
+TARGET_FPS = 20.0
 
 
 def _fps(fn, frames: range) -> tuple[float, float]:
@@ -39,12 +47,13 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--seed", type=int, default=9100)
+    ap.add_argument("--threads", type=int, default=0, help="threads of the 'all threads' rows (0 = one per core)")
     args = ap.parse_args()
     n = args.frames
     cfg = load_sim_config(None, [f"frames={n + 5}", f"camera.width={args.width}", f"camera.height={args.height}"])
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    sim = prepare(cfg, args.seed)
+    sim = prepare(cfg, args.seed, nthreads=args.threads)
     t_prep = time.perf_counter() - t0
     r = sim.renderer
     rng = np.random.default_rng(0)
@@ -62,17 +71,29 @@ def main() -> None:
         rgb, _ = r.render(sim.T_Wc[f], f / 10, rng)
         cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
-    rows = [("ray cast only", _fps(cast, frames)), ("full frame", _fps(full, frames))]
+    def sim_loop(tmp: Path) -> tuple[float, float]:
+        (tmp / "image_2").mkdir()
+        t0, c0 = time.perf_counter(), time.process_time()
+        write_frames(sim, cfg, args.seed, tmp, frames)
+        return n / (time.perf_counter() - t0), (time.process_time() - c0) / n * 1000
+
+    rows = [("ray cast only", _fps(cast, frames))]
     r.nthreads = 1
-    rows.append(("full frame, 1 cast thread", _fps(full, frames)))
-    r.nthreads = 0
+    rows.append(("full frame, 1 thread", _fps(full, frames)))
+    r.nthreads = args.threads
+    rows.append(("full frame, all threads", _fps(full, frames)))
     rows.append(("full frame + PNG encode", _fps(full_png, frames)))
+    with tempfile.TemporaryDirectory() as tmp:
+        rows.append(("bevfg sim loop (PNG writer)", sim_loop(Path(tmp))))
     load1 = os.getloadavg()[0]
     print(f"bench_sim: {args.width}x{args.height}, seed {args.seed}, {n} frames, {len(sim.world.triangles)} triangles")
     print(f"world + route + scene build: {t_prep:.2f} s; cores: {os.cpu_count()}; load avg {load0:.1f} -> {load1:.1f}")
     print("  (CPU ms = process CPU time per frame: what the frame costs regardless of other load)")
     for name, (fps, cpu_ms) in rows:
         print(f"  {name:<28} {fps:7.1f} frames/s  {1000 / fps:7.1f} ms/frame wall  {cpu_ms:7.1f} CPU ms/frame")
+    fps_full = rows[2][1][0]
+    verdict = "met" if fps_full >= TARGET_FPS else "NOT met"
+    print(f"target {TARGET_FPS:.0f} frames/s (full frame, all threads): {verdict} ({fps_full:.1f} frames/s)")
 
 
 if __name__ == "__main__":

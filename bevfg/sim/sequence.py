@@ -15,6 +15,8 @@ nothing that looks finished and is simply rendered again.
 from __future__ import annotations
 
 import shutil
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,7 +38,7 @@ from bevfg.io import (
     write_wheel_csv,
 )
 from bevfg.io.atomic import atomic_write_bytes
-from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, SimConfig
+from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
 from bevfg.sim.render import Renderer, make_look
 from bevfg.sim.sensors import simulate_sensors
 from bevfg.sim.vehicle import body_poses, drive, plan_route
@@ -155,6 +157,46 @@ def _euler_zyx(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return roll, pitch, yaw
 
 
+_WRITE_AHEAD = 3  # rendered frames that may wait for the writer thread
+
+
+def write_frames(
+    sim: SimResult,
+    cfg: SimConfig,
+    seed: int,
+    seq_dir: Path,
+    frames: range | None = None,
+    *,
+    progress: bool = False,
+    desc: str = "sim",
+) -> None:
+    """Render camera frames (default: all of ``cfg.frames``) and write them into ``seq_dir``.
+
+    Writes ``image_2/NNNNNN.png`` (and ``depth_2/`` when ``cfg.depth``); the directories must
+    exist. Frame f's sensor noise comes from ``(seed, 7, f)``. PNG encoding and the (fsynced)
+    writes run in a writer thread, overlapped with rendering the next frames; at most
+    ``_WRITE_AHEAD`` rendered frames wait, and a failed write is raised here.
+    """
+    frames = range(cfg.frames) if frames is None else frames
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="bevfg-sim-write") as writer:
+        pending: deque[Future] = deque()
+        for f in tqdm(frames, desc=desc, unit="frame", disable=not progress, leave=False):
+            rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
+            pending.append(writer.submit(_write_frame, seq_dir, f, rgb, depth if cfg.depth else None, cfg.render))
+            while len(pending) > _WRITE_AHEAD or (pending and pending[0].done()):
+                pending.popleft().result()
+        while pending:
+            pending.popleft().result()
+
+
+def _write_frame(seq_dir: Path, f: int, rgb: np.ndarray, depth: np.ndarray | None, cfg: RenderConfig) -> None:
+    """Write frame f: image_2/ RGB PNG and, when depth (H, W) metres is given, depth_2/ uint16 mm PNG."""
+    atomic_write_bytes(seq_dir / "image_2" / f"{f:06d}.png", _png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)))
+    if depth is not None:
+        mm = np.where(depth <= cfg.max_depth_m, np.round(depth * 1000.0), 0.0).astype(np.uint16)
+        atomic_write_bytes(seq_dir / "depth_2" / f"{f:06d}.png", _png(mm))
+
+
 def _png(img: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", img)
     if not ok:
@@ -224,12 +266,7 @@ def simulate(
     if cfg.depth:
         (tmp / "depth_2").mkdir()
     sim = prepare(cfg, seed, nthreads=nthreads)
-    for f in tqdm(range(cfg.frames), desc=f"sim {name}", unit="frame", disable=not progress, leave=False):
-        rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
-        atomic_write_bytes(tmp / "image_2" / f"{f:06d}.png", _png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)))
-        if cfg.depth:
-            mm = np.where(depth <= cfg.render.max_depth_m, np.round(depth * 1000.0), 0.0).astype(np.uint16)
-            atomic_write_bytes(tmp / "depth_2" / f"{f:06d}.png", _png(mm))
+    write_frames(sim, cfg, seed, tmp, progress=progress, desc=f"sim {name}")
     P = np.hstack([sim.camera.K, np.zeros((3, 1))])
     write_kitti_calib(tmp / "calib.txt", KittiCalib({f"P{i}": P for i in range(4)}, np.eye(4)))
     write_times(tmp / "times.txt", np.arange(cfg.frames) / cfg.camera_rate_hz)
