@@ -130,11 +130,12 @@ class NoiseBank:
         norm = sum(gain**k for k in range(octaves))
         amp, lam = 1.0, wavelength
         n_pts = out.size
+        fp_safe = None if fp is None else np.maximum(fp, np.float32(1e-4))
         for k in range(octaves):
             if fp is None:
                 out += np.float32(amp) * (self.value(x, y, lam, channel * 8 + k) - np.float32(0.5))
             else:
-                w = smoothstep(1.5, 3.5, np.float32(lam) / np.maximum(fp, np.float32(1e-4)))
+                w = smoothstep(1.5, 3.5, np.float32(lam) / fp_safe)
                 live = np.nonzero(w > 0)[0]
                 if len(live) == 0:
                     break  # finer octaves fade out even sooner

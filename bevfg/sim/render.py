@@ -315,13 +315,14 @@ class Renderer:
             out = self._lut[q] * self.vignette[sl]
             out += noise[sl] * np.float32(self.cfg.sensor_noise * 255)
             rgb[sl] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+            depth[sl] = np.where(valid[sl], th[sl], 0.0)
 
+        depth = np.empty(H * W, dtype=np.float32)
         futures = [self._executor(k).submit(tone, j) for j in range(1, k)]
         tone(0)
         for fut in futures:
             fut.result()
-        depth = np.where(valid, th, 0.0).astype(np.float32).reshape(H, W)
-        return rgb.reshape(H, W, 3), depth
+        return rgb.reshape(H, W, 3), depth.reshape(H, W)
 
     def _executor(self, k: int) -> ThreadPoolExecutor:
         """Worker threads for shading (k - 1 of them; the calling thread takes one share)."""
@@ -460,19 +461,26 @@ class Renderer:
         mark = np.maximum.reduce([mark, zebra * lane_road, stop * lane_road]) * wear
         yellow = hash_unit(W.seed, 77) < 0.3
         centre_col = np.array([0.85, 0.68, 0.15] if yellow else [0.85, 0.85, 0.82], dtype=np.float32)
-        mcol = np.where((centre > 0.5)[:, None] & lane_road[:, None], centre_col, np.float32(0.85))
-        # manholes on a 14 m lattice
+        # manholes on a 14 m lattice (35 % of the cells), shaded only within ~0.5 m of their centres
         ci, cj = np.floor(x / 14.0), np.floor(y / 14.0)
+        h = np.nonzero(hash_unit(ci, cj, 7) < 0.35)[0]
+        ci, cj = ci[h], cj[h]
         mx = (ci + 0.2 + 0.6 * hash_unit(ci, cj, 5)) * 14.0
         my = (cj + 0.2 + 0.6 * hash_unit(ci, cj, 6)) * 14.0
-        rr = np.hypot(x - mx, y - my)
-        hole = (hash_unit(ci, cj, 7) < 0.35) * soft_band(rr, 0.4, fp)
-        ring = (hash_unit(ci, cj, 7) < 0.35) * soft_band(rr - 0.4, 0.04, fp)
-        grid = 0.5 + 0.5 * np.sign(np.sin((x - mx) * 25.0) * np.sin((y - my) * 25.0))
-        g = g * (1 - hole) + hole * (0.16 + 0.08 * grid * smoothstep(0.08, 0.03, fp))
-        g = g * (1 - 0.5 * ring)
+        rr = np.hypot(x[h] - mx, y[h] - my)
+        near = np.nonzero(rr < 0.5 + fp[h])[0]  # hole and ring are exactly 0 beyond 0.44 m + fp / 2
+        h, mx, my, rr = h[near], mx[near], my[near], rr[near]
+        hx_, hy_, hfp = x[h], y[h], fp[h]
+        hole = soft_band(rr, 0.4, hfp)
+        ring = soft_band(rr - 0.4, 0.04, hfp)
+        grid = 0.5 + 0.5 * np.sign(np.sin((hx_ - mx) * 25.0) * np.sin((hy_ - my) * 25.0))
+        gh = g[h] * (1 - hole) + hole * (0.16 + 0.08 * grid * smoothstep(0.08, 0.03, hfp))
+        g[h] = gh * (1 - 0.5 * ring)
         rgb = g[:, None] * np.array([1.0, 1.0, 1.02], dtype=np.float32)
-        rgb = rgb * (1 - mark[:, None]) + mark[:, None] * mcol
+        k = np.nonzero(mark > 0)[0]  # paint, blended in only where there is some
+        mcol = np.where((centre[k] > 0.5)[:, None] & lane_road[k, None], centre_col, np.float32(0.85))
+        mk = mark[k, None]
+        rgb[k] = rgb[k] * (1 - mk) + mk * mcol
         out[r] = rgb
         return out
 
@@ -497,7 +505,40 @@ class Renderer:
         y1 = R.yr.pos[j + 1] - R.yr.half_width[j + 1]
         de = np.minimum.reduce([xd - x0, x1 - xd, yd - y0, y1 - yd]).astype(np.float32)
         out = np.empty((len(x), 3), dtype=np.float32)
-        # pavement tiles (size per world), running bond
+        # each texture is evaluated only on its own pixels (all of them are per-point functions)
+        kerb = de < 0.25
+        inner = de >= R.pavement_w
+        pv = np.nonzero(~(kerb | inner))[0]
+        if len(pv):
+            out[pv] = self._pavement(x[pv], y[pv], fp[pv])
+        kb = np.nonzero(kerb)[0]
+        if len(kb):
+            kerbstone = 0.62 * (1.0 + 0.1 * N.fbm(x[kb], y[kb], 0.3, 2, fp[kb], channel=22))
+            out[kb] = kerbstone[:, None] * np.ones(3, np.float32)
+        ii = np.nonzero(inner)[0]
+        if len(ii):
+            kind = self.world.block_kind[i[ii], j[ii]]
+            gi = ii[kind == 0]  # lawn
+            if len(gi):
+                out[gi] = self._grass(x[gi], y[gi], fp[gi])
+            gv = ii[kind == 1]  # gravel
+            if len(gv):
+                gr = 0.45 * (1.0 + 0.5 * N.fbm(x[gv], y[gv], 0.06, 3, fp[gv], channel=23))
+                out[gv] = gr[:, None] * np.array([1.0, 0.92, 0.8], np.float32)
+            pz = ii[(kind != 0) & (kind != 1)]  # plaza slabs with joints every 2 m
+            if len(pz):
+                xp, yp, fpp = x[pz], y[pz], fp[pz]
+                big = 2.0
+                joint = np.maximum(
+                    soft_band(np.mod(xp + 1.0, big) - 1.0, 0.02, fpp), soft_band(np.mod(yp + 1.0, big) - 1.0, 0.02, fpp)
+                )
+                pl = 0.58 * (1.0 + 0.2 * N.fbm(xp, yp, 1.5, 4, fpp, channel=24)) * (1 - 0.5 * joint)
+                out[pz] = pl[:, None] * np.ones(3, np.float32)
+        return out
+
+    def _pavement(self, x, y, fp):
+        """Pavement tiles (size and tint per world) in running bond with grout, (M, 3)."""
+        N = self.noise
         seed = self.world.seed
         ts = np.float32(0.3 + 0.35 * hash_unit(seed, 3))
         row = np.floor(y / ts)
@@ -510,30 +551,7 @@ class Renderer:
             tile * (1.0 + 0.15 * N.fbm(x, y, 0.25, 3, fp, channel=20)) * (1.0 + 0.2 * N.fbm(x, y, 6.0, 2, channel=21))
         )
         tint = np.array([1.0, 0.97, 0.92], dtype=np.float32) * (0.85 + 0.3 * hash_unit(seed, 4))
-        pave = (tile * (1 - 0.45 * grout))[:, None] * tint
-        kerb = (de < 0.25)[:, None]
-        kerbstone = (0.62 * (1.0 + 0.1 * N.fbm(x, y, 0.3, 2, fp, channel=22)))[:, None] * np.ones(3, np.float32)
-        pave = np.where(kerb, kerbstone, pave)
-        inner = de >= R.pavement_w
-        kind = self.world.block_kind[i, j]
-        ii = np.nonzero(inner)[0]
-        out[:] = pave
-        if len(ii):
-            k = kind[ii]
-            g = self._grass(x[ii], y[ii], fp[ii])
-            gr = (0.45 * (1.0 + 0.5 * N.fbm(x[ii], y[ii], 0.06, 3, fp[ii], channel=23)))[:, None] * np.array(
-                [1.0, 0.92, 0.8], np.float32
-            )
-            big = 2.0
-            joint = np.maximum(
-                soft_band(np.mod(x[ii], big) - big / 2, 0.02, fp[ii]) * 0
-                + soft_band(np.mod(x[ii] + 1.0, big) - 1.0, 0.02, fp[ii]),
-                soft_band(np.mod(y[ii] + 1.0, big) - 1.0, 0.02, fp[ii]),
-            )
-            pl = (0.58 * (1.0 + 0.2 * N.fbm(x[ii], y[ii], 1.5, 4, fp[ii], channel=24)) * (1 - 0.5 * joint))[:, None]
-            pl = pl * np.ones(3, np.float32)
-            out[ii] = np.where((k == 0)[:, None], g, np.where((k == 1)[:, None], gr, pl))
-        return out
+        return (tile * (1 - 0.45 * grout))[:, None] * tint
 
     def _kerb(self, x, y, z, n, fp, obj):
         g = 0.55 * (1.0 + 0.15 * self.noise.fbm(x + y, z * 3.0, 0.3, 3, fp, channel=25))
@@ -555,25 +573,32 @@ class Renderer:
             P[:, :3]
             * (1.0 + 0.12 * N.fbm(u, z, 2.0, 2, fp, channel=30) + 0.1 * N.fbm(u, z, 0.3, 2, fp, channel=31))[:, None]
         )
-        # bricks for style 2
-        brick_row = np.floor(z / 0.075)
-        bu = u / 0.24 + 0.5 * np.mod(brick_row, 2)
-        mortar = np.maximum(
-            soft_band(np.mod(z, 0.075) - 0.0375, 0.006, fp * 0.5), soft_band(bu - np.round(bu), 0.02, fp / 0.24)
-        )
-        mortar = np.where(style == 2, np.clip(1.2 - 0.6 * (fp / 0.02), 0, 1) * (1 - mortar), 0.0)
-        base = base * (1 - 0.25 * mortar[:, None])
+        # bricks for style 2 (mortar lines fade out once a brick course is under ~3 pixels)
+        b = np.nonzero(style == 2)[0]
+        if len(b):
+            zb, fpb = z[b], fp[b]
+            brick_row = np.floor(zb / 0.075)
+            bu = u[b] / 0.24 + 0.5 * np.mod(brick_row, 2)
+            mortar = np.maximum(
+                soft_band(np.mod(zb, 0.075) - 0.0375, 0.006, fpb * 0.5), soft_band(bu - np.round(bu), 0.02, fpb / 0.24)
+            )
+            mortar = np.clip(1.2 - 0.6 * (fpb / 0.02), 0, 1) * (1 - mortar)
+            base[b] = base[b] * (1 - 0.25 * mortar[:, None])
         fl = np.floor(zr / floor_h)
         fu = u / win - np.floor(u / win) - 0.5
         fz = zr / floor_h - fl
         is_win = soft_band(fu, ww / 2, fp / win) * soft_band(fz - 0.55, wh / 2, fp / floor_h) * (fl >= 1)
         shop = (fl == 0) * soft_band(fz - 0.45, 0.3, fp / floor_h) * soft_band(fu, 0.42, fp / win) * (style != 1)
         glass_amt = np.maximum(is_win, shop)
-        refl = 0.08 + 0.25 * hash_unit(np.floor(u / win), fl, obj)
-        glass = refl[:, None] * np.array([0.85, 0.95, 1.1], np.float32)
         frame = soft_band(fu, ww / 2 + 0.08, fp / win) * soft_band(fz - 0.55, wh / 2 + 0.06, fp / floor_h) * (fl >= 1)
         c = base * (1 - 0.3 * (frame - is_win).clip(0, 1)[:, None])
-        return (c * (1 - glass_amt[:, None]) + glass_amt[:, None] * glass).astype(np.float32)
+        # window and shop glass, blended in only where there is some
+        g = np.nonzero(glass_amt > 0)[0]
+        refl = 0.08 + 0.25 * hash_unit(np.floor(u[g] / win[g]), fl[g], obj[g])
+        glass = refl[:, None] * np.array([0.85, 0.95, 1.1], np.float32)
+        ga = glass_amt[g, None]
+        c[g] = c[g] * (1 - ga) + ga * glass
+        return c.astype(np.float32, copy=False)
 
     def _roof(self, x, y, z, n, fp, obj):
         g = 0.35 * (1.0 + 0.2 * self.noise.fbm(x, y, 1.0, 3, fp, channel=32))
