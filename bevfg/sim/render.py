@@ -7,6 +7,11 @@ analytically (oriented boxes, only over their image bounding boxes), then shade 
 hit from its material: albedo from procedural textures evaluated at the hit point with
 footprint-based anti-aliasing, Lambert sun + ambient light, haze, sky, tone curve,
 vignetting and sensor noise. There are no cast shadows (one ray per pixel).
+
+Speed: the shading runs in one thread per core over interleaved pixel sets and every
+pixel's colour is a function of its own hit only, so the bytes do not depend on the
+thread count; textures are evaluated only on the pixels that show them; glibc is asked to
+keep freed heap memory (the many short-lived arrays otherwise cost page faults).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import open3d as o3d
@@ -299,12 +305,15 @@ class Renderer:
             if len(si):
                 col[si[sl]] = self._sky(sky_dir[sl], glow[sl])
 
+        # this frame's sensor noise is drawn in one call (the same draws for any thread count); with
+        # several threads a worker draws it (numpy's generator releases the GIL) beside the shading
+        draw = partial(rng.standard_normal, (len(th), 3), dtype=np.float32)
+        noise_fut = self._executor(k).submit(draw) if k > 1 else None
         futures = [self._executor(k).submit(shade, j) for j in range(1, k)]
-        # this frame's sensor noise is drawn in one call (the same draws for any thread count)
-        noise = rng.standard_normal((len(th), 3), dtype=np.float32)
         shade(0)
         for fut in futures:
             fut.result()
+        noise = draw() if noise_fut is None else noise_fut.result()
         # tone curve and contrast through a lookup table, then vignetting and noise, over row bands
         rgb = np.empty((H * W, 3), dtype=np.uint8)
         rows = np.linspace(0, H, k + 1).round().astype(int) * W
@@ -325,12 +334,12 @@ class Renderer:
         return rgb.reshape(H, W, 3), depth.reshape(H, W)
 
     def _executor(self, k: int) -> ThreadPoolExecutor:
-        """Worker threads for shading (k - 1 of them; the calling thread takes one share)."""
-        if self._pool is None or self._pool_size < k - 1:
+        """k worker threads (k - 1 shading shares beside the calling thread's, and the noise draw)."""
+        if self._pool is None or self._pool_size < k:
             if self._pool is not None:
                 self._pool.shutdown()
-            self._pool = ThreadPoolExecutor(max_workers=max(k - 1, 1), thread_name_prefix="bevfg-shade")
-            self._pool_size = max(k - 1, 1)
+            self._pool = ThreadPoolExecutor(max_workers=k, thread_name_prefix="bevfg-shade")
+            self._pool_size = k
         return self._pool
 
     def _shade_hits(self, hit, vi, n, cosv, lam, col) -> None:
