@@ -38,6 +38,27 @@ _LUT_MAX = 8.0  # linear radiance saturates here
 # Moving-car parts as (half length factor, half width factor, z0, z1, material).
 _DYN_PARTS = ((0.92, 0.95, 0.12, 0.32, Mat.TYRE), (1.0, 1.0, 0.32, 1.0, Mat.CAR), (0.55, 0.9, 1.0, 1.48, Mat.GLASS))
 
+
+def _outer(g: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    """``g[:, None] * rgb`` for g (M,) and a colour rgb (3,) -> (M, 3), computed channel by channel.
+
+    Same values as the broadcast, which numpy runs as M loops of length 3 (~6x slower).
+    """
+    rgb = np.asarray(rgb)
+    out = np.empty((len(g), 3), dtype=np.result_type(g, rgb))
+    for c in range(3):
+        np.multiply(g, rgb[c], out=out[:, c])
+    return out
+
+
+def _scale_rows(a: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``a * g[:, None]`` for a (M, 3) and g (M,) -> (M, 3), channel by channel (same values, faster)."""
+    out = np.empty(a.shape, dtype=np.result_type(a, g))
+    for c in range(3):
+        np.multiply(a[:, c], g, out=out[:, c])
+    return out
+
+
 _M_TOP_PAD = -2  # glibc mallopt parameter
 _malloc_tuned = False
 
@@ -156,6 +177,7 @@ class Renderer:
         self.fx = float(camera.K[0, 0])
         r = np.hypot((u - (W - 1) / 2) / (W / 2), (v - (H - 1) / 2) / (H / 2)).ravel() / np.sqrt(2)
         self.vignette = (1.0 - cfg.vignetting * r**2).astype(np.float32)[:, None]  # (H*W, 1)
+        self._vignette3 = np.repeat(self.vignette, 3, axis=1)  # (H*W, 3), for unbroadcast products
 
     # ------------------------------------------------------------------ geometry
 
@@ -321,7 +343,7 @@ class Renderer:
         def tone(j: int) -> None:
             sl = slice(rows[j], rows[j + 1])
             q = np.minimum(col[sl] * np.float32(_LUT_SCALE), np.float32(len(self._lut) - 1)).astype(np.int32)
-            out = self._lut[q] * self.vignette[sl]
+            out = self._lut[q] * self._vignette3[sl]
             out += noise[sl] * np.float32(self.cfg.sensor_noise * 255)
             rgb[sl] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
             depth[sl] = np.where(valid[sl], th[sl], 0.0)
@@ -350,15 +372,20 @@ class Renderer:
         """
         th, d = hit["t"], hit["dirs"]
         dist = th[vi] * self.dir_norm[vi]  # metres along the ray
-        p = hit["origin"].astype(np.float32) + d[vi] * th[vi, None]
+        o = hit["origin"].astype(np.float32)
+        t_v = th[vi]
+        x, y, z = (o[a] + d[vi, a] * t_v for a in range(3))  # hit points, world frame
         # pixel footprint on the surface, metres (geometric mean of the two axes)
         fp = dist / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))
-        albedo = self._albedo(p, n, fp, hit["mat"][vi], hit["obj"][vi])
-        L = self.look
-        sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2:3]
-        light = self._ambient * sky_up + self._sun * lam[:, None]
-        fog = np.exp(-dist / np.float32(L.haze_m))[:, None]
-        col[vi] = (albedo * light - self._haze) * fog + self._haze
+        albedo = self._albedo(x, y, z, n, fp, hit["mat"][vi], hit["obj"][vi])
+        sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2]
+        fog = np.exp(-dist / np.float32(self.look.haze_m))
+        out = np.empty_like(albedo)
+        for c in range(3):  # channel by channel: long contiguous loops instead of (M, 3) broadcasts
+            amb, sun, haze = self._ambient[0, c], self._sun[0, c], self._haze[0, c]
+            light = amb * sky_up + sun * lam
+            out[:, c] = (albedo[:, c] * light - haze) * fog + haze
+        col[vi] = out
 
     def _sky(self, d: np.ndarray, sun_cos: np.ndarray) -> np.ndarray:
         """Sky colour (M, 3) of unit world directions d (M, 3); sun_cos (M,) = d . sun direction."""
@@ -375,9 +402,10 @@ class Renderer:
             c = c * (1 - cover) + cover * np.array([0.92, 0.92, 0.94])
         return (c * 1.25).astype(np.float32)
 
-    def _albedo(self, p, n, fp, mat, obj) -> np.ndarray:
-        out = np.empty((len(p), 3), dtype=np.float32)
-        x, y, z = (p[:, 0].astype(np.float32), p[:, 1].astype(np.float32), p[:, 2].astype(np.float32))
+    def _albedo(self, x, y, z, n, fp, mat, obj) -> np.ndarray:
+        """Albedo (M, 3) float32 of hit points x, y, z (M,) metres with normals n (M, 3), footprints fp (M,),
+        materials mat (M,) and objects obj (M,), each material's texture evaluated on its own points."""
+        out = np.empty((len(x), 3), dtype=np.float32)
         for m, fn in (
             (Mat.TERRAIN, self._terrain),
             (Mat.SLAB, self._slab),
@@ -485,7 +513,7 @@ class Renderer:
         grid = 0.5 + 0.5 * np.sign(np.sin((hx_ - mx) * 25.0) * np.sin((hy_ - my) * 25.0))
         gh = g[h] * (1 - hole) + hole * (0.16 + 0.08 * grid * smoothstep(0.08, 0.03, hfp))
         g[h] = gh * (1 - 0.5 * ring)
-        rgb = g[:, None] * np.array([1.0, 1.0, 1.02], dtype=np.float32)
+        rgb = _outer(g, np.array([1.0, 1.0, 1.02], dtype=np.float32))
         k = np.nonzero(mark > 0)[0]  # paint, blended in only where there is some
         mcol = np.where((centre[k] > 0.5)[:, None] & lane_road[k, None], centre_col, np.float32(0.85))
         mk = mark[k, None]
@@ -497,10 +525,10 @@ class Renderer:
         """Grass with clumps at several scales and patches of bare dirt."""
         N = self.noise
         g = 1.0 + 0.35 * N.fbm(x, y, 5.0, 2, fp, channel=10) + 0.35 * N.fbm(x, y, 0.35, 3, fp, channel=11)
-        col = g[:, None] * np.array([0.16, 0.3, 0.09], np.float32)
-        dirt = smoothstep(0.62, 0.75, N.value(x, y, 7.0, channel=13))[:, None]
-        dcol = np.array([0.36, 0.29, 0.2], np.float32) * (1.0 + 0.3 * N.fbm(x, y, 0.4, 2, fp, channel=14))[:, None]
-        return col * (1 - dirt) + dirt * dcol
+        col = _outer(g, np.array([0.16, 0.3, 0.09], np.float32))
+        dirt = smoothstep(0.62, 0.75, N.value(x, y, 7.0, channel=13))
+        dcol = _outer(1.0 + 0.3 * N.fbm(x, y, 0.4, 2, fp, channel=14), np.array([0.36, 0.29, 0.2], np.float32))
+        return _scale_rows(col, 1 - dirt) + _scale_rows(dcol, dirt)
 
     def _slab(self, x, y, z, n, fp, obj):
         R = self.world.roads
@@ -523,7 +551,7 @@ class Renderer:
         kb = np.nonzero(kerb)[0]
         if len(kb):
             kerbstone = 0.62 * (1.0 + 0.1 * N.fbm(x[kb], y[kb], 0.3, 2, fp[kb], channel=22))
-            out[kb] = kerbstone[:, None] * np.ones(3, np.float32)
+            out[kb] = _outer(kerbstone, np.ones(3, np.float32))
         ii = np.nonzero(inner)[0]
         if len(ii):
             kind = self.world.block_kind[i[ii], j[ii]]
@@ -533,7 +561,7 @@ class Renderer:
             gv = ii[kind == 1]  # gravel
             if len(gv):
                 gr = 0.45 * (1.0 + 0.5 * N.fbm(x[gv], y[gv], 0.06, 3, fp[gv], channel=23))
-                out[gv] = gr[:, None] * np.array([1.0, 0.92, 0.8], np.float32)
+                out[gv] = _outer(gr, np.array([1.0, 0.92, 0.8], np.float32))
             pz = ii[(kind != 0) & (kind != 1)]  # plaza slabs with joints every 2 m
             if len(pz):
                 xp, yp, fpp = x[pz], y[pz], fp[pz]
@@ -542,7 +570,7 @@ class Renderer:
                     soft_band(np.mod(xp + 1.0, big) - 1.0, 0.02, fpp), soft_band(np.mod(yp + 1.0, big) - 1.0, 0.02, fpp)
                 )
                 pl = 0.58 * (1.0 + 0.2 * N.fbm(xp, yp, 1.5, 4, fpp, channel=24)) * (1 - 0.5 * joint)
-                out[pz] = pl[:, None] * np.ones(3, np.float32)
+                out[pz] = _outer(pl, np.ones(3, np.float32))
         return out
 
     def _pavement(self, x, y, fp):
@@ -560,11 +588,11 @@ class Renderer:
             tile * (1.0 + 0.15 * N.fbm(x, y, 0.25, 3, fp, channel=20)) * (1.0 + 0.2 * N.fbm(x, y, 6.0, 2, channel=21))
         )
         tint = np.array([1.0, 0.97, 0.92], dtype=np.float32) * (0.85 + 0.3 * hash_unit(seed, 4))
-        return (tile * (1 - 0.45 * grout))[:, None] * tint
+        return _outer(tile * (1 - 0.45 * grout), tint)
 
     def _kerb(self, x, y, z, n, fp, obj):
         g = 0.55 * (1.0 + 0.15 * self.noise.fbm(x + y, z * 3.0, 0.3, 3, fp, channel=25))
-        return (g[:, None] * np.ones(3, np.float32)).astype(np.float32)
+        return _outer(g, np.ones(3, np.float32)).astype(np.float32)
 
     # ---- objects
 
@@ -578,9 +606,8 @@ class Renderer:
         u = x * tx + y * ty
         zr = z - self.world.terrain.height(x, y).astype(np.float32) - self.world.roads.kerb_h
         floor_h, win, ww, wh, style = P[:, 3], P[:, 4], P[:, 5], P[:, 6], P[:, 7]
-        base = (
-            P[:, :3]
-            * (1.0 + 0.12 * N.fbm(u, z, 2.0, 2, fp, channel=30) + 0.1 * N.fbm(u, z, 0.3, 2, fp, channel=31))[:, None]
+        base = _scale_rows(
+            P[:, :3], 1.0 + 0.12 * N.fbm(u, z, 2.0, 2, fp, channel=30) + 0.1 * N.fbm(u, z, 0.3, 2, fp, channel=31)
         )
         # bricks for style 2 (mortar lines fade out once a brick course is under ~3 pixels)
         b = np.nonzero(style == 2)[0]
@@ -600,7 +627,7 @@ class Renderer:
         shop = (fl == 0) * soft_band(fz - 0.45, 0.3, fp / floor_h) * soft_band(fu, 0.42, fp / win) * (style != 1)
         glass_amt = np.maximum(is_win, shop)
         frame = soft_band(fu, ww / 2 + 0.08, fp / win) * soft_band(fz - 0.55, wh / 2 + 0.06, fp / floor_h) * (fl >= 1)
-        c = base * (1 - 0.3 * (frame - is_win).clip(0, 1)[:, None])
+        c = _scale_rows(base, 1 - 0.3 * (frame - is_win).clip(0, 1))
         # window and shop glass, blended in only where there is some
         g = np.nonzero(glass_amt > 0)[0]
         refl = 0.08 + 0.25 * hash_unit(np.floor(u[g] / win[g]), fl[g], obj[g])
@@ -611,11 +638,11 @@ class Renderer:
 
     def _roof(self, x, y, z, n, fp, obj):
         g = 0.35 * (1.0 + 0.2 * self.noise.fbm(x, y, 1.0, 3, fp, channel=32))
-        return (g[:, None] * np.array([1.0, 0.98, 0.95], np.float32)).astype(np.float32)
+        return _outer(g, np.array([1.0, 0.98, 0.95], np.float32)).astype(np.float32)
 
     def _trunk(self, x, y, z, n, fp, obj):
         g = 1.0 + 0.3 * self.noise.fbm(x * 3 + y * 3, z, 0.3, 3, fp, channel=33)
-        return (g[:, None] * np.array([0.3, 0.22, 0.15], np.float32)).astype(np.float32)
+        return _outer(g, np.array([0.3, 0.22, 0.15], np.float32)).astype(np.float32)
 
     def _foliage(self, x, y, z, n, fp, obj):
         P = self._params(obj)
@@ -623,11 +650,11 @@ class Renderer:
         a = x + 0.5 * z
         b = y - 0.6 * z
         leaf = 1.0 + 0.5 * N.fbm(a, b, 0.5, 3, fp, channel=34)
-        return (P[:, :3] * leaf[:, None]).clip(0, 1).astype(np.float32)
+        return _scale_rows(P[:, :3], leaf).clip(0, 1).astype(np.float32)
 
     def _plain(self, x, y, z, n, fp, obj):
         P = self._params(obj)
-        return (P[:, :3] * (1.0 + 0.1 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=36))[:, None]).astype(np.float32)
+        return _scale_rows(P[:, :3], 1.0 + 0.1 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=36)).astype(np.float32)
 
     def _sign(self, x, y, z, n, fp, obj):
         P = self._params(obj)
@@ -640,7 +667,7 @@ class Renderer:
         P = self._params(obj)
         g = 1.0 + 0.06 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=37)
         top = np.clip(n[:, 2], 0, 1).astype(np.float32)
-        return (P[:, :3] * (g * (1 + 0.2 * top))[:, None]).clip(0, 1).astype(np.float32)
+        return _scale_rows(P[:, :3], g * (1 + 0.2 * top)).clip(0, 1).astype(np.float32)
 
     def _glass(self, x, y, z, n, fp, obj):
         P = self._params(obj)
