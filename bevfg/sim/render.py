@@ -312,11 +312,17 @@ class Renderer:
         si = np.nonzero(~valid)[0]
         # Camera-facing normals and the sun and glow terms for all pixels at once: the (N, 3) @ (3,)
         # products go through BLAS, whose rounding can depend on the batch, so they are not split.
+        # (channel by channel, the same values as the (M, 3) expressions, without slow broadcasts)
         n = hit["normal"][vi]
-        cosv = np.einsum("ij,ij->i", n, d[vi] / self.dir_norm[vi, None])
-        n = np.where(cosv[:, None] > 0, -n, n)  # face the camera
+        dn = self.dir_norm[vi]
+        cosv = n[:, 0] * (d[vi, 0] / dn) + n[:, 1] * (d[vi, 1] / dn) + n[:, 2] * (d[vi, 2] / dn)
+        flip = np.nonzero(cosv > 0)[0]
+        n[flip] = -n[flip]  # face the camera
         lam = np.clip(n @ self.look.sun_dir.astype(np.float32), 0.0, None)
-        sky_dir = d[si] / self.dir_norm[si, None]
+        sky_dir = np.empty((len(si), 3), dtype=np.float32)  # unit view directions of the sky pixels
+        dn = self.dir_norm[si]
+        for c in range(3):
+            np.divide(d[si, c], dn, out=sky_dir[:, c])
         glow = sky_dir @ self.look.sun_dir
         col = np.empty((len(th), 3), dtype=np.float32)
         k = max(1, min(int(self.nthreads) or (os.cpu_count() or 1), len(vi) // 2048 + 1))
