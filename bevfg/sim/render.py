@@ -86,6 +86,14 @@ def _tune_malloc() -> None:
     mallopt(_M_TOP_PAD, 64 << 20)
 
 
+def _cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 @dataclass(frozen=True)
 class Look:
     """The lighting and camera response of one sequence (drawn per seed)."""
@@ -325,7 +333,7 @@ class Renderer:
             np.divide(d[si, c], dn, out=sky_dir[:, c])
         glow = sky_dir @ self.look.sun_dir
         col = np.empty((len(th), 3), dtype=np.float32)
-        k = max(1, min(int(self.nthreads) or (os.cpu_count() or 1), len(vi) // 2048 + 1))
+        k = max(1, min(int(self.nthreads) or _cores(), len(vi) // 2048 + 1))
 
         def shade(j: int) -> None:
             sl = slice(j, None, k)
