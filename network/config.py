@@ -68,7 +68,14 @@ class NetworkConfig:
     c_pv: int = 32  # context channels per frustum cell (C_PV = C_BEV)
     z_min: float = -5.0  # lowest body z kept in the single BEV height bin, metres
     z_max: float = 3.0  # highest body z kept, metres
-    bev_norm: Literal["none", "count"] = "none"  # "count": divide each cell's sum by its frustum-point count
+    # "count": divide each cell's sum by its frustum-point count; "mass": divide by the depth-probability
+    # mass that landed in the cell, then subtract each channel's mean over the visible cells and zero the
+    # invisible ones, so the BEV holds what was seen there rather than the static shape of the camera's
+    # field of view (which otherwise dominates matching: every match snaps to zero motion).
+    bev_norm: Literal["none", "count", "mass"] = "none"
+    bev_mass_min: float = 0.05  # "mass": cells with less depth-probability mass than this are invisible
+    input_highpass: bool = False  # feed the backbone image - gaussian_blur(image) (sigma 2 px): texture, not layout
+    desc_center: bool = False  # subtract each descriptor channel's mean over the map before cosine matching
 
     # --- ground-plane depth prior (lever; "none" is paper-faithful) -----------------
     depth_prior: Literal["none", "ground"] = "none"  # add a flat-ground Gaussian log-prior to the depth logits

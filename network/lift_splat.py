@@ -254,4 +254,11 @@ class LiftSplat(nn.Module):
         bev = voxel_pooling(depth, context, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, C, n)
         if cfg.bev_norm == "count":
             bev = bev * self.inv_count.to(bev.dtype)
+        elif cfg.bev_norm == "mass":
+            ones = torch.ones_like(context[:, :1])
+            mass = voxel_pooling(depth, ones, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, 1, n)
+            visible = (mass > cfg.bev_mass_min).to(bev.dtype)
+            bev = bev / mass.clamp(min=cfg.bev_mass_min)
+            mean = (bev * visible).sum(-1, keepdim=True) / visible.sum(-1, keepdim=True).clamp(min=1.0)
+            bev = (bev - mean) * visible
         return bev.view(bev.shape[0], cfg.c_pv, cfg.bev_rows, cfg.bev_cols), depth

@@ -86,6 +86,13 @@ class BEVOdometryNet(nn.Module):
         self.lift = LiftSplat(cfg, camera, cfg.fpn_channels)
         self.head = UNetHead(cfg.c_pv, cfg.unet_widths, cfg.norm)
         self.register_buffer("centres", cell_centres(self.grid), persistent=False)  # (rows, cols, 2) metres
+        if cfg.input_highpass:
+            r = torch.arange(-6, 7, dtype=torch.float32)
+            g = torch.exp(-0.5 * (r / 2.0) ** 2)
+            g = g / g.sum()
+            self.register_buffer(
+                "blur_kernel", (g[:, None] * g[None, :]).expand(3, 1, 13, 13).clone(), persistent=False
+            )
         if cfg.tau_learnable:
             self.log_tau = nn.Parameter(torch.tensor(math.log(cfg.tau)))
 
@@ -112,6 +119,13 @@ class BEVOdometryNet(nn.Module):
                 f"images must be (B, 3, {cfg.image_height}, {cfg.image_width}) for config {cfg.name!r}, "
                 f"got {tuple(images.shape)}"
             )
+        if cfg.input_highpass:  # fixed high-pass: the layout of the scene barely moves, its texture does
+            blur = torch.nn.functional.conv2d(
+                torch.nn.functional.pad(images, (6, 6, 6, 6), mode="replicate"),
+                self.blur_kernel.to(images.dtype),
+                groups=3,
+            )
+            images = 4.0 * (images - blur)
         feat = self.image_encoder(images)  # (B, F, Hf, Wf)
         bev, depth = self.lift(feat)  # (B, C, rows, cols), (B, D, Hf, Wf)
         w_pos, w_valid, desc = self.head(bev)
@@ -137,6 +151,9 @@ class BEVOdometryNet(nn.Module):
         """
         cfg, grid = self.cfg, self.grid
         centres = self.centres.to(maps_i.desc.dtype)
+        if cfg.desc_center:  # remove what every cell shares (static structure), keep what differs
+            maps_i = maps_i._replace(desc=maps_i.desc - maps_i.desc.mean(dim=(2, 3), keepdim=True))
+            maps_j = maps_j._replace(desc=maps_j.desc - maps_j.desc.mean(dim=(2, 3), keepdim=True))
         kp_i = block_soft_argmax(maps_i.w_pos, centres, cfg.block)  # (B, N, 2)
         desc_kp = sample_bilinear(maps_i.desc, kp_i, grid)  # (B, N, 248)
         m = soft_match(desc_kp, maps_j.desc, kp_i, centres, grid, self.temperature(), cfg.window_m)

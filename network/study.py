@@ -36,6 +36,12 @@ VARIANTS = (
     Variant("cpu", "cpu_sim", (), "shipped: ground-plane depth prior, stride-4 lift, 0.2 m bins, learnable tau"),
     Variant("cpu_ukvw", "cpu_sim", ("use_valid=false",), "as cpu, validity weights off (paper's UKVW ablation)"),
     Variant("cpu_noprior", "cpu_sim", ("network=cpu_noprior",), "paper-faithful pose-only lifting (no prior)"),
+    Variant(
+        "cpu_v2",
+        "cpu_sim",
+        ("network_overrides=[bev_norm=mass, desc_center=true, input_highpass=true]", "optim.match_weight=1.0"),
+        "as cpu + mass-normalised centred BEV, centred descriptors, high-pass input, match supervision",
+    ),
 )
 
 

@@ -58,6 +58,9 @@ class OptimConfig:
     alpha: float = 10.0  # rotation weight of the loss (paper)
     gkp_steps: int = 0  # GKP: W_valid = 1 for the first N steps
     gct_steps: int = 0  # GCT: translation from the GT rotation for the first N steps
+    # Match supervision (a lever beyond the paper's pose-only loss, 0 = off): Huber distance,
+    # in metres, between each keypoint's soft match and where the true motion puts it.
+    match_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -148,6 +151,25 @@ def model_from_checkpoint(path: str | Path, camera=None, map_location="cpu") -> 
         model.set_camera(camera)
     model.eval()
     return model, ckpt
+
+
+def match_loss(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> torch.Tensor:
+    """Mean Huber distance (m) between soft matches and the true positions of the keypoints.
+
+    The true match of keypoint p (frame i, body metres) is ``T_ji p``; keypoints whose true
+    match leaves the grid or the search window are not counted.
+    """
+    kp_i, kp_j = est.kpts_i.float(), est.kpts_j.float()  # (B, N, 2)
+    R_ij, t_ij = T_gt[:, :2, :2], T_gt[:, :2, 2]
+    q_true = torch.einsum("bji,bnj->bni", R_ij, kp_i - t_ij[:, None, :])  # R_ij^T (p - t_ij)
+    c = net_cfg.cell
+    lo = torch.tensor([net_cfg.x_min + c, net_cfg.y_min + c], device=kp_i.device)
+    hi = torch.tensor([net_cfg.x_max - c, net_cfg.y_max - c], device=kp_i.device)
+    inside = ((q_true > lo) & (q_true < hi)).all(-1)
+    inside &= ((q_true - kp_i).abs() < net_cfg.window_m - c).all(-1)
+    err = (kp_j - q_true.detach()).norm(dim=-1)
+    huber = torch.where(err < c, 0.5 * err**2 / c, err - 0.5 * c)
+    return (huber * inside).sum() / inside.sum().clamp(min=1)
 
 
 # ----------------------------------------------------------------------------- validation
@@ -308,6 +330,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
                 est = ddp_model(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid)
             loss, parts = pose_loss(est.T_ij.float(), T_gt, alpha=cfg.optim.alpha)
+            if cfg.optim.match_weight > 0:
+                m_loss = match_loss(est, T_gt, net_cfg)
+                loss = loss + cfg.optim.match_weight * m_loss
+                parts = {**parts, "match": m_loss}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
@@ -323,7 +349,7 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                         "step": state["step"],
                         "epoch": state["epoch"],
                         "loss": float(loss.detach()),
-                        **{k: float(v) for k, v in parts.items()},
+                        **{k: float(v.detach()) for k, v in parts.items()},
                         "grad_norm": float(gnorm),
                         "lr": opt.param_groups[0]["lr"],
                         "gkp": int(not use_valid),

@@ -18,6 +18,7 @@ from network.onnx_runner import OnnxMaps, OnnxOdometry
 # bench/bench_network.py exports and times it at the full 1216x384.
 CASES = {
     "cpu": ("cpu", "sim", []),
+    "cpu_levers": ("cpu", "sim", ["bev_norm=mass", "desc_center=true", "input_highpass=true"]),
     "paper": ("paper", "kitti", ["image_width=608", "image_height=192"]),
 }
 
@@ -42,7 +43,7 @@ def test_onnxruntime_agrees_with_torch(exported):
     net, ort_net, _ = exported
     cfg = net.cfg
     rng = np.random.default_rng(1)
-    for B in (1, 2) if cfg.name == "cpu" else (2,):  # dynamic batch (exported at B = 2 / 1)
+    for B in (1, 2) if cfg.backbone == "small" else (2,):  # dynamic batch (exported at B = 2 / 1)
         imgs = rng.random((2 * B, 3, cfg.image_height, cfg.image_width), dtype=np.float32)
         mo = ort_net.encode(imgs)
         with torch.no_grad():

@@ -77,3 +77,23 @@ def test_interrupted_then_resumed_equals_uninterrupted(tiny_sim_root, tmp_path):
         assert torch.equal(v, b["model"][k]), f"parameter {k} differs after resume"
     np.testing.assert_array_equal(_losses(tmp_path / "full"), _losses(tmp_path / "cut"))
     assert a["scheduler"] == b["scheduler"]
+
+
+def test_match_loss_zero_at_true_matches_and_grows_with_error():
+    from bevfg.geometry import se2, transform_points
+    from network.config import load_network_config
+    from network.train import match_loss
+
+    cfg = load_network_config("cpu")
+    T_ij = se2(1.5, 0.2, 0.1)
+    kp_i = np.stack(np.meshgrid(np.linspace(4, 20, 5), np.linspace(-8, 8, 5)), -1).reshape(-1, 2)
+    kp_j = transform_points(np.linalg.inv(T_ij), kp_i)  # q = T_ji p
+
+    class Est:
+        kpts_i = torch.tensor(kp_i)[None]
+        kpts_j = torch.tensor(kp_j)[None]
+
+    T = torch.tensor(T_ij)[None].float()
+    assert float(match_loss(Est, T, cfg)) < 1e-6
+    Est.kpts_j = Est.kpts_j + torch.tensor([2.0, 0.0])
+    assert float(match_loss(Est, T, cfg)) == pytest.approx(2.0 - 0.5 * cfg.cell, rel=1e-4)
