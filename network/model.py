@@ -66,6 +66,7 @@ class PoseEstimate(NamedTuple):
     kpts_j: torch.Tensor
     weights: torch.Tensor
     score: torch.Tensor
+    prob: torch.Tensor | None = None  # (B, N, rows*cols) match distributions (training losses; not exported)
 
 
 class BEVOdometryNet(nn.Module):
@@ -175,7 +176,7 @@ class BEVOdometryNet(nn.Module):
             T_ij = torch.cat([torch.cat([T_ij[:, :2, :2], T_gct[:, :2, 2:]], dim=-1), T_ij[:, 2:]], dim=1)
         else:
             cov = self._covariance(kp_i, m.xy, w, T_ij, sol.ok)
-        return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score)
+        return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score, m.prob)
 
     def _covariance(self, p, q, w, T_ij, ok):
         cfg = self.cfg

@@ -37,10 +37,10 @@ VARIANTS = (
     Variant("cpu_ukvw", "cpu_sim", ("use_valid=false",), "as cpu, validity weights off (paper's UKVW ablation)"),
     Variant("cpu_noprior", "cpu_sim", ("network=cpu_noprior",), "paper-faithful pose-only lifting (no prior)"),
     Variant(
-        "cpu_v2",
+        "cpu_v3",
         "cpu_sim",
-        ("network_overrides=[bev_norm=mass, desc_center=true, input_highpass=true]", "optim.match_weight=1.0"),
-        "as cpu + mass-normalised centred BEV, centred descriptors, high-pass input, match supervision",
+        ("network_overrides=[bev_norm=mass, desc_center=true, input_highpass=true]", "optim.match_ce_weight=0.5"),
+        "as cpu + mass-normalised centred BEV, centred descriptors, high-pass input, match cross-entropy",
     ),
 )
 

@@ -61,6 +61,9 @@ class OptimConfig:
     # Match supervision (a lever beyond the paper's pose-only loss, 0 = off): Huber distance,
     # in metres, between each keypoint's soft match and where the true motion puts it.
     match_weight: float = 0.0
+    # Match cross-entropy (0 = off): -log of each keypoint's match probability at its true
+    # position; unlike the distance it keeps a strong gradient when the softmax is saturated.
+    match_ce_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -153,21 +156,41 @@ def model_from_checkpoint(path: str | Path, camera=None, map_location="cpu") -> 
     return model, ckpt
 
 
+def _true_matches(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where the true motion puts each keypoint of frame i in frame j (B, N, 2), and which count."""
+    kp_i = est.kpts_i.float()
+    R_ij, t_ij = T_gt[:, :2, :2], T_gt[:, :2, 2]
+    q_true = torch.einsum("bji,bnj->bni", R_ij, kp_i - t_ij[:, None, :])  # R_ij^T (p - t_ij) = T_ji p
+    c = net_cfg.cell
+    lo = torch.tensor([net_cfg.x_min + c, net_cfg.y_min + c], device=kp_i.device)
+    hi = torch.tensor([net_cfg.x_max - c, net_cfg.y_max - c], device=kp_i.device)
+    inside = ((q_true > lo) & (q_true < hi)).all(-1)
+    inside &= ((q_true - kp_i).abs() < net_cfg.window_m - c).all(-1)
+    return q_true.detach(), inside
+
+
+def match_ce(est, T_gt: torch.Tensor, model) -> torch.Tensor:
+    """Mean -log p(true match) over the keypoints whose true match is in the grid and window."""
+    from network.keypoints import sample_bilinear
+
+    cfg = model.cfg
+    q_true, inside = _true_matches(est, T_gt, cfg)
+    B, N, _ = est.prob.shape
+    prob_maps = est.prob.float().reshape(B * N, 1, cfg.bev_rows, cfg.bev_cols)
+    p = sample_bilinear(prob_maps, q_true.reshape(B * N, 1, 2), model.grid).reshape(B, N)
+    ce = -torch.log(p.clamp(min=1e-12))
+    return (ce * inside).sum() / inside.sum().clamp(min=1)
+
+
 def match_loss(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> torch.Tensor:
     """Mean Huber distance (m) between soft matches and the true positions of the keypoints.
 
     The true match of keypoint p (frame i, body metres) is ``T_ji p``; keypoints whose true
     match leaves the grid or the search window are not counted.
     """
-    kp_i, kp_j = est.kpts_i.float(), est.kpts_j.float()  # (B, N, 2)
-    R_ij, t_ij = T_gt[:, :2, :2], T_gt[:, :2, 2]
-    q_true = torch.einsum("bji,bnj->bni", R_ij, kp_i - t_ij[:, None, :])  # R_ij^T (p - t_ij)
+    q_true, inside = _true_matches(est, T_gt, net_cfg)
     c = net_cfg.cell
-    lo = torch.tensor([net_cfg.x_min + c, net_cfg.y_min + c], device=kp_i.device)
-    hi = torch.tensor([net_cfg.x_max - c, net_cfg.y_max - c], device=kp_i.device)
-    inside = ((q_true > lo) & (q_true < hi)).all(-1)
-    inside &= ((q_true - kp_i).abs() < net_cfg.window_m - c).all(-1)
-    err = (kp_j - q_true.detach()).norm(dim=-1)
+    err = (est.kpts_j.float() - q_true).norm(dim=-1)
     huber = torch.where(err < c, 0.5 * err**2 / c, err - 0.5 * c)
     return (huber * inside).sum() / inside.sum().clamp(min=1)
 
@@ -334,6 +357,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                 m_loss = match_loss(est, T_gt, net_cfg)
                 loss = loss + cfg.optim.match_weight * m_loss
                 parts = {**parts, "match": m_loss}
+            if cfg.optim.match_ce_weight > 0:
+                ce = match_ce(est, T_gt, model)
+                loss = loss + cfg.optim.match_ce_weight * ce
+                parts = {**parts, "match_ce": ce}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)

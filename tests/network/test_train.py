@@ -97,3 +97,37 @@ def test_match_loss_zero_at_true_matches_and_grows_with_error():
     assert float(match_loss(Est, T, cfg)) < 1e-6
     Est.kpts_j = Est.kpts_j + torch.tensor([2.0, 0.0])
     assert float(match_loss(Est, T, cfg)) == pytest.approx(2.0 - 0.5 * cfg.cell, rel=1e-4)
+
+
+def test_match_ce_small_at_confident_true_matches_large_elsewhere():
+    from bevfg.geometry import se2, transform_points
+    from network.config import load_network_config
+    from network.keypoints import cell_centres, grid_of
+    from network.train import match_ce
+
+    cfg = load_network_config("cpu")
+
+    class Model:
+        pass
+
+    model = Model()
+    model.cfg, model.grid = cfg, grid_of(cfg)
+    centres = cell_centres(model.grid).reshape(-1, 2).double()  # (HW, 2)
+    T_ij = se2(2.0, 0.0, 0.0)  # 2 m forward: 5 whole cells
+    kp_i = centres[torch.tensor([1000, 1500, 2000])].numpy()
+    q = transform_points(np.linalg.inv(T_ij), kp_i)
+
+    def est_with(targets):
+        d = torch.cdist(torch.tensor(targets), centres)
+        prob = torch.zeros(1, 3, centres.shape[0])
+        prob[0, torch.arange(3), d.argmin(1)] = 1.0
+
+        class E:
+            kpts_i = torch.tensor(kp_i)[None]
+
+        E.prob = prob
+        return E
+
+    T = torch.tensor(T_ij)[None].float()
+    assert float(match_ce(est_with(q), T, model)) < 1e-3
+    assert float(match_ce(est_with(kp_i), T, model)) > 10  # everything matched at zero motion
