@@ -1,0 +1,29 @@
+# Recipe of the shipped model models/bevdwpvo-cpu (the study's cpu_v3 row, docs/training.md):
+# cpu_sim plus the forward-motion levers. Reproduce with:
+#   bevfg train shipped && python scripts/finalize_model.py --run runs/shipped --out models/mine
+# (the shipped run trained 30 min on 1 thread beside two other runs, then 8 min on 2 threads.)
+network: cpu
+network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true]
+data:
+  train: ["data/sim/sequences/0?", "data/sim/sequences/1?"]
+  val: ["data/sim/sequences/2?"]
+  pairs: {min_m: 0.5, max_m: 6.0, max_gap: 16, rot_min_deg: 6.0, rot_max_m: 6.0, rot_prob: 0.4}
+  pairs_per_epoch: 2000
+  val_pairs: 64
+  augment: true
+optim:
+  batch_size: 4
+  lr: 0.001
+  weight_decay: 0.0001
+  lr_decay: 0.95
+  grad_clip: 5.0
+  epochs: 1000
+  time_budget_min: 38
+  alpha: 10.0
+  gkp_steps: 300
+  gct_steps: 150
+  match_ce_weight: 0.5
+seed: 0
+out: runs/shipped
+checkpoint_every: 100
+val_every: 400
