@@ -55,12 +55,13 @@ def test_onnxruntime_agrees_with_torch(exported):
             pt = net.match(BEVMaps(*(a[:B] for a in mt[:3])), BEVMaps(*(a[B:] for a in mt[:3])))
         T = pt.T_ij.numpy()
         assert po.T_ij.shape == (B, 3, 3) and po.ok.dtype == np.bool_
-        # 1e-4 m for the cpu and paper configs (the bound); the lever config (centred,
-        # mass-normalised maps) amplifies float32 rounding of random weights to a few 1e-4 m.
-        tol = 5e-4 if cfg.desc_center else 1e-4
+        # 1e-4 m / 1e-5 rad for the cpu and paper configs (the bound); the lever config
+        # (centred, mass-normalised maps) amplifies float32 rounding of random weights about 5x
+        # (the trained shipped model agrees to 1e-5 m / 4e-7 rad on real frames, docs/training.md).
+        tol, tol_rad = (5e-4, 5e-5) if cfg.desc_center else (1e-4, 1e-5)
         np.testing.assert_allclose(po.T_ij[:, :2, 2], T[:, :2, 2], atol=tol, err_msg=f"{cfg.name} translation (m)")
         dth = np.angle(np.exp(1j * (_theta(po.T_ij) - _theta(T))))
-        assert np.abs(dth).max() < 1e-5, f"{cfg.name} rotation differs by {np.abs(dth).max():.2e} rad"
+        assert np.abs(dth).max() < tol_rad, f"{cfg.name} rotation differs by {np.abs(dth).max():.2e} rad"
         np.testing.assert_array_equal(po.ok, pt.ok.numpy())
         np.testing.assert_allclose(po.cov, pt.cov.numpy(), rtol=1e-3, atol=1e-7)
         # Single soft matches amplify float32 rounding by 1/tau = 100 (random weights: flat
