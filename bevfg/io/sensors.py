@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from bevfg.errors import InputFileError, require_file
+from bevfg.io._text import _is_float
 from bevfg.io.atomic import atomic_write_text
 from bevfg.types import ImuLog, WheelLog
 
@@ -65,14 +66,6 @@ def _read_csv(path: str | Path, required: tuple[str, ...], what: str) -> dict[st
     if len(bad):
         raise InputFileError(path, "timestamps are not strictly increasing", int(lines[bad[0] + 1]))
     return cols
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def read_wheel_csv(path: str | Path) -> WheelLog:
