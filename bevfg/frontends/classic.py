@@ -112,8 +112,6 @@ class ClassicFrontEnd:
         ransac_px: essential-matrix inlier threshold (MAGSAC++), pixels.
         min_matches: fewer matches (or essential inliers) gives ok=False.
         min_parallax_px: median feature displacement below this gives ok=False (no baseline).
-        model, backend: accepted and ignored (training-free; the pipeline passes them to
-            every front end).
     """
 
     name = "classic"
@@ -129,8 +127,6 @@ class ClassicFrontEnd:
         ransac_px: float = 1.0,
         min_matches: int = 30,
         min_parallax_px: float = 1.0,
-        model=None,
-        backend=None,
     ):
         if features not in ("klt", "orb"):
             raise BevfgError(f"classic: unknown features {features!r} (klt or orb)")

@@ -429,8 +429,6 @@ class IpmFrontEnd:
         s2_floor: lower bound of the residual variance factor (see procrustes_covariance).
         seed: RANSAC random seed (mixed with the frame indices, so results do not depend
             on call order).
-        model, backend: accepted and ignored (training-free; the pipeline passes them to
-            every front end).
     """
 
     name = "ipm"
@@ -457,8 +455,6 @@ class IpmFrontEnd:
         cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.001),
         s2_floor: float = 1.0,
         seed: int = 0,
-        model=None,
-        backend=None,
     ):
         if features not in ("klt", "orb"):
             raise BevfgError(f"ipm: unknown features {features!r} (klt or orb)")

@@ -209,8 +209,11 @@ def test_ipm_plot_matches(camera, pairs, tmp_path):
     assert out.is_file() and out.stat().st_size > 1000
 
 
-def test_ignores_pipeline_options(camera):
-    fe = IpmFrontEnd(camera=camera, model="/nonexistent", backend="onnx")
+def test_registry_drops_model_options_for_training_free_front_ends(camera):
+    from bevfg.frontends import make_frontend
+
+    fe = make_frontend("ipm", camera, model="/nonexistent", backend="onnx")  # what bevfg run passes
+    assert isinstance(fe, IpmFrontEnd)
     assert isinstance(fe.encode(synth.render(camera, np.eye(3), synth.texture(1, 256)), 0, 0.0), FrameCode)
 
 
