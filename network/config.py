@@ -100,6 +100,9 @@ class NetworkConfig:
     tau: float = 0.01  # softmax temperature of the cosine-similarity matching, 1
     tau_learnable: bool = False  # train log(tau) (init: tau), clamped to [1e-3, 0.5]; lets matches go sub-cell
     window_m: float = 6.4  # half-width of the square search window around a keypoint, metres
+    # "procrustes": keypoints + soft matching + weighted Procrustes (BEV-DWPVO); "regress": the paper's
+    # "BEV + CNNs + MLPs" baseline, a CNN+MLP on the two descriptor maps regresses T_ij (network/regress.py)
+    pose_head: Literal["procrustes", "regress"] = "procrustes"
 
     # --- covariance ---------------------------------------------------------------------------
     cov_floor_xy: float = 0.02  # std floor added to x and y, metres

@@ -25,6 +25,7 @@ from network.keypoints import block_soft_argmax, cell_centres, grid_of, sample_b
 from network.lift_splat import LiftSplat
 from network.matcher import soft_match
 from network.procrustes import procrustes_covariance, se2_inverse, se2_matrix, weighted_procrustes
+from network.regress import RegressHead
 from network.unet import UNetHead
 
 __all__ = ["BEVMaps", "BEVOdometryNet", "PoseEstimate"]
@@ -67,6 +68,7 @@ class PoseEstimate(NamedTuple):
     weights: torch.Tensor
     score: torch.Tensor
     prob: torch.Tensor | None = None  # (B, N, rows*cols) match distributions (training losses; not exported)
+    log_var: torch.Tensor | None = None  # (B, 3) regress head only: predicted log-variances (training loss)
 
 
 class BEVOdometryNet(nn.Module):
@@ -94,6 +96,8 @@ class BEVOdometryNet(nn.Module):
             self.register_buffer(
                 "blur_kernel", (g[:, None] * g[None, :]).expand(3, 1, 13, 13).clone(), persistent=False
             )
+        if cfg.pose_head == "regress":
+            self.regressor = RegressHead(cfg.desc_dim, cfg.bev_rows, cfg.bev_cols, norm=cfg.norm)
         if cfg.tau_learnable:
             self.log_tau = nn.Parameter(torch.tensor(math.log(cfg.tau)))
 
@@ -149,8 +153,13 @@ class BEVOdometryNet(nn.Module):
                 the translation is solved with this rotation; the returned rotation is
                 still the predicted one (so the rotation loss trains the prediction).
             use_valid: False sets W_valid ≡ 1 (GKP, and the UKVW ablation).
+
+        With ``cfg.pose_head == "regress"`` the pose is regressed (:meth:`_regress`);
+        ``R_ij_gt`` and ``use_valid`` do not apply and there are no keypoints (N = 0).
         """
         cfg, grid = self.cfg, self.grid
+        if cfg.pose_head == "regress":
+            return self._regress(maps_i, maps_j)
         centres = self.centres.to(maps_i.desc.dtype)
         if cfg.desc_center:  # remove what every cell shares (static structure), keep what differs
             maps_i = maps_i._replace(desc=maps_i.desc - maps_i.desc.mean(dim=(2, 3), keepdim=True))
@@ -177,6 +186,21 @@ class BEVOdometryNet(nn.Module):
         else:
             cov = self._covariance(kp_i, m.xy, w, T_ij, sol.ok)
         return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score, m.prob)
+
+    def _regress(self, maps_i: BEVMaps, maps_j: BEVMaps) -> PoseEstimate:
+        """The "BEV + CNNs + MLPs" baseline: T_ij and a diagonal covariance straight from the maps."""
+        cfg = self.cfg
+        xi, log_var = self.regressor(maps_i.desc, maps_j.desc)  # (B, 3) each: T_ij directly, no inversion
+        c, s = torch.cos(xi[:, 2]), torch.sin(xi[:, 2])
+        R = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+        T_ij = se2_matrix(R, xi[:, :2])
+        floor = torch.tensor([cfg.cov_floor_xy, cfg.cov_floor_xy, cfg.cov_floor_theta], dtype=xi.dtype) ** 2
+        var = cfg.cov_scale * torch.exp(log_var) + floor.to(xi.device)
+        cov = var.unsqueeze(-1) * torch.eye(3, dtype=xi.dtype, device=xi.device)  # diag (diag_embed has no ONNX form)
+        B = xi.shape[0]
+        none2, none1 = xi.new_zeros(B, 0, 2), xi.new_zeros(B, 0)
+        ok = torch.ones(B, dtype=torch.bool, device=xi.device)
+        return PoseEstimate(T_ij, cov, ok, none2, none2, none1, none1, None, log_var)
 
     def _covariance(self, p, q, w, T_ij, ok):
         cfg = self.cfg

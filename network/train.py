@@ -27,9 +27,10 @@ from bevfg.config import load_config, save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
-from network.losses import pose_loss
+from network.losses import pose_loss, se2_theta
 from network.model import BEVOdometryNet
 from network.pairs import PairConfig, build_pools, pair_targets, sample_epoch
+from network.regress import regress_nll
 
 CHECKPOINT_FORMAT = "bevfg-checkpoint-1"
 
@@ -169,6 +170,11 @@ def _true_matches(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> tuple[torc
     return q_true.detach(), inside
 
 
+def _xi(T: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 3) SE(2) -> (B, 3) ``(x, y, theta)``."""
+    return torch.stack([T[:, 0, 2], T[:, 1, 2], se2_theta(T)], dim=1)
+
+
 def match_ce(est, T_gt: torch.Tensor, model) -> torch.Tensor:
     """Mean -log p(true match) over the keypoints whose true match is in the grid and window."""
     from network.keypoints import sample_bilinear
@@ -258,6 +264,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
         out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     net_cfg = load_network_config(cfg.network, cfg.network_overrides)
+    if net_cfg.pose_head == "regress" and (cfg.optim.match_weight > 0 or cfg.optim.match_ce_weight > 0):
+        raise ConfigError(
+            "optim.match_weight / match_ce_weight need keypoint matches: set them to 0 for pose_head=regress"
+        )
 
     # 1. Data: sequences, candidate pairs, the fixed validation pairs.
     train_seqs = open_training_sequences(cfg.data.train, "data.train")
@@ -357,6 +367,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                 m_loss = match_loss(est, T_gt, net_cfg)
                 loss = loss + cfg.optim.match_weight * m_loss
                 parts = {**parts, "match": m_loss}
+            if est.log_var is not None:  # regress head: fit its log-variances (no gradient to the pose)
+                nll = regress_nll(_xi(est.T_ij.float()), est.log_var.float(), _xi(T_gt))
+                loss = loss + nll
+                parts = {**parts, "nll": nll}
             if cfg.optim.match_ce_weight > 0:
                 ce = match_ce(est, T_gt, model)
                 loss = loss + cfg.optim.match_ce_weight * ce

@@ -49,12 +49,13 @@ class FrontEnd(Protocol):
 #: name -> (module, class). Each class is built as ``cls(camera=..., **options)``.
 FRONTENDS: dict[str, tuple[str, str]] = {
     "bev-dwpvo": ("bevfg.frontends.network", "NetworkFrontEnd"),
+    "bev-regress": ("bevfg.frontends.network", "RegressFrontEnd"),
     "ipm": ("bevfg.frontends.ipm", "IpmFrontEnd"),
     "classic": ("bevfg.frontends.classic", "ClassicFrontEnd"),
 }
 
 #: Front ends that load a trained model (they take ``model=`` and ``backend=`` options).
-LEARNED = frozenset({"bev-dwpvo"})
+LEARNED = frozenset({"bev-dwpvo", "bev-regress"})
 
 
 def make_frontend(name: str, camera: Camera, **options) -> FrontEnd:

@@ -44,6 +44,7 @@ class NetworkFrontEnd:
     name = "bev-dwpvo"
     metric_scale = True
     has_covariance = True
+    pose_head = "procrustes"  # the network config's pose_head this front end runs
 
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
         import torch
@@ -61,6 +62,12 @@ class NetworkFrontEnd:
         self.net, self.ckpt = model_from_checkpoint(ckpt_path)
         cfg = self.net.cfg
         self.cfg = cfg
+        if cfg.pose_head != self.pose_head:
+            other = "bev-regress" if cfg.pose_head == "regress" else "bev-dwpvo"
+            raise BevfgError(
+                f"{model}: the model has a {cfg.pose_head!r} pose head, front end {self.name!r} runs "
+                f"{self.pose_head!r} models; use --frontend {other}"
+            )
         self.input_size = (cfg.image_width, cfg.image_height)
         self.input_camera = camera.resized(*self.input_size)
         self.model_path = model
@@ -144,6 +151,9 @@ class NetworkFrontEnd:
         """The paper's figure: keypoints of frame i and their matches on the BEV maps."""
         from bevfg.pipeline.plots import plot_bev_matches
 
+        if self.pose_head != "procrustes":
+            return None  # no keypoints to draw
+
         if self._onnx is not None:
             est = self._onnx.match(code_i.data, code_j.data)
             maps_i = code_i.data
@@ -158,3 +168,15 @@ class NetworkFrontEnd:
             kp_i, kp_j, w = (est.kpts_i[0].cpu().numpy(), est.kpts_j[0].cpu().numpy(), est.weights[0].cpu().numpy())
         extent = (self.cfg.x_min, self.cfg.x_max, self.cfg.y_min, self.cfg.y_max)
         return plot_bev_matches(w_valid, kp_i, kp_j, w, extent, path, title=f"frames {code_i.k} -> {code_j.k}")
+
+
+class RegressFrontEnd(NetworkFrontEnd):
+    """The paper's "BEV + CNNs + MLPs" baseline: the same BEV encoder, T_ij regressed by a CNN+MLP.
+
+    Models come from ``bevfg train bev_regress`` (network config ``pose_head=regress``);
+    the covariance is the regressor's predicted diagonal (network/regress.py). Same options
+    as :class:`NetworkFrontEnd`.
+    """
+
+    name = "bev-regress"
+    pose_head = "regress"

@@ -25,9 +25,10 @@ from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.io import atomic_write_text, write_kitti_poses, write_tum
 from bevfg.types import Trajectory
 
-#: The model shipped in the repository, used when no --model is given.
+#: The models shipped in the repository, used when no --model is given (per learned front end).
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_MODEL = REPO / "models" / "bevdwpvo-cpu"
+DEFAULT_MODELS = {"bev-dwpvo": DEFAULT_MODEL, "bev-regress": REPO / "models" / "bevregress-cpu"}
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,8 @@ def _load_log(spec: str, own, reader, what: str):
 
 
 def resolve_model(opts: RunOptions) -> str:
-    return opts.model or str(DEFAULT_MODEL)
+    """The model of a run: ``opts.model``, else the shipped model of its front end."""
+    return opts.model or str(DEFAULT_MODELS.get(opts.frontend, DEFAULT_MODEL))
 
 
 def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None) -> str:

@@ -1,0 +1,26 @@
+# The paper's "BEV + CNNs + MLPs" baseline (front end `bev-regress`, docs/baselines.md): the
+# shipped recipe's BEV encoder (shipped.yaml's levers) with a CNN+MLP pose regressor instead of
+# keypoints, soft matching and weighted Procrustes. Same data, pairs, optimiser and budget.
+#   bevfg train bev_regress && python scripts/finalize_model.py --run runs/bev_regress --out models/mine
+network: cpu
+network_overrides: [bev_norm=mass, input_highpass=true, pose_head=regress]
+data:
+  train: ["data/sim/sequences/0?", "data/sim/sequences/1?"]
+  val: ["data/sim/sequences/2?"]
+  pairs: {min_m: 0.5, max_m: 6.0, max_gap: 16, rot_min_deg: 6.0, rot_max_m: 6.0, rot_prob: 0.4}
+  pairs_per_epoch: 2000
+  val_pairs: 64
+  augment: true
+optim:
+  batch_size: 4
+  lr: 0.001
+  weight_decay: 0.0001
+  lr_decay: 0.95
+  grad_clip: 5.0
+  epochs: 1000
+  time_budget_min: 38
+  alpha: 10.0
+seed: 0
+out: runs/bev_regress
+checkpoint_every: 100
+val_every: 400
