@@ -562,7 +562,7 @@ class SlidingWindowSmoother:
                 st.velocity_bridged += 1
                 self._warn(
                     f"frame {k}: no usable visual edge and no wheel increment; bridged from frame {kp} "
-                    f"with a constant-velocity guess (sigmas {tuple(np.round(sig, 3))})"
+                    f"with a constant-velocity guess (sigmas {', '.join(f'{x:.3g}' for x in sig)})"
                 )
                 init = self._estimate(kp) @ T_pk
             if gyro is not None:
