@@ -31,6 +31,14 @@ def _same_camera(a: Camera, b: Camera) -> tuple[bool, str]:
     return True, ""
 
 
+def _trained_max_m(ckpt: dict) -> float | None:
+    """The training pairs' largest distance (``data.pairs.max_m``) recorded in a checkpoint, if any."""
+    try:
+        return float(ckpt["train_config"]["data"]["pairs"]["max_m"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 class NetworkFrontEnd:
     """Front end running a trained BEVOdometryNet.
 
@@ -76,6 +84,8 @@ class NetworkFrontEnd:
             self.card = json.loads((model / "model_card.json").read_text())
         #: Frame stride the model was trained and evaluated for (bevfg run --stride 0 uses it).
         self.recommended_stride = int(self.card.get("recommended_stride", 1))
+        #: Largest motion (m) the model was trained on; the odometry loop does not ask for longer skip edges.
+        self.max_baseline_m = _trained_max_m(self.ckpt)
         if backend == "torch":
             self.net.set_camera(self.input_camera)
             self.net.to(self.device)
@@ -105,6 +115,7 @@ class NetworkFrontEnd:
             "network": self.cfg.name,
             "input": f"{self.input_size[0]}x{self.input_size[1]}",
             "trained_steps": self.ckpt.get("state", {}).get("step"),
+            "max_baseline_m": self.max_baseline_m,
         }
 
     def _prepare(self, image: np.ndarray) -> np.ndarray:

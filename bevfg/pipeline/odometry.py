@@ -23,6 +23,7 @@ class OdometryLog:
     edges: list[RelativePose] = field(default_factory=list)
     skipped: list[tuple[int, str]] = field(default_factory=list)  # (frame index, reason)
     sensor_notes: list[str] = field(default_factory=list)
+    beyond_baseline: int = 0  # skip edges not matched: predicted motion beyond the front end's max_baseline_m
 
 
 class Odometry:
@@ -40,6 +41,13 @@ class Odometry:
     matrix in the world frame of the first frame; ``trajectories()`` gives raw, online,
     smoothed and batch trajectories at the end (plus ``visual_smoothed`` and
     ``visual_batch`` with the visual baseline).
+
+    A front end may declare ``max_baseline_m`` (a learned one: the largest motion it was
+    trained on). Then an older frame is matched only when the motion from it to the new
+    frame, predicted from the online poses and the new consecutive edge, is within that
+    distance: a learned matcher asked for a motion beyond its training range (and its
+    search window) returns confident nonsense. Frames not matched for this reason are
+    counted in ``log.beyond_baseline``.
     """
 
     def __init__(
@@ -67,6 +75,8 @@ class Odometry:
         self._next_k = 0  # frame index of the next frame when step() is called without one
         self._key = 0  # graph key of the next slot: consecutive over processed (and skipped) frames
         self._frame_of_key: dict[int, int] = {}
+        self._online: dict[int, np.ndarray] = {}  # key -> online pose, for the baseline check
+        self.max_baseline_m = getattr(frontend, "max_baseline_m", None)
         self._use_wheel = wheel is not None and (graph_cfg.sensors.wheel or graph_cfg.sensors.wheel_bridges_gaps)
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
 
@@ -95,10 +105,16 @@ class Odometry:
         self._frame_of_key[key] = k
         code = self.frontend.encode(image, k, float(t))
         visual = []
-        for prev_key, prev in reversed(self.window):  # most recent first: the consecutive edge leads
+        predicted = None  # the new frame's pose predicted from the consecutive edge
+        for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads
+            if n > 0 and predicted is not None and self._too_far(prev_key, predicted):
+                self.log.beyond_baseline += 1
+                continue
             rel = self.frontend.match(prev, code)
             self.log.edges.append(rel)
             visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
+            if n == 0 and rel.ok and self.max_baseline_m and prev_key in self._online:
+                predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
         wheel = gyro = None
         if self.window:
             wheel, gyro = self._increments(self.window[-1][1].t, float(t))
@@ -107,7 +123,18 @@ class Odometry:
             bridge = wheel if self.cfg.sensors.wheel_bridges_gaps else None
             self.visual_only.add_frame(key, float(t), visual=visual, wheel=bridge if not visual else None)
         self.window.append((key, code))
+        if self.max_baseline_m:
+            self._online[key] = np.asarray(pose, dtype=np.float64)
+            for old in [q for q in self._online if q < key - self.cfg.max_visual_edges]:
+                del self._online[old]
         return pose
+
+    def _too_far(self, prev_key: int, predicted: np.ndarray) -> bool:
+        """Is the predicted motion from frame ``prev_key`` to the new frame beyond max_baseline_m?"""
+        if prev_key not in self._online:
+            return False
+        T = np.linalg.solve(self._online[prev_key], predicted)
+        return float(np.hypot(T[0, 2], T[1, 2])) > self.max_baseline_m
 
     def skip(self, k: int, reason: str) -> None:
         """Record that frame k could not be used (e.g. a corrupt image); the next frame links past it."""

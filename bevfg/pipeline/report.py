@@ -78,6 +78,11 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
     if info["skipped"]:
         lines.append(f"- skipped frames ({len(info['skipped'])}):")
         lines += [f"  - {s['frame']}: {s['reason']}" for s in info["skipped"]]
+    if info.get("edges_beyond_baseline"):
+        lines.append(
+            f"- skip edges not matched: {info['edges_beyond_baseline']} (predicted motion beyond the front end's "
+            f"max_baseline_m {info['frontend'].get('max_baseline_m')} m); {info['edges']} edges matched"
+        )
     if info["sensor_notes"]:
         lines.append(f"- sensor notes ({len(info['sensor_notes'])}): first: {info['sensor_notes'][0]}")
     lines += ["", "## Metrics", ""]

@@ -174,6 +174,8 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
         "frames_used": n_used,
         "skipped": [{"frame": k, "reason": r} for k, r in odo.log.skipped],
         "sensor_notes": odo.log.sensor_notes,
+        "edges": len(odo.log.edges),
+        "edges_beyond_baseline": odo.log.beyond_baseline,
         "frames_per_s": round(result.frames_per_s, 2),
         "frontend": getattr(frontend, "describe", lambda: {"name": opts.frontend})(),
         "fused": fused,

@@ -89,6 +89,33 @@ def test_streaming_step_by_step(seq_dir):
     np.testing.assert_array_equal(tr["raw"].frame_ids, np.arange(len(seq)))
 
 
+def test_skip_edges_beyond_the_front_ends_baseline_are_not_matched(seq_dir):
+    seq = open_sequence(seq_dir)
+    gt = seq.gt_se2
+    step = np.hypot(*np.diff(gt[:, :2, 2], axis=0).T)  # (N-1,) metres between consecutive frames
+    limit = float(np.median(step) * 1.5)  # allows ~1 frame gap, rarely 2: skip edges mostly too long
+    fe = OracleFrontEnd(seq, seed=2)
+    fe.max_baseline_m = limit
+    calls = []
+    match = fe.match
+    fe.match = lambda ci, cj: calls.append((ci.k, cj.k)) or match(ci, cj)
+    odo = Odometry(fe, load_graph_config("default"))
+    for k in range(len(seq)):
+        odo.step(seq.image(k), seq.stamps[k])
+    dist = {(i, j): float(np.linalg.norm(se2_relative(gt[i], gt[j])[:2, 2])) for i, j in calls}
+    consecutive = [ij for ij in calls if ij[1] - ij[0] == 1]
+    skips = [ij for ij in calls if ij[1] - ij[0] > 1]
+    assert len(consecutive) == len(seq) - 1  # the consecutive edge is always matched
+    # Skip edges are matched only when their motion (predicted, with small noise) is within the limit.
+    assert all(dist[ij] < limit * 1.1 for ij in skips)
+    K = load_graph_config("default").max_visual_edges
+    offered = sum(min(k, K) for k in range(len(seq))) - (len(seq) - 1)
+    assert odo.log.beyond_baseline == offered - len(skips) > 0
+    far = [(i, j) for j in range(len(seq)) for i in range(max(0, j - K), j - 1)]
+    n_far = sum(np.linalg.norm(se2_relative(gt[i], gt[j])[:2, 2]) > limit * 1.1 for i, j in far)
+    assert odo.log.beyond_baseline >= n_far
+
+
 def test_stride_keeps_real_frame_ids(seq_dir, tmp_path):
     seq = open_sequence(seq_dir)
     res = run_sequence(seq_dir, tmp_path / "r", RunOptions(stride=3, plots=False), False, OracleFrontEnd(seq))
