@@ -1,5 +1,7 @@
 """Covariance calibration (METHOD.md §3): one scale factor on the Procrustes covariance,
-fit on validation pairs, checked on held-out pairs.
+fit on validation pairs, checked on held-out pairs; optionally one more factor per frame
+gap (:func:`gap_factor`), because pairs further apart (the graph's skip edges) err more
+than their Procrustes covariance says.
 
 For a pair with truth ``T_gt`` and estimate ``T_est = T_gt @ exp(xi)`` (local right
 perturbation, the convention of the covariance), the normalised estimation error squared
@@ -46,6 +48,12 @@ def consistency(values: np.ndarray) -> Consistency:
 def fit_scale(values: np.ndarray) -> float:
     """The covariance scale that makes the median NEES that of chi^2(3)."""
     return float(np.median(values) / CHI2_3_MEDIAN)
+
+
+def gap_factor(gaps, factors, gap: float) -> float:
+    """Covariance factor of a pair ``gap`` frames apart: piecewise linear in the calibrated
+    gaps, held constant beyond the first and the last (``gaps`` increasing)."""
+    return float(np.interp(gap, np.asarray(gaps, dtype=np.float64), np.asarray(factors, dtype=np.float64)))
 
 
 @torch.no_grad()

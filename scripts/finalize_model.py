@@ -2,8 +2,11 @@
 
     .venv/bin/python scripts/finalize_model.py --run runs/study/cpu --out models/bevdwpvo-cpu
 
-1. fits the covariance scale on the validation pairs (network/calibrate.py);
-2. checks NEES and 95 % coverage on held-out test pairs (stride --stride, consecutive);
+1. fits the covariance scale on the validation pairs (network/calibrate.py), then one
+   factor per frame gap (stride x 1..--gaps: the graph's skip edges; pairs within the
+   training pairs' max_m, as the pipeline matches no further) on validation sequences;
+2. checks NEES and 95 % coverage on held-out test pairs (stride --stride, consecutive, and
+   per gap with the gap factors);
 3. packages model.pt + ONNX + model_card.json (network/package.py) with the calibration,
    the recommended stride and, when OUT of the study exists, its held-out rows;
 4. draws the training curves of every run given with --curves into docs/img/.
@@ -33,6 +36,26 @@ from network.train import load_checkpoint, load_train_config, model_from_checkpo
 def _pairs_of(seqs, stride):
     rows = [(s, k, k + stride) for s, seq in enumerate(seqs) for k in range(0, len(seq) - stride, stride)]
     return np.array(rows, dtype=np.int64)
+
+
+def _gap_pairs(seqs, gap, step, max_m, cap=240):
+    """Pairs (seq, k, k + gap) every ``step`` frames whose true distance is within max_m (at most ``cap``)."""
+    rows = [
+        (s, k, k + gap)
+        for s, seq in enumerate(seqs)
+        for k in range(0, len(seq) - gap, step)
+        if np.hypot(*pair_targets(seq.gt_se2, np.array([[k, k + gap]]))[0, :2, 2]) <= max_m
+    ]
+    rows = np.array(rows, dtype=np.int64).reshape(-1, 3)
+    if len(rows) > cap:
+        rows = rows[np.linspace(0, len(rows) - 1, cap).round().astype(int)]
+    return rows
+
+
+def _nees_of(model, store, seqs, rows):
+    gt = np.concatenate([pair_targets(seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in rows])
+    T, C = pair_predictions(model, store, rows)
+    return nees(gt, T, C)
 
 
 def plot_curves(runs: list[Path], path: Path) -> Path:
@@ -75,12 +98,14 @@ def main() -> int:
     ap.add_argument("--out", default="models/bevdwpvo-cpu")
     ap.add_argument("--test", default="data/sim/sequences/3?")
     ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--gaps", type=int, default=3, help="calibrate frame gaps stride x 1..GAPS (0: none)")
+    ap.add_argument("--checkpoint", default="final.ckpt", help="checkpoint of the run to ship (e.g. last.ckpt)")
     ap.add_argument("--study", default="runs/study/study.json")
     ap.add_argument("--curves", nargs="*", default=["runs/study/cpu", "runs/study/cpu_ukvw", "runs/study/cpu_noprior"])
     args = ap.parse_args()
     torch.set_num_threads(2)
     run = Path(args.run)
-    ckpt_path = run / "final.ckpt"
+    ckpt_path = run / args.checkpoint
     ckpt = load_checkpoint(ckpt_path)
     model, _ = model_from_checkpoint(ckpt_path)
     tcfg = load_train_config(run / "config.yaml")
@@ -101,14 +126,23 @@ def main() -> int:
     calibrated = run / "calibrated.ckpt"
     torch.save(ckpt, calibrated)
 
-    # 2. Held-out consistency on the test sequences' consecutive pairs at the stride.
-    test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
     model2, _ = model_from_checkpoint(calibrated)
+    # 1b. One more factor per frame gap, on the validation sequences.
+    max_m = tcfg.data.pairs.max_m
+    gaps = [args.stride * m for m in range(1, args.gaps + 1)]
+    val_store2 = FrameStore(val_seqs, model2.cfg, camera=model2.camera)
+    factors = [
+        fit_scale(_nees_of(model2, val_store2, val_seqs, _gap_pairs(val_seqs, g, args.stride, max_m))) for g in gaps
+    ]
+
+    # 2. Held-out consistency on the test sequences' consecutive pairs at the stride, and per gap.
+    test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
     test_store = FrameStore(test_seqs, model2.cfg, camera=model2.camera)
-    rows = _pairs_of(test_seqs, args.stride)
-    gt = np.concatenate([pair_targets(test_seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in rows])
-    T, C = pair_predictions(model2, test_store, rows)
-    test_c = consistency(nees(gt, T, C))
+    test_c = consistency(_nees_of(model2, test_store, test_seqs, _pairs_of(test_seqs, args.stride)))
+    by_gap = {}
+    for g, f in zip(gaps, factors, strict=True):
+        v = _nees_of(model2, test_store, test_seqs, _gap_pairs(test_seqs, g, args.stride, max_m))
+        by_gap[str(g)] = {"before": consistency(v).to_dict(), "after": consistency(v / f).to_dict()}
     calib = {
         "cov_scale_fit": scale,
         "val_before": consistency(v_val).to_dict(),
@@ -116,6 +150,9 @@ def main() -> int:
         "test_after": test_c.to_dict(),
         "test_pairs": f"{args.test} consecutive pairs at stride {args.stride}",
     }
+    if gaps:
+        calib["gap_factors"] = {"gaps": gaps, "factors": factors, "max_m": max_m}
+        calib["test_by_gap"] = by_gap
     print(json.dumps(calib, indent=2))
 
     # 3. Package.

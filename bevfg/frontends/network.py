@@ -86,6 +86,8 @@ class NetworkFrontEnd:
         self.recommended_stride = int(self.card.get("recommended_stride", 1))
         #: Largest motion (m) the model was trained on; the odometry loop does not ask for longer skip edges.
         self.max_baseline_m = _trained_max_m(self.ckpt)
+        #: Per-frame-gap covariance factors from the model card ({"gaps": [...], "factors": [...]}), if any.
+        self.gap_factors = self.card.get("calibration", {}).get("gap_factors")
         if backend == "torch":
             self.net.set_camera(self.input_camera)
             self.net.to(self.device)
@@ -153,6 +155,10 @@ class NetworkFrontEnd:
             w = est.weights[0].double().cpu().numpy()
         T = np.asarray(T, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
+        if self.gap_factors:
+            from network.calibrate import gap_factor
+
+            cov = cov * gap_factor(self.gap_factors["gaps"], self.gap_factors["factors"], code_j.k - code_i.k)
         w_sum = float(np.sum(w))
         n_eff = float(w_sum**2 / max(float(np.sum(w**2)), 1e-12))
         diag = {"weight_sum": w_sum, "n_eff": n_eff}
