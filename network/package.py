@@ -19,12 +19,17 @@ from bevfg.config import to_dict
 from bevfg.io import atomic_write_text
 from network.train import camera_to_dict, load_checkpoint, model_from_checkpoint
 
+#: Model-card fields package_model writes itself (everything else is an extra field).
+_GENERATED = ("name", "created", "network", "network_config", "camera", "training", "validation", "parameters", "files")
+
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
-def package_model(checkpoint: str | Path, out_dir: str | Path, camera=None, extra_card: dict | None = None) -> Path:
+def package_model(
+    checkpoint: str | Path, out_dir: str | Path, camera=None, extra_card: dict | None = None, onnx: bool = True
+) -> Path:
     """Write model.pt, the ONNX pair and model_card.json into ``out_dir``.
 
     Args:
@@ -32,11 +37,18 @@ def package_model(checkpoint: str | Path, out_dir: str | Path, camera=None, extr
         camera: export for this camera (bevfg.types.Camera at any size; it is resized to the
             network input). Default: the camera the model was trained with.
         extra_card: more fields for the model card (e.g. held-out metrics).
+        onnx: False writes no ONNX pair (a smaller directory for the torch backend only).
     """
     from network.export import export_onnx
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    card_path = out / "model_card.json"
+    if card_path.is_file() and Path(checkpoint).resolve() == (out / "model.pt").resolve():
+        # Re-exporting a model directory in place (e.g. adding the ONNX pair): keep its card's extra
+        # fields (calibration, recommended stride, held-out metrics).
+        old = json.loads(card_path.read_text())
+        extra_card = {**{k: v for k, v in old.items() if k not in _GENERATED}, **(extra_card or {})}
     ckpt = load_checkpoint(checkpoint)
     model, _ = model_from_checkpoint(checkpoint)
     if camera is not None:
@@ -47,7 +59,7 @@ def package_model(checkpoint: str | Path, out_dir: str | Path, camera=None, extr
     tmp = out / ".model.pt.tmp"
     torch.save(slim, tmp)
     os.replace(tmp, out / "model.pt")
-    enc, mat = export_onnx(model, out)
+    onnx_files = list(export_onnx(model, out)) if onnx else []
     n_params = sum(p.numel() for p in model.parameters())
     card = {
         "name": out.name,
@@ -64,8 +76,8 @@ def package_model(checkpoint: str | Path, out_dir: str | Path, camera=None, extr
         },
         "validation": ckpt.get("metrics"),
         "parameters": n_params,
-        "files": {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in (out / "model.pt", enc, mat)},
+        "files": {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in (out / "model.pt", *onnx_files)},
     }
     card.update(extra_card or {})
-    atomic_write_text(out / "model_card.json", json.dumps(to_dict(card), indent=2, default=str) + "\n")
+    atomic_write_text(card_path, json.dumps(to_dict(card), indent=2, default=str) + "\n")
     return out

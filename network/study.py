@@ -42,6 +42,24 @@ VARIANTS = (
         ("network_overrides=[bev_norm=mass, desc_center=true, input_highpass=true]", "optim.match_ce_weight=0.5"),
         "as cpu + mass-normalised centred BEV, centred descriptors, high-pass input, match cross-entropy",
     ),
+    Variant(
+        "cpu_v3_ukvw",
+        "shipped",
+        ("use_valid=false", "optim.max_steps=1037", "optim.time_budget_min=null"),
+        "as cpu_v3 (same steps), validity weights off: the UKVW ablation of the shipped design",
+    ),
+    Variant(
+        "bev_regress",
+        "bev_regress",
+        ("optim.max_steps=1037", "optim.time_budget_min=null"),
+        "paper's BEV + CNNs + MLPs: cpu_v3's BEV encoder, pose regressed (same steps)",
+    ),
+    Variant(
+        "cpu_v3_long",
+        "shipped",
+        ("optim.time_budget_min=135",),
+        "cpu_v3 trained on (resumed from its step 1037): the shipped model",
+    ),
 )
 
 
@@ -59,8 +77,9 @@ def train_variants(variants, out: Path, budget_min: float, parallel: int, thread
                 finals[v.name] = final
                 continue
             run_dir.mkdir(parents=True, exist_ok=True)
-            cmd = [sys.executable, "-m", "bevfg", "train", v.config, *v.overrides, f"out={run_dir}",
-                   f"optim.time_budget_min={budget_min}", f"threads={threads}", "--no-progress"]  # fmt: skip
+            # The study's budget first, so a variant's own overrides (a step count, a longer budget) win.
+            cmd = [sys.executable, "-m", "bevfg", "train", v.config, f"optim.time_budget_min={budget_min}",
+                   *v.overrides, f"out={run_dir}", f"threads={threads}", "--no-progress"]  # fmt: skip
             log = open(run_dir / "train.log", "a")  # closed when the process ends
             print(f"study: training {v.name}: {' '.join(cmd[2:])}")
             running.append((v, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)))

@@ -98,6 +98,7 @@ def main() -> int:
     ap.add_argument("--out", default="models/bevdwpvo-cpu")
     ap.add_argument("--test", default="data/sim/sequences/3?")
     ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--no-onnx", action="store_true", help="package model.pt only (torch backend)")
     ap.add_argument("--gaps", type=int, default=3, help="calibrate frame gaps stride x 1..GAPS (0: none)")
     ap.add_argument("--checkpoint", default="final.ckpt", help="checkpoint of the run to ship (e.g. last.ckpt)")
     ap.add_argument("--study", default="runs/study/study.json")
@@ -161,7 +162,7 @@ def main() -> int:
     if study.exists():
         data = json.loads(study.read_text())
         extra["heldout_study"] = {"meta": data["meta"], "rows": data["rows"]}
-    out = package_model(calibrated, args.out, extra_card=extra)
+    out = package_model(calibrated, args.out, extra_card=extra, onnx=not args.no_onnx)
     print(f"packaged {out}")
 
     # 4. Curves.

@@ -105,6 +105,12 @@ class NetworkFrontEnd:
                     f"{cfg.image_width}x{cfg.image_height}); use --backend torch, or re-export the model "
                     f"for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR'"
                 )
+            missing = [f for f in ("encoder.onnx", "matcher.onnx") if not (model / f).is_file()]
+            if missing:
+                raise BevfgError(
+                    f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
+                    f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
+                )
             self._onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
         else:
             raise BevfgError(f"unknown backend {backend!r} (onnx or torch)")

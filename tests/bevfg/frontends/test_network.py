@@ -78,3 +78,23 @@ def test_torch_and_onnx_backends_agree(packaged):
     ra, rb = fe_t.match(*a), fe_o.match(*b)
     np.testing.assert_allclose(ra.T_ij, rb.T_ij, atol=5e-4)
     assert ra.ok == rb.ok
+
+
+def test_torch_only_model_dir_then_export_in_place(packaged, tmp_path):
+    from bevfg.errors import BevfgError
+
+    seq, model = packaged
+    card = json.loads((model / "model_card.json").read_text())
+    slim = tmp_path / "slim"
+    package_model(model / "model.pt", slim, extra_card={"calibration": card["calibration"]}, onnx=False)
+    assert not (slim / "encoder.onnx").exists() and set(
+        json.loads((slim / "model_card.json").read_text())["files"]
+    ) == {"model.pt"}
+    make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="torch")
+    with pytest.raises(BevfgError, match="bevfg export"):
+        make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="onnx")
+    package_model(slim / "model.pt", slim)  # what `bevfg export DIR/model.pt --out DIR` does
+    again = json.loads((slim / "model_card.json").read_text())
+    assert again["calibration"] == card["calibration"]
+    assert {"encoder.onnx", "matcher.onnx"} <= set(again["files"])
+    assert make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="onnx").gap_factors
