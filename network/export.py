@@ -9,8 +9,11 @@
   ``kpts_j (B, N, 2)``, ``weights (B, N)``, ``score (B, N)``.
 
 The batch axis is dynamic. We use the TorchScript-based exporter (``dynamo=False``,
-opset 17: ``grid_sample`` needs 16, ``scatter_add`` -> ``ScatterElements(add)`` needs
-16); the model avoids ops without an ONNX form (no SVD, no ``linalg.inv``, no atan2).
+opset 17: ``grid_sample`` needs 16, the splat's ``ScatterND(reduction="add")`` needs 16);
+the model avoids ops without an ONNX form (no SVD, no ``linalg.inv``, no atan2). While
+exporting, a few steps take a form that ONNX Runtime runs faster (chosen by
+``torch.onnx.is_in_onnx_export()``: the splat in :mod:`network.lift_splat`, the window
+mask and channel norm in :mod:`network.matcher`); the torch forward is unchanged.
 """
 
 from __future__ import annotations

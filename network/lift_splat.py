@@ -3,7 +3,8 @@
 Stages, named after the paper's: :func:`create_frustum` (pixel centres x depth bins),
 :func:`get_geometry` (their body-frame 3-D points through ``K^-1`` and ``T_body_cam``),
 :func:`voxel_indices` (which BEV cell each frustum point falls in), then
-:func:`voxel_pooling` (the fast ``scatter_add`` path used in ``forward``) beside
+:func:`voxel_pooling` (the fast ``scatter_add`` path used in ``forward``; a row-wise
+``ScatterND`` form of it while exporting to ONNX, faster under ONNX Runtime) beside
 :func:`voxel_pooling_reference` (a slow loop over frustum points, for tests).
 
 Everything that depends only on the calibration and the grid is computed once, in
@@ -142,7 +143,7 @@ def voxel_indices(camera: Camera, cfg: NetworkConfig) -> VoxelIndex:
 
 def voxel_pooling(
     depth: torch.Tensor,
-    context: torch.Tensor,
+    context: torch.Tensor | None,
     point: torch.Tensor,
     pixel: torch.Tensor,
     cell: torch.Tensor,
@@ -154,19 +155,69 @@ def voxel_pooling(
 
     Args:
         depth: (B, D, Hf, Wf) depth probabilities.
-        context: (B, C, Hf, Wf) context features.
+        context: (B, C, Hf, Wf) context features; None pools the depth alone (C = 1: the
+            probability mass per cell, as with a context of ones).
         point, pixel, cell: (P,) int64 indices from :func:`voxel_indices`.
         n_cells: bev_rows * bev_cols.
     Returns:
         (B, C, n_cells) summed features.
     """
+    if torch.onnx.is_in_onnx_export():
+        return _voxel_pooling_rows(depth, context, point, pixel, cell, n_cells)
+    if context is None:
+        context = torch.ones_like(depth[:, :1])
     B, C = context.shape[:2]
     d_pts = depth.reshape(B, -1).index_select(1, point)  # (B, P)
     c_pts = context.reshape(B, C, -1).index_select(2, pixel)  # (B, C, P)
     vals = c_pts * d_pts.unsqueeze(1)  # (B, C, P)
     out = torch.zeros(B, C, n_cells, dtype=vals.dtype, device=vals.device)
-    # Export note: scatter_add -> ONNX ScatterElements(reduction="add"), opset >= 16.
     return out.scatter_add(2, cell.view(1, 1, -1).expand(B, C, -1), vals)
+
+
+class _ScatterAddRows(torch.autograd.Function):
+    """``out[index[p, 0]] += src[p]`` over the leading axis; exports as ``ScatterND(reduction="add")``.
+
+    (torch exports ``index_put_(accumulate=True)`` as a ScatterND *without* reduction,
+    wrong for repeated indices, so the node is written here.)
+    """
+
+    @staticmethod
+    def forward(ctx, out: torch.Tensor, index: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
+        return out.index_add(0, index[:, 0], src)
+
+    @staticmethod
+    def symbolic(g, out, index, src):
+        return g.op("ScatterND", out, index, src, reduction_s="add")
+
+
+def _voxel_pooling_rows(
+    depth: torch.Tensor,
+    context: torch.Tensor | None,
+    point: torch.Tensor,
+    pixel: torch.Tensor,
+    cell: torch.Tensor,
+    n_cells: int,
+) -> torch.Tensor:
+    """:func:`voxel_pooling` as ONNX Runtime runs it fast (used only while exporting).
+
+    Export note: the training form (Gather along the last axis of (B, C, HW), the cell
+    index expanded to (B, C, P), ``ScatterElements(add)``) moves one float per index and
+    costs ONNX Runtime 1.32 ~100 ms of a ~130 ms encoder on one CPU thread. Here the point
+    axis leads, so each Gather and ScatterND index moves a whole (B, C) row, and the
+    index stays (P, 1). Points are added to their cell in the same order as
+    ``scatter_add`` (ORT's ScatterND reduction runs the indices in order), so the sums
+    agree with the training form to float rounding (bit-identical on random inputs).
+    """
+    B = depth.shape[0]
+    d_pts = depth.reshape(B, -1).t().index_select(0, point).unsqueeze(-1)  # (P, B, 1)
+    if context is None:
+        vals = d_pts  # (P, B, 1): the mass, no gather of ones
+    else:
+        C = context.shape[1]
+        vals = context.reshape(B, C, -1).permute(2, 0, 1).index_select(0, pixel) * d_pts  # (P, B, C)
+    out = torch.zeros(n_cells, B, vals.shape[2], dtype=vals.dtype, device=vals.device)
+    out = _ScatterAddRows.apply(out, cell.unsqueeze(-1), vals)  # (n_cells, B, C)
+    return out.permute(1, 2, 0)  # (B, C, n_cells)
 
 
 def voxel_pooling_reference(
@@ -255,8 +306,7 @@ class LiftSplat(nn.Module):
         if cfg.bev_norm == "count":
             bev = bev * self.inv_count.to(bev.dtype)
         elif cfg.bev_norm == "mass":
-            ones = torch.ones_like(context[:, :1])
-            mass = voxel_pooling(depth, ones, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, 1, n)
+            mass = voxel_pooling(depth, None, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, 1, n)
             visible = (mass > cfg.bev_mass_min).to(bev.dtype)
             bev = bev / mass.clamp(min=cfg.bev_mass_min)
             mean = (bev * visible).sum(-1, keepdim=True) / visible.sum(-1, keepdim=True).clamp(min=1.0)

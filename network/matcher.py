@@ -57,10 +57,14 @@ def soft_match(
     """
     B, C, H, W = desc_tgt.shape
     a = F.normalize(desc_kp, dim=-1)  # (B, N, C)
-    b = F.normalize(desc_tgt.reshape(B, C, H * W), dim=1)  # (B, C, HW)
+    if torch.onnx.is_in_onnx_export():
+        b = _normalize_channels(desc_tgt.reshape(B, C, H * W))  # (B, C, HW)
+        inside = _window_separable(kp_xy, centres.to(kp_xy.dtype), window_m)  # (B, N, HW)
+    else:
+        b = F.normalize(desc_tgt.reshape(B, C, H * W), dim=1)  # (B, C, HW)
+        ctr = centres.reshape(1, 1, H * W, 2).to(kp_xy.dtype)
+        inside = ((ctr - kp_xy.unsqueeze(2)).abs() <= window_m).all(dim=-1)  # (B, N, HW)
     sim = torch.bmm(a, b)  # (B, N, HW) cosine similarity
-    ctr = centres.reshape(1, 1, H * W, 2).to(kp_xy.dtype)
-    inside = ((ctr - kp_xy.unsqueeze(2)).abs() <= window_m).all(dim=-1)  # (B, N, HW)
     logits = torch.where(inside, sim / tau, torch.full_like(sim, float("-inf")))
     prob = F.softmax(logits, dim=-1)  # (B, N, HW)
     xy = torch.bmm(prob, centres.reshape(H * W, 2).to(prob.dtype).expand(B, H * W, 2))  # (B, N, 2)
@@ -68,3 +72,30 @@ def soft_match(
     prob_maps = prob.reshape(B * N, 1, H, W)
     score = sample_bilinear(prob_maps, xy.reshape(B * N, 1, 2), grid).reshape(B, N)
     return MatchResult(xy=xy, score=score, prob=prob)
+
+
+# Export-only forms of two steps of soft_match (chosen while exporting to ONNX; training and
+# the torch backend keep the forms above). ONNX Runtime 1.32 on one CPU thread: ReduceL2
+# over the channel axis of (1, 248, 4096) takes 3-4 ms, the same sum of squares as a MatMul
+# with a row of ones ~0.4 ms; the (B, N, HW, 2) window test 4-5 ms, its separable form < 1 ms.
+
+
+def _normalize_channels(x: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """``F.normalize(x, dim=1)`` for x (B, C, L), the squared norm summed by a MatMul (same value up to rounding)."""
+    ones = torch.ones(1, x.shape[1], dtype=x.dtype, device=x.device)
+    norm = torch.matmul(ones, x * x).sqrt()  # (B, 1, L)
+    return x / norm.clamp(min=eps)
+
+
+def _window_separable(kp_xy: torch.Tensor, centres: torch.Tensor, window_m: float) -> torch.Tensor:
+    """The window mask of :func:`soft_match`, (B, N, rows*cols) bool, as row test & column test.
+
+    Exact (the same float comparisons) because ``centres`` is a grid: x varies with the row
+    only, y with the column only (:func:`network.keypoints.cell_centres`).
+    """
+    B, N = kp_xy.shape[:2]
+    H, W = centres.shape[:2]
+    x, y = centres[:, 0, 0], centres[0, :, 1]  # (rows,), (cols,)
+    in_x = (x.view(1, 1, H, 1) - kp_xy[..., 0:1].unsqueeze(-1)).abs() <= window_m  # (B, N, rows, 1)
+    in_y = (y.view(1, 1, 1, W) - kp_xy[..., 1:2].unsqueeze(-1)).abs() <= window_m  # (B, N, 1, cols)
+    return (in_x & in_y).reshape(B, N, H * W)

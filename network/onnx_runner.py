@@ -46,16 +46,23 @@ class OnnxOdometry:
 
     Args:
         encoder_path, matcher_path: the files written by :func:`network.export.export_onnx`.
-        threads: intra-op threads (0 = onnxruntime's default).
+        threads: intra-op threads (0 = onnxruntime's default, one per physical core).
+        spin: let idle worker threads busy-wait for the next op (onnxruntime's default). Off
+            here: the front end runs between image decoding and the graph, and on a shared
+            or loaded CPU the spinning threads take time from everything else (measured in
+            docs/pipeline.md, "Throughput").
     """
 
-    def __init__(self, encoder_path: str | Path, matcher_path: str | Path, threads: int = 0):
+    def __init__(self, encoder_path: str | Path, matcher_path: str | Path, threads: int = 0, spin: bool = False):
         import onnxruntime as ort
 
         enc, mat = require_file(encoder_path, "ONNX encoder"), require_file(matcher_path, "ONNX matcher")
         opts = ort.SessionOptions()
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL  # (the default, stated)
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # one node at a time, each on the intra-op threads
         if threads:
             opts.intra_op_num_threads = threads
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
         opts.log_severity_level = 3
         providers = ["CPUExecutionProvider"]
         try:
@@ -70,10 +77,10 @@ class OnnxOdometry:
         self.meta = json.loads(meta.read_text(encoding="utf-8")) if meta.is_file() else {}
 
     @classmethod
-    def from_dir(cls, directory: str | Path, threads: int = 0) -> OnnxOdometry:
+    def from_dir(cls, directory: str | Path, threads: int = 0, spin: bool = False) -> OnnxOdometry:
         """Load ``encoder.onnx`` and ``matcher.onnx`` from one directory."""
         d = Path(directory)
-        return cls(d / "encoder.onnx", d / "matcher.onnx", threads)
+        return cls(d / "encoder.onnx", d / "matcher.onnx", threads, spin)
 
     def encode(self, images: np.ndarray) -> OnnxMaps:
         """Images (B, 3, H, W) float in [0, 1] -> :class:`OnnxMaps`."""

@@ -82,3 +82,14 @@ def test_export_writes_metadata_and_runner_checks_input(exported):
 def test_runner_names_missing_files(tmp_path):
     with pytest.raises(MissingFileError, match="ONNX encoder"):
         OnnxOdometry.from_dir(tmp_path)
+
+
+@pytest.mark.slow
+def test_encoder_graph_splats_rows_not_elements(exported):
+    """The splat is exported in its row form (ScatterND add), not the per-element
+    ScatterElements that took most of ONNX Runtime's encoder time (docs/pipeline.md)."""
+    import onnx
+
+    _, _, out = exported
+    ops = {n.op_type for n in onnx.load(str(out / "encoder.onnx")).graph.node}
+    assert "ScatterND" in ops and "ScatterElements" not in ops, sorted(ops)

@@ -14,6 +14,7 @@ from bevfg.types import Camera
 from network.config import NetworkConfig, load_camera
 from network.lift_splat import (
     LiftSplat,
+    _voxel_pooling_rows,
     create_frustum,
     get_geometry,
     ground_depth,
@@ -63,6 +64,23 @@ def test_fast_pooling_equals_reference(spacing):
     ref = voxel_pooling_reference(depth, ctx, cam, cfg)
     assert ref.abs().sum() > 0
     torch.testing.assert_close(fast, ref, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("B", [1, 2, 3])
+@pytest.mark.parametrize("with_context", [True, False], ids=["context", "mass"])
+def test_export_form_of_pooling_equals_training_form(B, with_context):
+    """The ScatterND form written to ONNX sums the same points in the same order as scatter_add."""
+    cfg = TINY
+    vi = voxel_indices(load_camera("sim", cfg), cfg)
+    idx = [torch.from_numpy(a) for a in (vi.point, vi.pixel, vi.cell)]
+    g = torch.Generator().manual_seed(B)
+    Hf, Wf = cfg.feature_size
+    depth = torch.rand(B, cfg.depth_bins, Hf, Wf, generator=g).softmax(1)
+    ctx = torch.randn(B, cfg.c_pv, Hf, Wf, generator=g) if with_context else None
+    train = voxel_pooling(depth, ctx, *idx, len(vi.count))
+    export = _voxel_pooling_rows(depth, ctx, *idx, len(vi.count))
+    assert export.shape == train.shape == (B, cfg.c_pv if with_context else 1, len(vi.count))
+    torch.testing.assert_close(export, train, rtol=1e-6, atol=1e-6, msg=f"B={B} context={with_context}")
 
 
 def test_point_at_known_depth_lands_in_expected_cell():

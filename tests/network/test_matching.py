@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from bevfg.geometry import se2, se2_xyt
 from network.config import load_camera, load_network_config
 from network.keypoints import block_soft_argmax, cell_centres, metres_to_normalised, sample_bilinear
-from network.matcher import soft_match
+from network.matcher import _normalize_channels, _window_separable, soft_match
 from network.model import BEVMaps, BEVOdometryNet
 
 
@@ -136,6 +137,25 @@ def test_window_mask_gives_zero_mass_outside():
     assert (prob[ctr[..., 0].sub(kp[0, 0, 0]).abs() > 1.0] == 0).all()
     np.testing.assert_allclose(m.xy[0, 0].numpy(), ctr[2, 3].numpy(), atol=1e-9)
     np.testing.assert_allclose(m.score.item(), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("B", [1, 2])
+def test_export_forms_of_window_and_normalisation_match_training_forms(net, B):
+    """soft_match's ONNX-export forms: the separable window mask is the same mask exactly
+    (cell centres form a grid), the MatMul channel norm equals F.normalize to rounding."""
+    cfg, grid = net.cfg, net.grid
+    ctr = cell_centres(grid)
+    g = torch.Generator().manual_seed(B)
+    lo, hi = torch.tensor([grid.x_min, grid.y_min]), torch.tensor([cfg.x_max, cfg.y_max])
+    kp = lo + (hi - lo) * torch.rand(B, 64, 2, generator=g)  # anywhere on the grid, edges included
+    kp[0, 0] = ctr[3, 5] + torch.tensor([cfg.window_m, -cfg.window_m])  # window edges through centres
+    full = ((ctr.reshape(1, 1, -1, 2) - kp.unsqueeze(2)).abs() <= cfg.window_m).all(-1)
+    sep = _window_separable(kp, ctr, cfg.window_m)
+    assert sep.shape == full.shape == (B, 64, grid.rows * grid.cols)
+    assert torch.equal(sep, full), f"B={B}: masks differ in {(sep != full).sum()} cells"
+    desc = torch.randn(B, 248, grid.rows * grid.cols, generator=g)
+    desc[:, :, 0] = 0.0  # a zero descriptor stays zero (eps), as in F.normalize
+    torch.testing.assert_close(_normalize_channels(desc), F.normalize(desc, dim=1), rtol=1e-5, atol=1e-6)
 
 
 def test_similarity_is_cosine_not_dot_product():
