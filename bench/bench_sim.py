@@ -8,10 +8,10 @@ Prints frames per second for, on the same frames of one world:
 - what ``bevfg sim`` does per frame (``bevfg.sim.sequence.write_frames``: render, then PNG
   encoding and fsynced atomic writes in a writer thread, overlapped with the next frame);
 
-with the wall-clock rate, the process CPU time per frame (summed over threads, so roughly
-independent of other load on a shared machine) and the 1-minute load average before and
-after. Compare the rows with each other rather than with runs made at other times. The
-issue's target is 20 frames/s at 640x192 for the full frame.
+with the wall-clock rate, the CPU time per frame (summed over this process's threads and the
+renderer's albedo helper processes, so roughly independent of other load on a shared machine)
+and the 1-minute load average before and after. Compare the rows with each other rather than
+with runs made at other times. The issue's target is 20 frames/s at 640x192 for the full frame.
 
 Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T]
 """
@@ -33,12 +33,17 @@ from bevfg.sim.sequence import write_frames
 TARGET_FPS = 20.0
 
 
-def _fps(fn, frames: range) -> tuple[float, float]:
-    """(wall-clock frames/s, CPU ms per frame summed over this process's threads)."""
-    t0, c0 = time.perf_counter(), time.process_time()
+def _cpu_s(renderer) -> float:
+    """CPU seconds of this process (all threads) and of the renderer's helper processes."""
+    return time.process_time() + renderer.helper_cpu_s
+
+
+def _fps(fn, frames: range, renderer) -> tuple[float, float]:
+    """(wall-clock frames/s, CPU ms per frame)."""
+    t0, c0 = time.perf_counter(), _cpu_s(renderer)
     for f in frames:
         fn(f)
-    return len(frames) / (time.perf_counter() - t0), (time.process_time() - c0) / len(frames) * 1000
+    return len(frames) / (time.perf_counter() - t0), (_cpu_s(renderer) - c0) / len(frames) * 1000
 
 
 def main() -> None:
@@ -57,7 +62,7 @@ def main() -> None:
     t_prep = time.perf_counter() - t0
     r = sim.renderer
     rng = np.random.default_rng(0)
-    for f in range(3):  # warm-up
+    for f in range(3):  # warm-up (also starts the renderer's helper processes)
         r.render(sim.T_Wc[f], f / 10, rng)
     frames = range(3, 3 + n)
 
@@ -73,22 +78,22 @@ def main() -> None:
 
     def sim_loop(tmp: Path) -> tuple[float, float]:
         (tmp / "image_2").mkdir()
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu_s(r)
         write_frames(sim, cfg, args.seed, tmp, frames)
-        return n / (time.perf_counter() - t0), (time.process_time() - c0) / n * 1000
+        return n / (time.perf_counter() - t0), (_cpu_s(r) - c0) / n * 1000
 
-    rows = [("ray cast only", _fps(cast, frames))]
+    rows = [("ray cast only", _fps(cast, frames, r))]
     r.nthreads = 1
-    rows.append(("full frame, 1 thread", _fps(full, frames)))
+    rows.append(("full frame, 1 thread", _fps(full, frames, r)))
     r.nthreads = args.threads
-    rows.append(("full frame, all threads", _fps(full, frames)))
-    rows.append(("full frame + PNG encode", _fps(full_png, frames)))
+    rows.append(("full frame, all threads", _fps(full, frames, r)))
+    rows.append(("full frame + PNG encode", _fps(full_png, frames, r)))
     with tempfile.TemporaryDirectory() as tmp:
         rows.append(("bevfg sim loop (PNG writer)", sim_loop(Path(tmp))))
     load1 = os.getloadavg()[0]
     print(f"bench_sim: {args.width}x{args.height}, seed {args.seed}, {n} frames, {len(sim.world.triangles)} triangles")
     print(f"world + route + scene build: {t_prep:.2f} s; cores: {os.cpu_count()}; load avg {load0:.1f} -> {load1:.1f}")
-    print("  (CPU ms = process CPU time per frame: what the frame costs regardless of other load)")
+    print("  (CPU ms = CPU time per frame incl. helper processes: what the frame costs regardless of other load)")
     for name, (fps, cpu_ms) in rows:
         print(f"  {name:<28} {fps:7.1f} frames/s  {1000 / fps:7.1f} ms/frame wall  {cpu_ms:7.1f} CPU ms/frame")
     fps_full = rows[2][1][0]

@@ -31,7 +31,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, help="number of frames (overrides the config's frames)")
     parser.add_argument("--name", default="00", help="sequence name, the NN of sequences/NN (with --config)")
     parser.add_argument("--force", action="store_true", help="re-render sequences that are already complete")
-    parser.add_argument("--threads", type=int, default=0, help="ray-casting and shading threads (0 = all cores)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="cores for ray casting and shading (0 = all; shading uses n - 1 helper processes)",
+    )
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
 
 

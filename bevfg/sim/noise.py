@@ -31,10 +31,39 @@ def hash_unit(*ints: np.ndarray) -> np.ndarray:
     return (hash_u32(*ints) >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
 
 
+def ramp(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
+    """Linear step from 0 at ``e0`` to 1 at ``e1``, clamped (the argument of :func:`smoothstep`)."""
+    return np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+
+
 def smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
     """Hermite step from 0 at ``e0`` to 1 at ``e1`` (e0 > e1 gives the falling step)."""
-    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+    t = ramp(e0, e1, x)
     return t * t * (3.0 - 2.0 * t)
+
+
+def mod(a: np.ndarray, period: float) -> np.ndarray:
+    """``np.mod(a, period)`` for a positive ``period``, bit for bit, ~4x faster on float32 ``a``.
+
+    numpy computes a float32 ``fmodf`` per element (and adds ``period`` to negative remainders,
+    rounding once). Here the remainder ``a - floor(a / p) p`` is computed in float64, where it
+    is exact for |a| / p < 2**29 (p has 24 significant bits, the quotient at most 29), then
+    corrected to [0, p) (the float64 quotient can round up to the next integer) and rounded to
+    float32 once: the same value. Other dtypes, larger or non-finite values go to ``np.mod``.
+    """
+    a = np.asarray(a)
+    if a.dtype != np.float32 or not period > 0:
+        return np.mod(a, period)
+    p = np.float64(np.float32(period))  # numpy would also compute with float32(period)
+    if a.size and not np.abs(a).max() < p * 2**29:
+        return np.mod(a, period)
+    a64 = a.astype(np.float64)
+    r = a64 / p
+    np.floor(r, out=r)
+    r *= p
+    np.subtract(a64, r, out=r)
+    np.add(r, p, out=r, where=r < 0)
+    return r.astype(np.float32)
 
 
 def soft_band(d: np.ndarray, half_width: float | np.ndarray, fp: np.ndarray) -> np.ndarray:
@@ -81,13 +110,15 @@ class NoiseBank:
         fv = v * v * (3.0 - 2.0 * v)
         # the table is padded by one row and column (copies of the first), so the four
         # corners of a cell are idx, idx + 1, idx + W, idx + W + 1 without wrapping
+        # (the cell arithmetic in int32, converted once: the same indices while |u|, |v| < 2**31)
         m = _TABLE - 1
-        idx = iv.astype(np.intp)
-        idx &= m
-        idx *= _TABLE + 1
-        iu_i = iu.astype(np.intp)
+        idx32 = iv.astype(np.int32)
+        idx32 &= m
+        idx32 *= _TABLE + 1
+        iu_i = iu.astype(np.int32)
         iu_i &= m
-        idx += iu_i
+        idx32 += iu_i
+        idx = idx32.astype(np.intp)
         t = self.table
         a = t.take(idx)
         idx += 1
@@ -130,10 +161,16 @@ class NoiseBank:
         norm = sum(gain**k for k in range(octaves))
         amp, lam = 1.0, wavelength
         n_pts = out.size
-        fp_safe = None if fp is None else np.maximum(fp, np.float32(1e-4))
+        fp_safe = None if fp is None or n_pts == 0 else np.maximum(fp, np.float32(1e-4))
+        if fp_safe is not None:  # the extreme weight arguments lam / fp of the batch (division is monotonic)
+            fp_lo, fp_hi = fp_safe.min(), fp_safe.max()
         for k in range(octaves):
-            if fp is None:
+            if fp_safe is None:
                 out += np.float32(amp) * (self.value(x, y, lam, channel * 8 + k) - np.float32(0.5))
+            elif ramp(1.5, 3.5, np.float32(lam) / fp_hi) >= 1:  # weight exactly 1 at every point
+                out += np.float32(amp) * (self.value(x, y, lam, channel * 8 + k) - np.float32(0.5))
+            elif ramp(1.5, 3.5, np.float32(lam) / fp_lo) <= 0:  # weight 0 everywhere, and for finer octaves
+                break
             else:
                 w = smoothstep(1.5, 3.5, np.float32(lam) / fp_safe)
                 live = np.nonzero(w > 0)[0]

@@ -266,7 +266,10 @@ def simulate(
     if cfg.depth:
         (tmp / "depth_2").mkdir()
     sim = prepare(cfg, seed, nthreads=nthreads)
-    write_frames(sim, cfg, seed, tmp, progress=progress, desc=f"sim {name}")
+    try:
+        write_frames(sim, cfg, seed, tmp, progress=progress, desc=f"sim {name}")
+    finally:
+        sim.renderer.close()  # its helper processes
     P = np.hstack([sim.camera.K, np.zeros((3, 1))])
     write_kitti_calib(tmp / "calib.txt", KittiCalib({f"P{i}": P for i in range(4)}, np.eye(4)))
     write_times(tmp / "times.txt", np.arange(cfg.frames) / cfg.camera_rate_hz)

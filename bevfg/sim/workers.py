@@ -1,0 +1,185 @@
+"""Albedo of a frame's hit points in helper processes beside the calling thread.
+
+The shading is thousands of short numpy calls. Threads running them side by side spend more
+time handing the GIL to each other than they gain: on this project's 2-core machine, two
+shading threads rendered no faster than one. Helper processes share no GIL. Each one holds
+its own :class:`~bevfg.sim.materials.Materials` of the same world, and the frame's points and
+their albedo live in shared memory. The calling thread and the helpers take chunks of the
+(material-grouped) points from a shared counter until none is left, big chunks first, so the
+split follows whatever each of them gets done. Every point's albedo depends only on its own
+inputs, so the values do not depend on the split or on the number of helpers.
+
+Helpers are started with ``spawn`` (forking a process that already runs Open3D/TBB threads is
+unsafe) and stopped by :meth:`AlbedoWorkers.close`, when the owner is garbage collected, or at
+interpreter exit (they are daemons and also leave when their pipe closes).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+import traceback
+import weakref
+
+import numpy as np
+
+from bevfg.sim.materials import Materials, tune_malloc
+from bevfg.sim.world import World
+
+# shared arrays: name -> (dtype, columns); the inputs of Materials.albedo and its output
+_FIELDS = {
+    "x": (np.float32, 1),
+    "y": (np.float32, 1),
+    "z": (np.float32, 1),
+    "n": (np.float32, 3),
+    "fp": (np.float32, 1),
+    "mat": (np.uint8, 1),
+    "obj": (np.int32, 1),
+    "albedo": (np.float32, 3),
+}
+_INPUTS = ("x", "y", "z", "n", "fp", "mat", "obj")
+_MIN_CHUNK = 8192  # points; smaller chunks cost more in per-call overhead than they balance
+_REPLY_TIMEOUT_S = 300.0  # a helper that has not answered by then is taken as hung
+
+
+def _views(raw: dict, capacity: int) -> dict[str, np.ndarray]:
+    """numpy views (capacity,) or (capacity, columns) of the shared buffers."""
+    out = {}
+    for name, (dtype, cols) in _FIELDS.items():
+        a = np.frombuffer(raw[name], dtype=dtype, count=capacity * cols)
+        out[name] = a.reshape(capacity, cols) if cols > 1 else a
+    return out
+
+
+def chunk_bounds(m: int, workers: int) -> list[int]:
+    """Boundaries of chunks of m points for ``workers`` takers: each chunk 1 / (2 workers) of what is
+    left, at least ``_MIN_CHUNK`` points, so the last chunks (the ones that decide who waits) are small."""
+    bounds = [0]
+    while bounds[-1] < m:
+        rest = m - bounds[-1]
+        bounds.append(min(m, bounds[-1] + max(_MIN_CHUNK, rest // (2 * workers))))
+    return bounds
+
+
+def _shade_chunks(materials: Materials, v: dict[str, np.ndarray], bounds: list[int], counter) -> None:
+    """Albedo of the chunks [bounds[i], bounds[i + 1]) claimed from ``counter`` until none is left."""
+    while True:
+        with counter.get_lock():
+            i = counter.value
+            counter.value = i + 1
+        if i >= len(bounds) - 1:
+            return
+        s = slice(bounds[i], bounds[i + 1])
+        materials.albedo(*(v[name][s] for name in _INPUTS), out=v["albedo"][s])
+
+
+def _serve(conn, world: World, raw: dict, capacity: int, counter) -> None:
+    """Helper process: answer each list of chunk bounds with ("done", CPU seconds) or ("error", traceback)."""
+    tune_malloc()
+    materials = Materials(world)
+    v = _views(raw, capacity)
+    while True:
+        try:
+            bounds = conn.recv()
+        except EOFError:  # the renderer's process is gone
+            return
+        if bounds is None:
+            return
+        try:
+            _shade_chunks(materials, v, bounds, counter)
+            conn.send(("done", time.process_time()))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+
+
+def _stop(procs: list, conns: list) -> None:
+    for conn in conns:
+        try:
+            conn.send(None)
+            conn.close()
+        except OSError:
+            pass
+    for p in procs:
+        p.join(timeout=5)
+        if p.is_alive():
+            p.terminate()
+
+
+class AlbedoWorkers:
+    """``helpers`` processes that compute albedo beside the calling thread.
+
+    Usage per frame: fill ``inputs[name][:m]`` (the arguments of :meth:`Materials.albedo`),
+    then :meth:`albedo` returns the (m, 3) result (a view of shared memory, valid until the
+    next call).
+
+    Args:
+        world: the scene, sent once to every helper.
+        helpers: number of helper processes (>= 1).
+        capacity: most points per frame.
+    """
+
+    def __init__(self, world: World, helpers: int, capacity: int):
+        if helpers < 1:
+            raise ValueError(f"helpers must be >= 1, got {helpers}")
+        ctx = mp.get_context("spawn")
+        raw = {name: ctx.RawArray("b", capacity * cols * np.dtype(dt).itemsize) for name, (dt, cols) in _FIELDS.items()}
+        self._counter = ctx.Value("q", 0)
+        self._views = _views(raw, capacity)
+        self.inputs = {name: self._views[name] for name in _INPUTS}
+        self.capacity = capacity
+        self._conns, self._procs = [], []
+        self._finalizer = weakref.finalize(self, _stop, self._procs, self._conns)
+        for k in range(helpers):
+            parent, child = ctx.Pipe()
+            p = ctx.Process(
+                target=_serve, args=(child, world, raw, capacity, self._counter), name=f"bevfg-albedo-{k}", daemon=True
+            )
+            p.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(p)
+        self._cpu_s = [0.0] * helpers
+
+    @property
+    def helpers(self) -> int:
+        return len(self._procs)
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU seconds the helpers have used so far (as of their last answers)."""
+        return float(sum(self._cpu_s))
+
+    def albedo(self, materials: Materials, m: int) -> np.ndarray:
+        """Albedo (m, 3) of the first m points of :attr:`inputs`, shared between this thread and the helpers."""
+        if not 0 <= m <= self.capacity:
+            raise ValueError(f"{m} points exceed the capacity {self.capacity}")
+        bounds = chunk_bounds(m, self.helpers + 1)
+        self._counter.value = 0
+        for conn in self._conns:
+            conn.send(bounds)
+        try:
+            _shade_chunks(materials, self._views, bounds, self._counter)
+        finally:  # every helper finishes its chunk before the buffers are refilled
+            errors = [self._reply(k) for k in range(self.helpers)]
+        errors = [e for e in errors if e]
+        if errors:
+            raise RuntimeError("albedo helper process failed:\n" + errors[0])
+        return self._views["albedo"][:m]
+
+    def _reply(self, k: int) -> str | None:
+        """Wait for helper k's answer; its traceback on failure."""
+        conn, p = self._conns[k], self._procs[k]
+        try:
+            if not conn.poll(_REPLY_TIMEOUT_S):
+                raise RuntimeError(f"albedo helper {p.name} did not answer within {_REPLY_TIMEOUT_S:.0f} s")
+            status, value = conn.recv()
+        except (EOFError, OSError):
+            raise RuntimeError(f"albedo helper {p.name} died (exit code {p.exitcode})") from None
+        if status == "done":
+            self._cpu_s[k] = value
+            return None
+        return value
+
+    def close(self) -> None:
+        """Stop the helpers (also done when this object is garbage collected)."""
+        self._finalizer()
