@@ -53,7 +53,7 @@ class EncoderGraph(nn.Module):
 class MatcherGraph(nn.Module):
     """``net.match`` as a plain-tensor module (for export); ``use_valid`` is fixed at export."""
 
-    def __init__(self, net: BEVOdometryNet, use_valid: bool = True):
+    def __init__(self, net: BEVOdometryNet, use_valid: bool | None = None):
         super().__init__()
         self.net = net
         self.use_valid = use_valid
@@ -65,10 +65,11 @@ class MatcherGraph(nn.Module):
         return est.T_ij, est.cov, est.ok, est.kpts_i, est.kpts_j, est.weights, est.score
 
 
-def export_onnx(model: BEVOdometryNet, out_dir: str | Path, use_valid: bool = True) -> tuple[Path, Path]:
+def export_onnx(model: BEVOdometryNet, out_dir: str | Path, use_valid: bool | None = None) -> tuple[Path, Path]:
     """Write ``encoder.onnx`` and ``matcher.onnx`` (plus ``network.json``: config and camera) to ``out_dir``.
 
     The model is exported in eval mode on CPU in float32 (a copy; ``model`` is untouched).
+    ``use_valid`` is fixed in the matcher graph (None: the model's own ``use_valid``).
     Returns ``(encoder_path, matcher_path)``.
     """
     import copy
@@ -77,6 +78,7 @@ def export_onnx(model: BEVOdometryNet, out_dir: str | Path, use_valid: bool = Tr
     out.mkdir(parents=True, exist_ok=True)
     net = copy.deepcopy(model).to("cpu", torch.float32).eval()
     cfg = net.cfg
+    use_valid = net.use_valid if use_valid is None else bool(use_valid)
     images = torch.rand(2, 3, cfg.image_height, cfg.image_width)
     enc_path, match_path = out / ENCODER_FILE, out / MATCHER_FILE
     with torch.no_grad(), warnings.catch_warnings():

@@ -84,6 +84,8 @@ class BEVOdometryNet(nn.Module):
     def __init__(self, cfg: NetworkConfig, camera: Camera):
         super().__init__()
         self.cfg = cfg
+        #: Whether ``match`` uses the validity maps by default (False for a UKVW-trained model).
+        self.use_valid = True
         self.grid = grid_of(cfg)
         self.image_encoder = ImageEncoder(cfg)
         self.lift = LiftSplat(cfg, camera, cfg.fpn_channels)
@@ -143,7 +145,7 @@ class BEVOdometryNet(nn.Module):
         maps_j: BEVMaps,
         *,
         R_ij_gt: torch.Tensor | None = None,
-        use_valid: bool = True,
+        use_valid: bool | None = None,
     ) -> PoseEstimate:
         """Relative pose of frame j seen from frame i from their BEV maps.
 
@@ -152,7 +154,8 @@ class BEVOdometryNet(nn.Module):
             R_ij_gt: optional (B, 2, 2) ground-truth rotation of T_ij (GCT, paper Sec. III-D):
                 the translation is solved with this rotation; the returned rotation is
                 still the predicted one (so the rotation loss trains the prediction).
-            use_valid: False sets W_valid ≡ 1 (GKP, and the UKVW ablation).
+            use_valid: False sets W_valid ≡ 1 (GKP, and the UKVW ablation); None: the
+                model's ``use_valid`` attribute (True, or what its training used).
 
         With ``cfg.pose_head == "regress"`` the pose is regressed (:meth:`_regress`);
         ``R_ij_gt`` and ``use_valid`` do not apply and there are no keypoints (N = 0).
@@ -160,6 +163,7 @@ class BEVOdometryNet(nn.Module):
         cfg, grid = self.cfg, self.grid
         if cfg.pose_head == "regress":
             return self._regress(maps_i, maps_j)
+        use_valid = self.use_valid if use_valid is None else use_valid
         centres = self.centres.to(maps_i.desc.dtype)
         if cfg.desc_center:  # remove what every cell shares (static structure), keep what differs
             maps_i = maps_i._replace(desc=maps_i.desc - maps_i.desc.mean(dim=(2, 3), keepdim=True))

@@ -151,6 +151,7 @@ def model_from_checkpoint(path: str | Path, camera=None, map_location="cpu") -> 
     net_cfg = from_dict(NetworkConfig, ckpt["network_config"], f"{path}:network_config")
     model = build_model(net_cfg, camera_from_dict(ckpt["camera"]))
     model.load_state_dict(ckpt["model"])
+    model.use_valid = bool((ckpt.get("train_config") or {}).get("use_valid", True))  # UKVW models match without
     if camera is not None:
         model.set_camera(camera)
     model.eval()
@@ -289,6 +290,7 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
 
     # 2. Model, optimiser, schedule.
     model = build_model(net_cfg, store.camera).to(device)
+    model.use_valid = cfg.use_valid  # validation and exports match as the training does
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.optim.lr_decay)
     state = {"step": 0, "epoch": 0, "pos": 0, "train_seconds": 0.0, "pairs_seen": 0}

@@ -131,3 +131,33 @@ def test_match_ce_small_at_confident_true_matches_large_elsewhere():
     T = torch.tensor(T_ij)[None].float()
     assert float(match_ce(est_with(q), T, model)) < 1e-3
     assert float(match_ce(est_with(kp_i), T, model)) > 10  # everything matched at zero motion
+
+
+def test_ukvw_checkpoint_matches_without_validity(tmp_path):
+    """A model trained with use_valid=false is evaluated, exported and run without validity weights."""
+    from bevfg.config import to_dict
+    from network.config import load_camera, load_network_config
+    from network.export import export_onnx
+    from network.model import BEVOdometryNet
+    from network.onnx_runner import OnnxOdometry
+    from network.train import CHECKPOINT_FORMAT, camera_to_dict
+
+    cfg = load_network_config("cpu", TINY_NET)
+    torch.manual_seed(0)
+    net = BEVOdometryNet(cfg, load_camera("sim", cfg)).eval()
+    state = {"network_config": to_dict(cfg), "camera": camera_to_dict(net.camera), "model": net.state_dict()}
+    for use_valid in (True, False):
+        path = tmp_path / f"{use_valid}.ckpt"
+        torch.save({"format": CHECKPOINT_FORMAT, **state, "train_config": {"use_valid": use_valid}}, path)
+        model, _ = model_from_checkpoint(path)
+        assert model.use_valid is use_valid
+        x = torch.rand(2, 3, cfg.image_height, cfg.image_width)
+        with torch.no_grad():
+            mi, mj = model.encode(x[:1]), model.encode(x[1:])
+            default, explicit = model.match(mi, mj), model.match(mi, mj, use_valid=use_valid)
+            other = model.match(mi, mj, use_valid=not use_valid)
+        torch.testing.assert_close(default.weights, explicit.weights)
+        assert not torch.allclose(default.weights, other.weights)
+        runner = OnnxOdometry(*export_onnx(model, tmp_path / str(use_valid)))
+        o = runner.match(runner.encode(x[:1].numpy()), runner.encode(x[1:].numpy()))
+        np.testing.assert_allclose(np.asarray(o.weights), default.weights.numpy(), rtol=1e-3, atol=1e-6)
