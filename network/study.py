@@ -57,8 +57,8 @@ VARIANTS = (
     Variant(
         "cpu_v3_long",
         "shipped",
-        ("optim.time_budget_min=135",),
-        "cpu_v3 trained on (resumed from its step 1037): the shipped model",
+        ("optim.max_steps=3689", "optim.time_budget_min=null"),
+        "cpu_v3 trained on to a 135-min budget (resumed from its step 1037, 1 thread): the shipped model",
     ),
 )
 

@@ -98,13 +98,15 @@ def main() -> int:
     ap.add_argument("--out", default="models/bevdwpvo-cpu")
     ap.add_argument("--test", default="data/sim/sequences/3?")
     ap.add_argument("--stride", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--curves-png", default="docs/img/training_curves.png")
     ap.add_argument("--no-onnx", action="store_true", help="package model.pt only (torch backend)")
     ap.add_argument("--gaps", type=int, default=3, help="calibrate frame gaps stride x 1..GAPS (0: none)")
     ap.add_argument("--checkpoint", default="final.ckpt", help="checkpoint of the run to ship (e.g. last.ckpt)")
     ap.add_argument("--study", default="runs/study/study.json")
     ap.add_argument("--curves", nargs="*", default=["runs/study/cpu", "runs/study/cpu_ukvw", "runs/study/cpu_noprior"])
     args = ap.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     run = Path(args.run)
     ckpt_path = run / args.checkpoint
     ckpt = load_checkpoint(ckpt_path)
@@ -167,7 +169,8 @@ def main() -> int:
 
     # 4. Curves.
     runs = [Path(r) for r in args.curves if (Path(r) / "log.csv").exists()]
-    print(plot_curves(runs, Path("docs/img/training_curves.png")))
+    if runs:
+        print(plot_curves(runs, Path(args.curves_png)))
     return 0
 
 

@@ -18,7 +18,7 @@ optim:
   lr_decay: 0.95
   grad_clip: 5.0
   epochs: 1000
-  time_budget_min: 38
+  max_steps: 1037  # the shipped recipe's cpu_v3 step count (its 38-min budget)
   alpha: 10.0
 seed: 0
 out: runs/bev_regress

@@ -1,7 +1,8 @@
-# Recipe of the shipped model models/bevdwpvo-cpu (the study's cpu_v3 row, docs/training.md):
-# cpu_sim plus the forward-motion levers. Reproduce with:
+# Recipe of the shipped model models/bevdwpvo-cpu (the study's cpu_v3_long row, docs/training.md):
+# cpu_sim plus the forward-motion levers, 3689 optimiser steps. Reproduce with:
 #   bevfg train shipped && python scripts/finalize_model.py --run runs/shipped --out models/mine
-# (the shipped run trained 30 min on 1 thread beside two other runs, then 8 min on 2 threads.)
+# (the shipped run: the study's cpu_v3, 1037 steps in 38 min, resumed on 1 thread beside other
+# runs to a 135-min step-time budget, which ended at step 3689.)
 network: cpu
 network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true]
 data:
@@ -18,7 +19,7 @@ optim:
   lr_decay: 0.95
   grad_clip: 5.0
   epochs: 1000
-  time_budget_min: 38
+  max_steps: 3689
   alpha: 10.0
   gkp_steps: 300
   gct_steps: 150

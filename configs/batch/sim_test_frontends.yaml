@@ -1,0 +1,16 @@
+# Every front end on the simulator's test seeds (30-33, never seen in training), same graph,
+# same metrics, every 3rd frame (the shipped models' recommended stride; ~3 m steps):
+#   bevfg sim --preset test --out data/sim          # if data/sim has no test sequences yet
+#   bevfg batch configs/batch/sim_test_frontends.yaml --workers 2
+# The table is docs/baselines.md's; each job's report.md is under OUT/<variant>/<sequence>/.
+out: runs/sim_test_frontends
+sequences:
+  - data/sim/sequences/30
+  - data/sim/sequences/31
+  - data/sim/sequences/32
+  - data/sim/sequences/33
+variants:
+  bev-dwpvo: {frontend: bev-dwpvo, stride: 3, plots: false}
+  bev-regress: {frontend: bev-regress, backend: torch, stride: 3, plots: false}  # shipped without ONNX (size)
+  ipm: {frontend: ipm, stride: 3, plots: false}
+  classic: {frontend: classic, stride: 3, plots: false}
