@@ -74,6 +74,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     use_valid: bool = True  # False: validity weights off throughout (the paper's UKVW ablation)
+    init_from: str = ""  # fine-tune: start from this checkpoint's / model.pt's weights (same network); not on resume
     seed: int = 0
     out: str = "runs/cpu"  # run directory (checkpoints, logs, config)
     checkpoint_every: int = 200  # optimiser steps between checkpoints
@@ -304,6 +305,16 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
         torch.set_rng_state(ckpt["rng_cpu"])
         if main_rank:
             print(f"resuming {last} at step {state['step']} (epoch {state['epoch']}, pair {state['pos']})")
+    elif cfg.init_from:  # fine-tuning: weights only; optimiser, schedule and counters start fresh
+        init = load_checkpoint(cfg.init_from, map_location=device)
+        diff = sorted(
+            k for k, v in to_dict(net_cfg).items() if k != "cov_scale" and init["network_config"].get(k) != v
+        )  # the calibration factor may differ (recalibrate after fine-tuning)
+        if diff:
+            raise ConfigError(f"init_from {cfg.init_from}: its network config differs from this run's in {diff}")
+        model.load_state_dict(init["model"])
+        if main_rank:
+            print(f"fine-tuning from {cfg.init_from} (trained {init.get('state', {}).get('step')} steps)")
     ddp_model = model
     if world > 1:
         ddp_model = torch.nn.parallel.DistributedDataParallel(

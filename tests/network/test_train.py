@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -161,3 +162,19 @@ def test_ukvw_checkpoint_matches_without_validity(tmp_path):
         runner = OnnxOdometry(*export_onnx(model, tmp_path / str(use_valid)))
         o = runner.match(runner.encode(x[:1].numpy()), runner.encode(x[1:].numpy()))
         np.testing.assert_allclose(np.asarray(o.weights), default.weights.numpy(), rtol=1e-3, atol=1e-6)
+
+
+def test_init_from_starts_from_the_weights_with_a_fresh_optimiser(tiny_sim_root, tmp_path):
+    from bevfg.errors import ConfigError
+
+    base = train(_cfg(tiny_sim_root, tmp_path / "base", max_steps=3), progress=False)
+    cfg = _cfg(tiny_sim_root, tmp_path / "ft", max_steps=1)
+    tuned = train(replace(cfg, init_from=str(base), optim=replace(cfg.optim, lr=0.0)), progress=False)
+    a, b = load_checkpoint(base), load_checkpoint(tuned)
+    assert b["state"]["step"] == 1  # counters start fresh
+    for k, v in a["model"].items():  # lr 0: the weights are the base's (batch-norm statistics move)
+        if "running" not in k and "num_batches" not in k:
+            assert torch.equal(v, b["model"][k]), k
+    other = replace(cfg, network_overrides=[*cfg.network_overrides, "c_pv=4"], init_from=str(base))
+    with pytest.raises(ConfigError, match="c_pv"):
+        train(replace(other, out=str(tmp_path / "bad")), progress=False)
