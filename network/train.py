@@ -307,9 +307,12 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             print(f"resuming {last} at step {state['step']} (epoch {state['epoch']}, pair {state['pos']})")
     elif cfg.init_from:  # fine-tuning: weights only; optimiser, schedule and counters start fresh
         init = load_checkpoint(cfg.init_from, map_location=device)
-        diff = sorted(
-            k for k, v in to_dict(net_cfg).items() if k != "cov_scale" and init["network_config"].get(k) != v
-        )  # the calibration factor may differ (recalibrate after fine-tuning)
+        from bevfg.config import from_dict
+
+        theirs = to_dict(from_dict(NetworkConfig, init["network_config"], f"{cfg.init_from}:network_config"))
+        # (read through the dataclass so fields added since it was saved take their defaults; the
+        # calibration factor may differ: recalibrate after fine-tuning)
+        diff = sorted(k for k, v in to_dict(net_cfg).items() if k != "cov_scale" and theirs[k] != v)
         if diff:
             raise ConfigError(f"init_from {cfg.init_from}: its network config differs from this run's in {diff}")
         model.load_state_dict(init["model"])
