@@ -58,7 +58,13 @@ VARIANTS = (
         "cpu_v3_long",
         "shipped",
         ("optim.max_steps=3689", "optim.time_budget_min=null"),
-        "cpu_v3 trained on to a 135-min budget (resumed from its step 1037, 1 thread): the shipped model",
+        "cpu_v3 trained on to a 135-min budget (resumed from its step 1037, 1 thread)",
+    ),
+    Variant(
+        "cpu_v3_ft",
+        "shipped_ft",
+        ("init_from=runs/study/cpu_v3_long/final.ckpt",),
+        "cpu_v3_long fine-tuned at lr 2e-4 for 1008 steps (15 min, 2 threads): the shipped model",
     ),
 )
 

@@ -1,7 +1,7 @@
-# Recipe of the shipped model models/bevdwpvo-cpu (the study's cpu_v3_long row, docs/training.md):
+# First stage of the shipped model models/bevdwpvo-cpu (the study's cpu_v3_long row; shipped_ft.yaml is the second):
 # cpu_sim plus the forward-motion levers, 3689 optimiser steps. Reproduce with:
-#   bevfg train shipped && python scripts/finalize_model.py --run runs/shipped --out models/mine
-# (the shipped run: the study's cpu_v3, 1037 steps in 38 min, resumed on 1 thread beside other
+#   bevfg train shipped && bevfg train shipped_ft   (then scripts/finalize_model.py --run runs/shipped_ft)
+# (the first-stage run: the study's cpu_v3, 1037 steps in 38 min, resumed on 1 thread beside other
 # runs to a 135-min step-time budget, which ended at step 3689.)
 network: cpu
 network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true]
