@@ -59,7 +59,12 @@ def package_model(
     tmp = out / ".model.pt.tmp"
     torch.save(slim, tmp)
     os.replace(tmp, out / "model.pt")
-    onnx_files = list(export_onnx(model, out)) if onnx else []
+    if onnx:
+        onnx_files = list(export_onnx(model, out))
+    else:  # no stale graphs of an earlier export beside a new model.pt
+        onnx_files = []
+        for name in ("encoder.onnx", "matcher.onnx", "network.json"):
+            (out / name).unlink(missing_ok=True)
     n_params = sum(p.numel() for p in model.parameters())
     card = {
         "name": out.name,

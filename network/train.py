@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from bevfg.config import load_config, save_config, to_dict
+from bevfg.config import from_dict, load_config, save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
@@ -146,8 +146,6 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
 
 def model_from_checkpoint(path: str | Path, camera=None, map_location="cpu") -> tuple[BEVOdometryNet, dict]:
     """Rebuild the network of a checkpoint (optionally for another camera) in eval mode."""
-    from bevfg.config import from_dict
-
     ckpt = load_checkpoint(path, map_location)
     net_cfg = from_dict(NetworkConfig, ckpt["network_config"], f"{path}:network_config")
     model = build_model(net_cfg, camera_from_dict(ckpt["camera"]))
@@ -307,8 +305,6 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             print(f"resuming {last} at step {state['step']} (epoch {state['epoch']}, pair {state['pos']})")
     elif cfg.init_from:  # fine-tuning: weights only; optimiser, schedule and counters start fresh
         init = load_checkpoint(cfg.init_from, map_location=device)
-        from bevfg.config import from_dict
-
         theirs = to_dict(from_dict(NetworkConfig, init["network_config"], f"{cfg.init_from}:network_config"))
         # (read through the dataclass so fields added since it was saved take their defaults; the
         # calibration factor may differ: recalibrate after fine-tuning)

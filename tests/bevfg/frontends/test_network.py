@@ -94,6 +94,9 @@ def test_torch_only_model_dir_then_export_in_place(packaged, tmp_path):
     with pytest.raises(BevfgError, match="bevfg export"):
         make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="onnx")
     package_model(slim / "model.pt", slim)  # what `bevfg export DIR/model.pt --out DIR` does
+    package_model(slim / "model.pt", slim, onnx=False)  # packaging without ONNX removes a stale pair
+    assert not (slim / "encoder.onnx").exists() and not (slim / "matcher.onnx").exists()
+    package_model(slim / "model.pt", slim)
     again = json.loads((slim / "model_card.json").read_text())
     assert again["calibration"] == card["calibration"]
     assert {"encoder.onnx", "matcher.onnx"} <= set(again["files"])
