@@ -109,6 +109,8 @@ class FrameStore:
                     f"{np.round(self.camera.K, 2).tolist()}); train one camera model per run"
                 )
         self._cache: dict[tuple[int, int], np.ndarray] = {}
+        self._depth_cache: dict[tuple[int, int], np.ndarray] = {}
+        self.net_cfg = net_cfg
 
     def frame(self, seq: int, k: int) -> np.ndarray:
         key = (int(seq), int(k))
@@ -117,6 +119,40 @@ class FrameStore:
             img = preprocess(self.seqs[seq].image(k), self.size)
             self._cache[key] = img
         return img
+
+    def require_depth(self) -> None:
+        """Raise a ConfigError naming the first sequence without depth maps (depth supervision needs them)."""
+        for s in self.seqs:
+            if getattr(s, "depth_paths", None) is None:
+                raise ConfigError(
+                    f"optim.depth_weight > 0 needs depth maps, and {s.root} has none (depth_2/); render the "
+                    f"simulator's sequences with 'depth=true' (bevfg sim --preset train --out DIR depth=true)"
+                )
+
+    def depth_targets(self, seq: int, k: int) -> np.ndarray:
+        """(Hf, Wf) int64 depth-bin classes of frame k (-1 = none), :func:`network.losses.depth_bin_targets`."""
+        from network.losses import depth_bin_targets
+
+        key = (int(seq), int(k))
+        t = self._depth_cache.get(key)
+        if t is None:
+            d = self.seqs[seq].depth(k)
+            if d is None:
+                raise ConfigError(f"{self.seqs[seq].root}: frame {k} has no depth map")
+            Hf, Wf = self.net_cfg.feature_size
+            # The map covers the image (resized, not cropped, to the input): bring it to a whole
+            # multiple of the feature map's size.
+            H, W = Hf * max(1, d.shape[0] // Hf), Wf * max(1, d.shape[1] // Wf)
+            if d.shape != (H, W):
+                d = cv2.resize(np.nan_to_num(d, nan=0.0), (W, H), interpolation=cv2.INTER_NEAREST)
+            t = depth_bin_targets(d, self.net_cfg.depth_values(), (Hf, Wf)).astype(np.int16)
+            self._depth_cache[key] = t
+        return t
+
+    def depth_batch(self, rows: np.ndarray, device) -> torch.Tensor:
+        """Depth targets of pairs (B, 3) rows (seq, i, j) -> (2B, Hf, Wf) int64, frames i then j."""
+        t = [self.depth_targets(s, i) for s, i, _ in rows] + [self.depth_targets(s, j) for s, _, j in rows]
+        return torch.from_numpy(np.stack(t).astype(np.int64)).to(device)
 
     def batch(self, rows: np.ndarray, augment_seed, device) -> tuple[torch.Tensor, torch.Tensor]:
         """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors."""

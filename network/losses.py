@@ -1,4 +1,4 @@
-"""Pose loss (METHOD.md §2.7).
+"""Pose loss (METHOD.md §2.7) and the optional depth supervision.
 
 ``L = |tx - tx*| + |ty - ty*| + alpha * |wrap(theta - theta*)|``, averaged over the batch,
 alpha = 10 (paper). We use the paper's written form (an angle difference) rather than
@@ -9,9 +9,10 @@ difference is ``atan2(sin d, cos d)`` of ``d = theta - theta*`` so it lies in (-
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
-__all__ = ["pose_loss", "se2_theta"]
+__all__ = ["depth_bin_targets", "depth_ce", "pose_loss", "se2_theta"]
 
 
 def se2_theta(T: torch.Tensor) -> torch.Tensor:
@@ -40,3 +41,56 @@ def pose_loss(
     et = torch.atan2(torch.sin(d), torch.cos(d)).abs()
     loss = (ex + ey + alpha * et).mean()
     return loss, {"tx": ex.mean().detach(), "ty": ey.mean().detach(), "theta": et.mean().detach()}
+
+
+# ----------------------------------------------------------------------------- depth supervision
+
+
+def depth_bin_targets(depth: np.ndarray, depth_values: np.ndarray, feature_size: tuple[int, int]) -> np.ndarray:
+    """Depth-bin class of every frustum cell from a metric depth map (BEVDepth-style targets).
+
+    Args:
+        depth: (H, W) depth along the camera z axis, metres; NaN or <= 0 where unknown (sky,
+            no LiDAR return). H and W must be whole multiples of the feature map's size.
+        depth_values: (D,) increasing depth-bin centres, metres (``NetworkConfig.depth_values()``).
+        feature_size: (Hf, Wf) of the frustum feature map.
+    Returns:
+        (Hf, Wf) int64: the bin nearest to the median known depth of the cell's pixel block,
+        -1 where fewer than half of the block's pixels have a depth or the median lies
+        beyond half a bin outside the bins' range.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    Hf, Wf = feature_size
+    H, W = depth.shape
+    if H % Hf or W % Wf:
+        raise ValueError(f"depth map {W}x{H} is not a whole multiple of the feature map {Wf}x{Hf}")
+    bh, bw = H // Hf, W // Wf
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    blocks = d.reshape(Hf, bh, Wf, bw).transpose(0, 2, 1, 3).reshape(Hf, Wf, bh * bw)
+    known = np.isfinite(blocks).sum(-1)
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(np.where(known[..., None] > 0, blocks, 0.0), axis=-1)
+    dv = np.asarray(depth_values, dtype=np.float64)
+    idx = np.abs(med[..., None] - dv).argmin(-1)
+    half_lo, half_hi = (dv[1] - dv[0]) / 2, (dv[-1] - dv[-2]) / 2
+    ok = (2 * known >= bh * bw) & (med >= dv[0] - half_lo) & (med <= dv[-1] + half_hi)
+    return np.where(ok, idx, -1).astype(np.int64)
+
+
+def depth_ce(depth_prob: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean ``-log p(true depth bin)`` over the frustum cells that have a target.
+
+    Args:
+        depth_prob: (B, D, Hf, Wf) depth probabilities (the lift's softmax).
+        target: (B, Hf, Wf) int64 bin classes, -1 = no target (:func:`depth_bin_targets`).
+    Returns:
+        Scalar; 0 (with a gradient path) when no cell has a target.
+    """
+    if depth_prob.ndim != 4 or target.shape != (depth_prob.shape[0], *depth_prob.shape[2:]):
+        raise ValueError(f"depth_prob (B, D, Hf, Wf) and target (B, Hf, Wf) disagree: "
+                         f"{tuple(depth_prob.shape)}, {tuple(target.shape)}")  # fmt: skip
+    valid = target >= 0
+    prob = depth_prob.to(torch.promote_types(depth_prob.dtype, torch.float32))
+    p = prob.gather(1, target.clamp(min=0).unsqueeze(1))[:, 0]  # (B, Hf, Wf)
+    ce = -torch.log(p.clamp(min=1e-12))
+    return (ce * valid).sum() / valid.sum().clamp(min=1)

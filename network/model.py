@@ -69,6 +69,7 @@ class PoseEstimate(NamedTuple):
     score: torch.Tensor
     prob: torch.Tensor | None = None  # (B, N, rows*cols) match distributions (training losses; not exported)
     log_var: torch.Tensor | None = None  # (B, 3) regress head only: predicted log-variances (training loss)
+    depth: torch.Tensor | None = None  # (2B, D, Hf, Wf) depth probabilities, frames i then j (return_depth=True)
 
 
 class BEVOdometryNet(nn.Module):
@@ -210,10 +211,15 @@ class BEVOdometryNet(nn.Module):
         cfg = self.cfg
         return procrustes_covariance(p, q, w, T_ij, ok, cfg.cov_floor_xy, cfg.cov_floor_theta, cfg.cov_scale)
 
-    def forward(self, img_i: torch.Tensor, img_j: torch.Tensor, **kw) -> PoseEstimate:
-        """``match(encode(img_i), encode(img_j), **kw)`` (both frames encoded in one batch)."""
+    def forward(self, img_i: torch.Tensor, img_j: torch.Tensor, return_depth: bool = False, **kw) -> PoseEstimate:
+        """``match(encode(img_i), encode(img_j), **kw)`` (both frames encoded in one batch).
+
+        ``return_depth``: also return both frames' depth probabilities (``PoseEstimate.depth``,
+        frames i then j), for depth supervision.
+        """
         B = img_i.shape[0]
-        maps = self.encode(torch.cat([img_i, img_j], dim=0))
+        maps = self.encode(torch.cat([img_i, img_j], dim=0), return_depth=return_depth)
         mi = BEVMaps(maps.w_pos[:B], maps.w_valid[:B], maps.desc[:B])
         mj = BEVMaps(maps.w_pos[B:], maps.w_valid[B:], maps.desc[B:])
-        return self.match(mi, mj, **kw)
+        est = self.match(mi, mj, **kw)
+        return est._replace(depth=maps.depth) if return_depth else est

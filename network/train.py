@@ -27,7 +27,7 @@ from bevfg.config import from_dict, load_config, save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
-from network.losses import pose_loss, se2_theta
+from network.losses import depth_ce, pose_loss, se2_theta
 from network.model import BEVOdometryNet
 from network.pairs import PairConfig, build_pools, pair_targets, sample_epoch
 from network.regress import regress_nll
@@ -65,6 +65,9 @@ class OptimConfig:
     # Match cross-entropy (0 = off): -log of each keypoint's match probability at its true
     # position; unlike the distance it keeps a strong gradient when the softmax is saturated.
     match_ce_weight: float = 0.0
+    # Depth supervision (BEVDepth-style, 0 = off): cross-entropy of each frustum cell's depth
+    # distribution against the depth-bin of rendered depth or projected LiDAR (depth_2/ maps).
+    depth_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -109,6 +112,29 @@ def _atomic_torch_save(obj, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(obj, tmp)
     os.replace(tmp, path)
+
+
+#: Network settings a fine-tuning run (``init_from``) may change: the calibration factor, and the
+#: lift stride (a finer stride adds FPN lateral layers, which start at zero: see :func:`load_grown`).
+INIT_MAY_DIFFER = ("cov_scale", "lift_stride")
+
+
+def load_grown(model: BEVOdometryNet, state: dict) -> list[str]:
+    """Load ``state`` into ``model``, which may have FPN lateral layers the state lacks.
+
+    Those layers (a finer ``lift_stride`` than the state's network) are zero-initialised, so
+    the grown network starts from the old one's features bilinearly upsampled to the finer
+    stride. Any other missing or unexpected key is an error. Returns the new layers' keys.
+    """
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    foreign = [k for k in missing if not k.startswith("image_encoder.fpn.lateral.")] + list(unexpected)
+    if foreign:
+        raise ConfigError(f"init_from: weights do not fit this network (e.g. {foreign[:3]})")
+    params = dict(model.named_parameters())
+    with torch.no_grad():
+        for k in missing:
+            params[k].zero_()
+    return sorted(missing)
 
 
 def build_model(net_cfg: NetworkConfig, camera) -> BEVOdometryNet:
@@ -251,6 +277,7 @@ class _CsvLog:
 
 def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     """Train (or resume) a run. Returns the path of the final checkpoint."""
+    _check_config(cfg)
     world, rank, local_rank = _dist_info()
     if world > 1 and not torch.distributed.is_initialized():
         backend = "nccl" if torch.cuda.is_available() else "gloo"
@@ -273,6 +300,8 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     train_seqs = open_training_sequences(cfg.data.train, "data.train")
     val_seqs = open_training_sequences(cfg.data.val, "data.val") if cfg.data.val else []
     store = FrameStore(train_seqs, net_cfg, augment=cfg.data.augment, seed=cfg.seed)
+    if cfg.optim.depth_weight > 0:
+        store.require_depth()
     pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in train_seqs]
     val_store = FrameStore(val_seqs, net_cfg, augment=False, seed=cfg.seed, camera=store.camera) if val_seqs else None
     if val_store is not None:
@@ -308,10 +337,12 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
         theirs = to_dict(from_dict(NetworkConfig, init["network_config"], f"{cfg.init_from}:network_config"))
         # (read through the dataclass so fields added since it was saved take their defaults; the
         # calibration factor may differ: recalibrate after fine-tuning)
-        diff = sorted(k for k, v in to_dict(net_cfg).items() if k != "cov_scale" and theirs[k] != v)
+        diff = sorted(k for k, v in to_dict(net_cfg).items() if k not in INIT_MAY_DIFFER and theirs[k] != v)
         if diff:
             raise ConfigError(f"init_from {cfg.init_from}: its network config differs from this run's in {diff}")
-        model.load_state_dict(init["model"])
+        grown = load_grown(model, init["model"])
+        if grown and main_rank:
+            print(f"init_from: new layers zero-initialised (finer lift_stride): {', '.join(grown)}")
         if main_rank:
             print(f"fine-tuning from {cfg.init_from} (trained {init.get('state', {}).get('step')} steps)")
     ddp_model = model
@@ -373,7 +404,8 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             gct = step < cfg.optim.gct_steps
             use_valid = cfg.use_valid and step >= cfg.optim.gkp_steps
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-                est = ddp_model(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid)
+                est = ddp_model(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid,
+                                return_depth=cfg.optim.depth_weight > 0)  # fmt: skip
             loss, parts = pose_loss(est.T_ij.float(), T_gt, alpha=cfg.optim.alpha)
             if cfg.optim.match_weight > 0:
                 m_loss = match_loss(est, T_gt, net_cfg)
@@ -387,6 +419,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                 ce = match_ce(est, T_gt, model)
                 loss = loss + cfg.optim.match_ce_weight * ce
                 parts = {**parts, "match_ce": ce}
+            if cfg.optim.depth_weight > 0:
+                d_loss = depth_ce(est.depth, store.depth_batch(rows, device))
+                loss = loss + cfg.optim.depth_weight * d_loss
+                parts = {**parts, "depth_ce": d_loss}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
@@ -437,3 +473,5 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
 def _check_config(cfg: TrainConfig) -> None:
     if cfg.optim.batch_size < 1:
         raise ConfigError("optim.batch_size must be >= 1")
+    if cfg.optim.depth_weight < 0:
+        raise ConfigError(f"optim.depth_weight must be >= 0, got {cfg.optim.depth_weight}")

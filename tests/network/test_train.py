@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,9 +41,13 @@ def _cfg(root, out, **optim) -> TrainConfig:
     )
 
 
-def _losses(out):
+def _column(out, name):
     with open(out / "log.csv") as f:
-        return np.array([float(r["loss"]) for r in csv.DictReader(f)])
+        return np.array([float(r[name]) for r in csv.DictReader(f)])
+
+
+def _losses(out):
+    return _column(out, "loss")
 
 
 @pytest.mark.slow
@@ -178,3 +183,31 @@ def test_init_from_starts_from_the_weights_with_a_fresh_optimiser(tiny_sim_root,
     other = replace(cfg, network_overrides=[*cfg.network_overrides, "c_pv=4"], init_from=str(base))
     with pytest.raises(ConfigError, match="c_pv"):
         train(replace(other, out=str(tmp_path / "bad")), progress=False)
+
+
+def test_init_from_grows_a_finer_lift_stride_with_zero_new_layers(tiny_sim_root, tmp_path):
+    from bevfg.errors import ConfigError
+
+    base = train(_cfg(tiny_sim_root, tmp_path / "base", max_steps=2), progress=False)
+    cfg = _cfg(tiny_sim_root, tmp_path / "s2", max_steps=1)
+    fine = replace(cfg, network_overrides=[*cfg.network_overrides, "lift_stride=2"], init_from=str(base))
+    grown = load_checkpoint(train(replace(fine, optim=replace(fine.optim, lr=0.0)), progress=False))
+    assert grown["network_config"]["lift_stride"] == 2
+    a = load_checkpoint(base)["model"]
+    for k, v in grown["model"].items():
+        if k.startswith("image_encoder.fpn.lateral.2."):
+            assert k not in a and not v.any(), k  # the new layer starts at zero
+        elif "running" not in k and "num_batches" not in k:
+            assert torch.equal(v, a[k]), k
+    coarse = replace(cfg, network_overrides=[*cfg.network_overrides, "lift_stride=8"], init_from=str(base))
+    with pytest.raises(ConfigError, match="do not fit"):  # a coarser stride drops trained layers
+        train(replace(coarse, out=str(tmp_path / "s8")), progress=False)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "configs" / "train").glob("*.yaml")))
+def test_every_shipped_training_config_loads_strictly(path):
+    from network.config import load_network_config
+    from network.train import load_train_config
+
+    cfg = load_train_config(path)
+    load_network_config(cfg.network, cfg.network_overrides)
