@@ -66,6 +66,24 @@ VARIANTS = (
         ("init_from=runs/study/cpu_v3_long/final.ckpt",),
         "cpu_v3_long fine-tuned at lr 2e-4 for 1008 steps (15 min, 2 threads): the shipped model",
     ),
+    Variant(
+        "cpu_v3_ft2",
+        "shipped_ft2",
+        ("init_from=runs/study/cpu_v3_ft/final.ckpt",),
+        "cpu_v3_ft fine-tuned 1200 more steps at lr 1e-4, decaying 0.7 per epoch (the lr lever, run out)",
+    ),
+    Variant(
+        "cpu_v3_s2",
+        "stride2_ft",
+        ("init_from=runs/study/cpu_v3_ft/final.ckpt",),
+        "as cpu_v3_ft2, grown to lift stride 2 (finer lifting: 2x the image rows per metre of ground)",
+    ),
+    Variant(
+        "cpu_v3_depth",
+        "depth_ft",
+        ("init_from=runs/study/cpu_v3_ft/final.ckpt",),
+        "as cpu_v3_ft2 + depth cross-entropy on rendered depth (weight 1; data/sim_depth: same worlds + depth)",
+    ),
 )
 
 
