@@ -84,6 +84,18 @@ VARIANTS = (
         ("init_from=runs/study/cpu_v3_ft/final.ckpt",),
         "as cpu_v3_ft2 + depth cross-entropy on rendered depth (weight 1; data/sim_depth: same worlds + depth)",
     ),
+    Variant(
+        "cpu_v3_depth2",
+        "depth_ft2",
+        ("init_from=runs/study/cpu_v3_depth/final.ckpt",),
+        "cpu_v3_depth trained on 1500 steps at lr 3e-4 decaying 0.7 per epoch, depth loss on",
+    ),
+    Variant(
+        "cpu_v3_ft3",
+        "shipped_ft3",
+        ("init_from=runs/study/cpu_v3_ft2/final.ckpt",),
+        "control of cpu_v3_depth2: cpu_v3_ft2 trained on with the same stage, no depth loss",
+    ),
 )
 
 
