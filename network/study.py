@@ -152,8 +152,20 @@ def _mean_eval(evals: list) -> dict:
     return out
 
 
+def _cache_key(ckpt: Path, test_seqs, stride: int, lengths) -> dict:
+    """What a variant's cached row depends on: the checkpoint file and the evaluation settings."""
+    st = ckpt.stat()
+    return {"ckpt": str(ckpt.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "stride": stride,
+            "lengths": list(lengths or ()), "test": [str(s.root) for s in test_seqs]}  # fmt: skip
+
+
 def evaluate_study(finals: dict[str, Path], train_seqs, test_seqs, stride: int, lengths) -> list[dict]:
-    """One row per variant and per baseline, pooled over the test sequences."""
+    """One row per variant and per baseline, pooled over the test sequences.
+
+    A variant's row is cached beside its checkpoint (``study_row.json``) and reused while the
+    checkpoint file and the evaluation settings are unchanged, so adding a variant re-evaluates
+    only the new one.
+    """
     import torch
 
     from network.heldout import predict_steps
@@ -177,11 +189,20 @@ def evaluate_study(finals: dict[str, Path], train_seqs, test_seqs, stride: int, 
 
     torch.set_num_threads(2)
     for name, ckpt_path in finals.items():
+        ckpt_path = Path(ckpt_path)
+        key = _cache_key(ckpt_path, test_seqs, stride, lengths)
+        cache = ckpt_path.with_name("study_row.json")
+        if cache.is_file():
+            cached = json.loads(cache.read_text())
+            if cached.get("key") == key:
+                rows.append({**cached["row"], "variant": name})
+                continue
         model, _ = model_from_checkpoint(ckpt_path)
         preds = [predict_steps(model, seq, stride) for seq in test_seqs]
         st = load_checkpoint(ckpt_path)["state"]
         add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],
                           "pairs": st["pairs_seen"]})  # fmt: skip
+        atomic_write_text(cache, json.dumps({"key": key, "row": rows[-1]}, indent=2, default=str) + "\n")
     train_steps = [gt_steps(s.gt_se2, np.arange(0, len(s), stride)) for s in train_seqs]
     mean = mean_step(train_steps)
     for kind, label in (("zero", "baseline: zero motion"), ("constant", "baseline: constant mean step"),

@@ -1,0 +1,36 @@
+"""The forward-motion study's evaluation: rows for variants and baselines, cached per checkpoint."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from bevfg.data import open_sequence
+
+
+@pytest.mark.slow
+def test_study_rows_are_cached_until_the_checkpoint_changes(tiny_sim_root, tmp_path, monkeypatch):
+    import network.heldout
+    from network import study
+    from network.train import train
+    from tests.network.test_train import _cfg
+
+    final = train(_cfg(tiny_sim_root, tmp_path / "v", max_steps=2), progress=False)
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    rows = study.evaluate_study({"v": final}, [seq], [seq], stride=3, lengths=[10])
+    names = [r["variant"] for r in rows]
+    assert names[0] == "v" and "baseline: constant mean step" in names
+    assert rows[0]["steps"] == 2 and rows[0]["step_trans_err_pct"] > 0
+    assert (final.parent / "study_row.json").is_file()
+
+    def boom(*a, **k):
+        raise AssertionError("re-evaluated a cached variant")
+
+    monkeypatch.setattr(network.heldout, "predict_steps", boom)
+    again = study.evaluate_study({"v": final}, [seq], [seq], stride=3, lengths=[10])
+    assert again[0] == rows[0]
+    st = final.stat()
+    os.utime(final, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # a new checkpoint file: evaluated again
+    with pytest.raises(AssertionError, match="re-evaluated"):
+        study.evaluate_study({"v": final}, [seq], [seq], stride=3, lengths=[10])
