@@ -66,7 +66,8 @@ class OptimConfig:
     # position; unlike the distance it keeps a strong gradient when the softmax is saturated.
     match_ce_weight: float = 0.0
     # Depth supervision (BEVDepth-style, 0 = off): cross-entropy of each frustum cell's depth
-    # distribution against the depth-bin of rendered depth or projected LiDAR (depth_2/ maps).
+    # distribution against the depth bin of the sequence's depth_2/ maps (the simulator's rendered
+    # depth; no reader projects LiDAR into such maps yet).
     depth_weight: float = 0.0
 
 
