@@ -188,6 +188,8 @@ def main(argv=None) -> None:
             fwd = res["the model's matching"][-1]
             back = se2_xyt(torch.linalg.inv(match_variant(model, mj, mi)[0].double()).numpy())
             res["mean with the backward estimate"].append((fwd + back) / 2)
+            # Mirrored images see the mirrored world (exact for a centred principal point, as the
+            # simulator's): their (x, y, theta) step is (x, -y, -theta) of the true one.
             fl = se2_xyt(match_variant(model, *pair(encode_all(model, seq, frames, flip=True)))[0].double().numpy())
             res["mean with the mirrored images"].append((fwd + fl * np.array([1.0, -1.0, -1.0])) / 2)
     g = np.concatenate(G)

@@ -51,21 +51,21 @@ TINY_NET = [
 ]
 
 
+def _tiny_sim(tmp_path_factory, name: str, extra=()) -> Path:
+    from bevfg.sim import load_sim_config, simulate
+
+    root = tmp_path_factory.mktemp(name)
+    simulate(load_sim_config(None, [*TINY_SIM, *extra]), root, "00", TINY_SIM_SEED, progress=False)
+    return root
+
+
 @pytest.fixture(scope="session")
 def tiny_sim_root(tmp_path_factory) -> Path:
     """Dataset root with one tiny simulated sequence ``sequences/00``."""
-    from bevfg.sim import load_sim_config, simulate
-
-    root = tmp_path_factory.mktemp("tiny_sim")
-    simulate(load_sim_config(None, TINY_SIM), root, "00", TINY_SIM_SEED, progress=False)
-    return root
+    return _tiny_sim(tmp_path_factory, "tiny_sim")
 
 
 @pytest.fixture(scope="session")
 def tiny_sim_depth_root(tmp_path_factory) -> Path:
     """As ``tiny_sim_root``, rendered with depth maps (``depth_2/``)."""
-    from bevfg.sim import load_sim_config, simulate
-
-    root = tmp_path_factory.mktemp("tiny_sim_depth")
-    simulate(load_sim_config(None, [*TINY_SIM, "depth=true"]), root, "00", TINY_SIM_SEED, progress=False)
-    return root
+    return _tiny_sim(tmp_path_factory, "tiny_sim_depth", ["depth=true"])
