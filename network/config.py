@@ -84,6 +84,15 @@ class NetworkConfig:
     depth_prior_learnable: bool = True  # whether that multiplier is a trained parameter
     depth_prior_floor: float = -8.0  # the log-prior is clamped below at this value (nats) so objects can win
 
+    # --- per-frame attitude (lever; "none" is paper-faithful) -------------------------
+    # The lift assumes the camera sits on the vehicle at its nominal mount. Body pitch and roll
+    # (vibration, braking) move every ground point's BEV position: 0.37 deg of pitch change between
+    # two frames shifts ground at 10 m by ~0.3 m. "given": encode() takes each frame's body pitch and
+    # roll relative to the ground plane, (B, 2) radians (from an INS, or the simulator's ground truth),
+    # and lifts into the levelled frame; "learned": a small head regresses them from the image
+    # features (trained against ground truth, optim.attitude_weight) and the lift uses its estimate.
+    attitude: Literal["none", "given", "learned"] = "none"
+
     # --- BEV grid ----------------------------------------------------------------------
     x_min: float = 0.0  # body x of the grid's near edge, metres
     x_max: float = 25.6  # body x of the far edge, metres (exclusive)

@@ -83,6 +83,49 @@ def photometric_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.clip(x, 0.0, 1.0)
 
 
+def frame_attitude(seq, frames) -> np.ndarray:
+    """Body pitch and roll (M, 2), radians, of frames (M,) from the ground-truth SE(3) poses.
+
+    ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order), so the bottom row gives
+    them without the yaw. They are relative to the ground-truth world's horizontal: the
+    ground plane when the ground is flat, as the network's levelled lift assumes.
+    """
+    if seq.gt_poses is None:
+        raise ConfigError(f"{seq.root}: no ground-truth poses, so no per-frame attitude (network attitude: given)")
+    R = np.asarray(seq.gt_poses)[np.asarray(frames, dtype=np.int64), :3, :3]
+    if not np.isfinite(R).all():
+        raise ConfigError(f"{seq.root}: some of the frames asked for have no valid ground-truth pose (attitude)")
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    return np.stack([pitch, roll], axis=1)
+
+
+def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> np.ndarray:
+    """Pitch and roll (M, 2) of frames (M,) integrated from a simulated 3-axis gyro.
+
+    The body rates of the simulator's 100 Hz ground truth (``gt_motion.csv``: roll, pitch,
+    yaw), read by the simulator's gyro model (:func:`bevfg.sim.sensors.simulate_gyro`, its
+    default noise and bias; ``seed`` None: one from the sequence's name), integrated with a
+    leak of ``tau_s`` seconds (:func:`bevfg.attitude.pitch_roll_from_gyro`), at the frames' times.
+    """
+    import zlib
+
+    from bevfg.attitude import body_rates, pitch_roll_from_gyro, rotation_zyx
+    from bevfg.sim.config import SensorConfig
+    from bevfg.sim.sensors import simulate_gyro
+
+    path = Path(seq.root) / "gt_motion.csv"
+    if not path.is_file():
+        raise ConfigError(f"{path}: missing; the gyro attitude is drawn from the simulator's 100 Hz ground truth")
+    gt = np.genfromtxt(path, delimiter=",", names=True)
+    t = gt["t"]
+    w = simulate_gyro(t, body_rates(t, rotation_zyx(gt["yaw"], gt["pitch"], gt["roll"])), SensorConfig(),
+                      np.random.default_rng(zlib.crc32(str(seq.name).encode()) if seed is None else seed))  # fmt: skip
+    att = pitch_roll_from_gyro(t, w, tau_s=tau_s)
+    ts = np.asarray(seq.stamps)[np.asarray(frames, dtype=np.int64)]
+    return np.stack([np.interp(ts, t, att[:, 0]), np.interp(ts, t, att[:, 1])], axis=1)
+
+
 class FrameStore:
     """Resized frames of a list of sequences sharing one camera model.
 
@@ -153,6 +196,12 @@ class FrameStore:
         """Depth targets of pairs (B, 3) rows (seq, i, j) -> (2B, Hf, Wf) int64, frames i then j."""
         t = [self.depth_targets(s, i) for s, i, _ in rows] + [self.depth_targets(s, j) for s, _, j in rows]
         return torch.from_numpy(np.stack(t).astype(np.int64)).to(device)
+
+    def attitude_batch(self, rows: np.ndarray, device) -> torch.Tensor:
+        """Ground-truth pitch, roll of pairs (B, 3) rows (seq, i, j) -> (2B, 2) float32, frames i then j."""
+        att = [frame_attitude(self.seqs[s], [i])[0] for s, i, _ in rows]
+        att += [frame_attitude(self.seqs[s], [j])[0] for s, _, j in rows]
+        return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 
     def batch(self, rows: np.ndarray, augment_seed, device) -> tuple[torch.Tensor, torch.Tensor]:
         """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors."""

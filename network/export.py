@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from bevfg.config import to_dict
+from bevfg.errors import BevfgError
 from network.model import BEVMaps, BEVOdometryNet
 
 __all__ = ["ENCODER_FILE", "MATCHER_FILE", "OPSET", "EncoderGraph", "MatcherGraph", "export_onnx"]
@@ -76,7 +77,13 @@ def export_onnx(model: BEVOdometryNet, out_dir: str | Path, use_valid: bool | No
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if model.cfg.attitude == "given":
+        raise BevfgError(
+            f"config {model.cfg.name!r} lifts each frame at a given attitude (attitude: given): the exported "
+            "encoder takes images only; export a model with attitude none or learned"
+        )
     net = copy.deepcopy(model).to("cpu", torch.float32).eval()
+    net.set_camera(net.camera)  # the cast rounded the lift's float64 geometry buffers: rebuild them
     cfg = net.cfg
     use_valid = net.use_valid if use_valid is None else bool(use_valid)
     images = torch.rand(2, 3, cfg.image_height, cfg.image_width)

@@ -11,20 +11,36 @@ import torch
 
 from bevfg.eval.steps import StepErrors, chain_steps, gt_steps, step_errors
 from bevfg.types import Trajectory
-from network.dataset import preprocess, to_tensor
+from network.dataset import frame_attitude, gyro_attitude, preprocess, to_tensor
 
 
 @torch.no_grad()
-def predict_steps(model, seq, stride: int, device="cpu", batch: int = 8) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (M,) and predicted steps (M-1, 3, 3) of a sequence at a frame stride."""
+def predict_steps(
+    model, seq, stride: int, device="cpu", batch: int = 8, attitude: str = "auto"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (M,) and predicted steps (M-1, 3, 3) of a sequence at a frame stride.
+
+    ``attitude``: what each frame is lifted at. "true": its ground-truth pitch and roll;
+    "gyro": those integrated from a simulated 3-axis gyro (:func:`network.dataset.gyro_attitude`);
+    "nominal": the nominal mount (the model's own head is bypassed); "auto": "true" for a
+    network with ``attitude: given``, else the model's own (nominal, or its head's estimate).
+    """
     model.eval()
     size = (model.cfg.image_width, model.cfg.image_height)
     model.set_camera(seq.camera.resized(*size))
     frames = np.arange(0, len(seq), stride)
+    if attitude == "auto":
+        attitude = "true" if model.cfg.attitude == "given" else "own"
+    sources = {"true": frame_attitude, "gyro": gyro_attitude, "nominal": lambda s, f: np.zeros((len(f), 2))}
+    if attitude not in (*sources, "own"):
+        raise ValueError(f"attitude must be auto, true, gyro or nominal, got {attitude!r}")
+    att_all = sources[attitude](seq, frames) if attitude in sources else None
     maps = []
     for b in range(0, len(frames), batch):
-        imgs = np.stack([preprocess(seq.image(int(k)), size) for k in frames[b : b + batch]])
-        maps.append(model.encode(to_tensor(imgs, device)))
+        ids = frames[b : b + batch]
+        imgs = np.stack([preprocess(seq.image(int(k)), size) for k in ids])
+        att = None if att_all is None else torch.as_tensor(att_all[b : b + batch], dtype=torch.float32, device=device)
+        maps.append(model.encode(to_tensor(imgs, device), attitude=att))
     w_pos = torch.cat([m.w_pos for m in maps])
     w_valid = torch.cat([m.w_valid for m in maps])
     desc = torch.cat([m.desc for m in maps])

@@ -31,10 +31,12 @@ from network.config import NetworkConfig, check_camera
 __all__ = [
     "LiftSplat",
     "VoxelIndex",
+    "attitude_rotation",
     "create_frustum",
     "get_geometry",
     "ground_depth",
     "ground_log_prior",
+    "ground_log_prior_torch",
     "voxel_indices",
     "voxel_pooling",
     "voxel_pooling_reference",
@@ -88,15 +90,51 @@ def ground_log_prior(cfg: NetworkConfig, d_ground: np.ndarray) -> np.ndarray:
     clamped below at ``cfg.depth_prior_floor``; zero for pixels whose ground depth lies
     beyond the last bin (sky, horizon, objects far away): no prior there.
     """
-    d = cfg.depth_values()  # (D,)
-    spacing = np.gradient(d)  # (D,) local bin spacing
-    finite = np.isfinite(d_ground) & (d_ground <= d[-1] + spacing[-1])
-    dg = np.where(finite, d_ground, d[-1])  # (Hf, Wf)
-    bin_step = np.interp(dg, d, spacing)
-    sigma = np.maximum(cfg.depth_prior_sigma_rel * dg, bin_step)
-    logp = -0.5 * ((d[:, None, None] - dg[None]) / sigma[None]) ** 2  # (D, Hf, Wf)
-    logp = np.maximum(logp, cfg.depth_prior_floor)
-    return np.where(finite[None], logp, 0.0)
+    return ground_log_prior_torch(cfg, torch.from_numpy(np.asarray(d_ground, dtype=np.float64))).numpy()
+
+
+def ground_log_prior_torch(cfg: NetworkConfig, d_ground: torch.Tensor) -> torch.Tensor:
+    """:func:`ground_log_prior` on a tensor of ground depths (..., Hf, Wf) -> (..., D, Hf, Wf)."""
+    d = torch.as_tensor(cfg.depth_values(), dtype=d_ground.dtype, device=d_ground.device)  # (D,)
+    spacing = torch.as_tensor(np.gradient(cfg.depth_values()), dtype=d_ground.dtype, device=d_ground.device)
+    finite = torch.isfinite(d_ground) & (d_ground <= d[-1] + spacing[-1])
+    dg = torch.where(finite, d_ground, d[-1])
+    # the local bin spacing at dg, piecewise linear as np.interp (a count, not searchsorted: it exports to ONNX)
+    k = (d <= dg.unsqueeze(-1)).sum(-1).clamp(1, len(d) - 1)
+    f = ((dg - d[k - 1]) / (d[k] - d[k - 1])).clamp(0.0, 1.0)
+    bin_step = spacing[k - 1] + f * (spacing[k] - spacing[k - 1])
+    sigma = torch.maximum(cfg.depth_prior_sigma_rel * dg, bin_step)
+    shape = (-1,) + (1,) * 2
+    logp = -0.5 * ((d.view(shape) - dg.unsqueeze(-3)) / sigma.unsqueeze(-3)) ** 2  # (..., D, Hf, Wf)
+    logp = logp.clamp(min=cfg.depth_prior_floor)
+    return torch.where(finite.unsqueeze(-3), logp, torch.zeros_like(logp))
+
+
+def attitude_rotation(attitude: torch.Tensor) -> torch.Tensor:
+    """Body pitch and roll (B, 2) radians -> (B, 3, 3) ``R = Ry(pitch) Rx(roll)``, body -> levelled frame.
+
+    The levelled frame is the body frame with the yaw kept and the ground plane's normal as
+    its z axis (the frame of the SE(2) poses). Same Euler order as the simulator's
+    ``Rz(yaw) Ry(pitch) Rx(roll)``; a positive pitch tips the nose down.
+    """
+    p, r = attitude[:, 0], attitude[:, 1]
+    cp, sp, cr, sr = torch.cos(p), torch.sin(p), torch.cos(r), torch.sin(r)
+    z = torch.zeros_like(p)
+    return torch.stack(
+        [
+            torch.stack([cp, sp * sr, sp * cr], -1),
+            torch.stack([z, cr, -sr], -1),
+            torch.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )
+
+
+#: Largest body pitch or roll (radians) the levelled lift takes; larger attitudes are clamped to it.
+ATTITUDE_MAX_RAD = float(np.radians(3.0))
+#: Frustum points within this distance (metres) of the grid's box at the nominal mount are the
+#: levelled lift's candidates: a 3 deg rotation moves a point at the last depth bin by less.
+ATTITUDE_MARGIN_M = 1.6
 
 
 @dataclass(frozen=True)
@@ -116,13 +154,19 @@ class VoxelIndex:
     count: np.ndarray
 
 
-def _cell_of(pts: np.ndarray, cfg: NetworkConfig) -> np.ndarray:
-    """Flat BEV cell index of body points (..., 3), -1 outside the grid or the z range."""
-    r = np.floor((pts[..., 0] - cfg.x_min) / cfg.cell).astype(np.int64)
-    c = np.floor((pts[..., 1] - cfg.y_min) / cfg.cell).astype(np.int64)
+def _cell_of(pts, cfg: NetworkConfig):
+    """Flat BEV cell index of body points (..., 3), -1 outside the grid or the z range (numpy or torch)."""
+    if isinstance(pts, torch.Tensor):
+        r = torch.floor((pts[..., 0] - cfg.x_min) / cfg.cell).long()
+        c = torch.floor((pts[..., 1] - cfg.y_min) / cfg.cell).long()
+        where = torch.where
+    else:
+        r = np.floor((pts[..., 0] - cfg.x_min) / cfg.cell).astype(np.int64)
+        c = np.floor((pts[..., 1] - cfg.y_min) / cfg.cell).astype(np.int64)
+        where = np.where
     z = pts[..., 2]
     inside = (r >= 0) & (r < cfg.bev_rows) & (c >= 0) & (c < cfg.bev_cols) & (z >= cfg.z_min) & (z < cfg.z_max)
-    return np.where(inside, r * cfg.bev_cols + c, -1)
+    return where(inside, r * cfg.bev_cols + c, -1)
 
 
 def voxel_indices(camera: Camera, cfg: NetworkConfig) -> VoxelIndex:
@@ -220,6 +264,40 @@ def _voxel_pooling_rows(
     return out.permute(1, 2, 0)  # (B, C, n_cells)
 
 
+def levelled_pooling(
+    depth: torch.Tensor | None,
+    context: torch.Tensor | None,
+    point: torch.Tensor,
+    pixel: torch.Tensor,
+    cells: torch.Tensor,
+    n_cells: int,
+) -> torch.Tensor:
+    """:func:`voxel_pooling` with a cell per frame: candidate points (Pc,) go to ``cells`` (B, Pc).
+
+    A cell index of ``n_cells`` drops the point. ``depth`` None pools ones (the point count per
+    cell); ``context`` None pools the depth alone. Static shapes throughout, so it exports (the
+    rows form of :func:`_voxel_pooling_rows`: a frame's cells are offset by ``b * (n_cells + 1)``).
+    Returns (B, C, n_cells).
+    """
+    B, P = cells.shape
+    vals = (
+        torch.ones(B, 1, P, dtype=torch.float32, device=cells.device)
+        if depth is None
+        else depth.reshape(B, -1).index_select(1, point).unsqueeze(1)
+    )  # (B, 1, Pc)
+    if context is not None:
+        vals = context.reshape(B, context.shape[1], -1).index_select(2, pixel) * vals  # (B, C, Pc)
+    C = vals.shape[1]
+    if torch.onnx.is_in_onnx_export():
+        offset = (torch.arange(B, device=cells.device) * (n_cells + 1)).view(B, 1)
+        rows = (cells + offset).reshape(-1, 1)  # (B*Pc, 1)
+        out = torch.zeros(B * (n_cells + 1), C, dtype=vals.dtype, device=vals.device)
+        out = _ScatterAddRows.apply(out, rows, vals.permute(0, 2, 1).reshape(-1, C))
+        return out.view(B, n_cells + 1, C).permute(0, 2, 1)[..., :n_cells]
+    out = torch.zeros(B, C, n_cells + 1, dtype=vals.dtype, device=vals.device)
+    return out.scatter_add(2, cells.unsqueeze(1).expand(B, C, P), vals)[..., :n_cells]
+
+
 def voxel_pooling_reference(
     depth: torch.Tensor, context: torch.Tensor, camera: Camera, cfg: NetworkConfig
 ) -> torch.Tensor:
@@ -250,12 +328,18 @@ def voxel_pooling_reference(
 class LiftSplat(nn.Module):
     """Depth/context heads + lift + splat: image features -> BEV features.
 
-    ``forward(feat: (B, F, Hf, Wf))`` returns ``(bev: (B, C_PV, bev_rows, bev_cols),
-    depth: (B, D, Hf, Wf) probabilities)``.
+    ``forward(feat: (B, F, Hf, Wf), attitude: (B, 2) | None)`` returns ``(bev: (B, C_PV,
+    bev_rows, bev_cols), depth: (B, D, Hf, Wf) probabilities)``.
 
     The depth logits are the 1x1 head's output plus, with ``depth_prior="ground"``,
     ``strength * ground_log_prior`` (a buffer from the camera); ``strength`` is a trained
     scalar when ``depth_prior_learnable``.
+
+    Without ``attitude`` the camera sits at its nominal mount and the precomputed voxel
+    indices are used. With it, each frame's frustum is rotated into the levelled frame by
+    its body pitch and roll (:func:`attitude_rotation`): the cells of the candidate points
+    (those near the grid at the nominal mount) and the ground prior are computed per frame,
+    in static shapes (:func:`levelled_pooling`; exports to ONNX).
     """
 
     def __init__(self, cfg: NetworkConfig, camera: Camera, in_channels: int):
@@ -286,27 +370,86 @@ class LiftSplat(nn.Module):
         if cfg.depth_prior == "ground":
             prior = ground_log_prior(cfg, ground_depth(camera, cfg)).astype(np.float32)
         self.register_buffer("log_prior", torch.from_numpy(prior).to(dev).unsqueeze(0), persistent=False)
+        # The levelled lift's candidates: frustum points near the grid at the nominal mount (float64, so
+        # at zero attitude the cells are exactly the precomputed ones).
+        u, v, d = create_frustum(cfg)
+        rays, centre = _rays_body(camera, u, v)
+        m = ATTITUDE_MARGIN_M
+        pts = get_geometry(camera, cfg)  # (D, Hf, Wf, 3)
+        lo = np.array([cfg.x_min, cfg.y_min, cfg.z_min]) - m
+        hi = np.array([cfg.x_max, cfg.y_max, cfg.z_max]) + m
+        cand = np.nonzero(((pts >= lo) & (pts < hi)).all(-1).reshape(-1))[0]
+        HW = Hf * Wf
+        self.register_buffer("rays_body", torch.from_numpy(rays).to(dev), persistent=False)  # (Hf, Wf, 3)
+        self.register_buffer("cam_centre", torch.from_numpy(centre.copy()).to(dev), persistent=False)  # (3,)
+        self.register_buffer("cand_point", torch.from_numpy(cand).to(dev), persistent=False)  # (Pc,)
+        self.register_buffer("cand_pixel", torch.from_numpy(cand % HW).to(dev), persistent=False)
+        self.register_buffer("cand_ray", torch.from_numpy(rays.reshape(-1, 3)[cand % HW]).to(dev), persistent=False)
+        self.register_buffer("cand_depth", torch.from_numpy(d[cand // HW]).to(dev), persistent=False)
 
-    def depth_logits(self, feat: torch.Tensor) -> torch.Tensor:
-        """(B, D, Hf, Wf) depth logits (head + prior)."""
+    def depth_logits(self, feat: torch.Tensor, log_prior: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, D, Hf, Wf) depth logits (head + prior; ``log_prior`` (B, D, Hf, Wf) replaces the buffer)."""
         logits = self.depth_head(feat)
         if self.cfg.depth_prior == "ground":
-            logits = logits + self.prior_strength.to(feat.dtype) * self.log_prior.to(feat.dtype)
+            prior = self.log_prior if log_prior is None else log_prior
+            logits = logits + self.prior_strength.to(feat.dtype) * prior.to(feat.dtype)
         return logits
 
-    def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def levelled_geometry(self, attitude: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Attitudes (B, 2) -> rotations body -> levelled (B, 3, 3) and camera centres (B, 3), float64.
+
+        Attitudes are clamped to +-:data:`ATTITUDE_MAX_RAD` (the candidates' margin covers that).
+        """
+        att = attitude.detach().to(torch.float64).clamp(-ATTITUDE_MAX_RAD, ATTITUDE_MAX_RAD)
+        R = attitude_rotation(att)
+        return R, (R @ self.cam_centre.to(R.dtype).unsqueeze(-1)).squeeze(-1)
+
+    def levelled_prior(self, R: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """The ground prior (B, D, Hf, Wf) of the frames rotated by R (:meth:`levelled_geometry`)."""
+        Hf, Wf = self.cfg.feature_size
+        rz = (self.rays_body.to(R.dtype).reshape(1, -1, 3) @ R.transpose(1, 2))[..., 2].reshape(
+            -1, Hf, Wf
+        )  # (B, Hf, Wf)
+        down = rz < -1e-9
+        depth = torch.where(down, -centre[:, 2, None, None] / torch.where(down, rz, -torch.ones_like(rz)), torch.inf)
+        depth = torch.where(depth > 0, depth, torch.inf)
+        return ground_log_prior_torch(self.cfg, depth).float()
+
+    def levelled_cells(self, R: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """BEV cell (B, Pc) of every candidate frustum point of the rotated frames; bev cells = outside."""
+        dirs = self.cand_ray.to(R.dtype).unsqueeze(0) @ R.transpose(1, 2)  # (B, Pc, 3)
+        pts = centre.unsqueeze(1) + self.cand_depth.to(R.dtype).view(1, -1, 1) * dirs
+        cell = _cell_of(pts, self.cfg)
+        return torch.where(cell >= 0, cell, self.cfg.bev_rows * self.cfg.bev_cols)
+
+    def forward(self, feat: torch.Tensor, attitude: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         cfg = self.cfg
         Hf, Wf = cfg.feature_size
         if feat.shape[-2:] != (Hf, Wf):
             raise ValueError(f"features are {tuple(feat.shape[-2:])}, expected {(Hf, Wf)} for the config")
-        depth = F.softmax(self.depth_logits(feat), dim=1)  # (B, D, Hf, Wf)
-        context = self.context_head(feat)  # (B, C, Hf, Wf)
         n_cells = cfg.bev_rows * cfg.bev_cols
-        bev = voxel_pooling(depth, context, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, C, n)
+        context = self.context_head(feat)  # (B, C, Hf, Wf)
+        if attitude is None:
+            depth = F.softmax(self.depth_logits(feat), dim=1)  # (B, D, Hf, Wf)
+            idx = (self.point_idx, self.pixel_idx, self.cell_idx)
+            bev = voxel_pooling(depth, context, *idx, n_cells)  # (B, C, n)
+            mass = voxel_pooling(depth, None, *idx, n_cells) if cfg.bev_norm == "mass" else None
+            inv_count = self.inv_count
+        else:
+            if attitude.shape != (feat.shape[0], 2):
+                raise ValueError(f"attitude must be (B, 2) pitch, roll in radians, got {tuple(attitude.shape)}")
+            R, centre = self.levelled_geometry(attitude)
+            prior = self.levelled_prior(R, centre) if cfg.depth_prior == "ground" else None
+            depth = F.softmax(self.depth_logits(feat, prior), dim=1)
+            cells = self.levelled_cells(R, centre)  # (B, Pc)
+            bev = levelled_pooling(depth, context, self.cand_point, self.cand_pixel, cells, n_cells)
+            mass = levelled_pooling(depth, None, self.cand_point, self.cand_pixel, cells, n_cells)
+            inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, self.cand_pixel, cells, n_cells).clamp(
+                min=1
+            )
         if cfg.bev_norm == "count":
-            bev = bev * self.inv_count.to(bev.dtype)
+            bev = bev * inv_count.to(bev.dtype)
         elif cfg.bev_norm == "mass":
-            mass = voxel_pooling(depth, None, self.point_idx, self.pixel_idx, self.cell_idx, n_cells)  # (B, 1, n)
             visible = (mass > cfg.bev_mass_min).to(bev.dtype)
             bev = bev / mass.clamp(min=cfg.bev_mass_min)
             mean = (bev * visible).sum(-1, keepdim=True) / visible.sum(-1, keepdim=True).clamp(min=1.0)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["depth_bin_targets", "depth_ce", "pose_loss", "se2_theta"]
+__all__ = ["attitude_loss", "depth_bin_targets", "depth_ce", "pose_loss", "se2_theta"]
 
 
 def se2_theta(T: torch.Tensor) -> torch.Tensor:
@@ -94,3 +94,10 @@ def depth_ce(depth_prob: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     p = prob.gather(1, target.clamp(min=0).unsqueeze(1))[:, 0]  # (B, Hf, Wf)
     ce = -torch.log(p.clamp(min=1e-12))
     return (ce * valid).sum() / valid.sum().clamp(min=1)
+
+
+def attitude_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Smooth-L1 (beta 0.1 deg) of predicted against true body (pitch, roll), both (B, 2) radians, in degrees."""
+    if pred.shape != target.shape:
+        raise ValueError(f"attitude shapes differ: {tuple(pred.shape)} vs {tuple(target.shape)}")
+    return torch.nn.functional.smooth_l1_loss(torch.rad2deg(pred), torch.rad2deg(target), beta=0.1)

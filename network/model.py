@@ -39,12 +39,14 @@ class BEVMaps(NamedTuple):
         w_valid: (B, 1, rows, cols) keypoint validity in [0, 1].
         desc: (B, 248, rows, cols) dense descriptors (un-normalised).
         depth: (B, D, Hf, Wf) depth probabilities, only with ``encode(return_depth=True)``.
+        attitude: (B, 2) the attitude head's body pitch and roll, radians (``attitude="learned"`` only).
     """
 
     w_pos: torch.Tensor
     w_valid: torch.Tensor
     desc: torch.Tensor
     depth: torch.Tensor | None = None
+    attitude: torch.Tensor | None = None
 
 
 class PoseEstimate(NamedTuple):
@@ -70,6 +72,33 @@ class PoseEstimate(NamedTuple):
     prob: torch.Tensor | None = None  # (B, N, rows*cols) match distributions (training losses; not exported)
     log_var: torch.Tensor | None = None  # (B, 3) regress head only: predicted log-variances (training loss)
     depth: torch.Tensor | None = None  # (2B, D, Hf, Wf) depth probabilities, frames i then j (return_depth=True)
+    attitude: torch.Tensor | None = None  # (2B, 2) predicted pitch, roll of frames i then j (attitude="learned")
+
+
+class AttitudeHead(nn.Module):
+    """Image features (B, F, Hf, Wf) -> body (pitch, roll) (B, 2), radians.
+
+    Pitch moves the scene up and down the image and roll tilts it, so the features are pooled
+    over columns into 4 bands but keep every row before the MLP (a global pool would lose
+    where things are). The output is scaled so a unit pre-activation is 1 degree.
+    """
+
+    def __init__(self, in_channels: int, rows: int, cols: int, width: int = 24, bands: int = 4, hidden: int = 64):
+        super().__init__()
+        if cols % bands:
+            raise ValueError(f"feature columns {cols} must split into {bands} bands")
+        self.bands = bands
+        self.conv = nn.Sequential(
+            nn.Conv2d(in_channels, width, 3, padding=1), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
+        )
+        self.mlp = nn.Sequential(nn.Linear(width * rows * bands, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 2))
+        nn.init.zeros_(self.mlp[-1].weight)  # starts at the nominal mount
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        x = self.conv(feat)  # (B, width, Hf, Wf)
+        x = x.reshape(*x.shape[:3], self.bands, -1).mean(-1)  # (B, width, Hf, bands): column bands
+        return self.mlp(x.flatten(1)) * (math.pi / 180.0)
 
 
 class BEVOdometryNet(nn.Module):
@@ -103,6 +132,8 @@ class BEVOdometryNet(nn.Module):
             self.regressor = RegressHead(cfg.desc_dim, cfg.bev_rows, cfg.bev_cols, norm=cfg.norm)
         if cfg.tau_learnable:
             self.log_tau = nn.Parameter(torch.tensor(math.log(cfg.tau)))
+        if cfg.attitude == "learned":
+            self.attitude_head = AttitudeHead(cfg.fpn_channels, *cfg.feature_size)
 
     def temperature(self) -> torch.Tensor | float:
         """The matching softmax temperature: cfg.tau, or its trained value (tau_learnable)."""
@@ -119,9 +150,18 @@ class BEVOdometryNet(nn.Module):
         self.lift.set_camera(camera)
 
     # ------------------------------------------------------------------ encode
-    def encode(self, images: torch.Tensor, return_depth: bool = False) -> BEVMaps:
-        """Images (B, 3, H, W) float in [0, 1] (H, W = the config's input size) -> :class:`BEVMaps`."""
+    def encode(self, images: torch.Tensor, return_depth: bool = False, attitude: torch.Tensor | None = None) -> BEVMaps:
+        """Images (B, 3, H, W) float in [0, 1] (H, W = the config's input size) -> :class:`BEVMaps`.
+
+        ``attitude``: (B, 2) body pitch and roll, radians, relative to the ground plane: the lift
+        rotates each frame's frustum into the levelled frame. Needed with ``cfg.attitude ==
+        "given"``; with ``"learned"`` it overrides the head's estimate (training lifts with the
+        true attitude; the head is trained beside it); with ``"none"`` it is optional (the
+        nominal mount without it).
+        """
         cfg = self.cfg
+        if cfg.attitude == "given" and attitude is None:
+            raise ValueError(f"config {cfg.name!r} lifts with a given attitude: pass encode(..., attitude=(B, 2))")
         if images.ndim != 4 or images.shape[1] != 3 or tuple(images.shape[-2:]) != (cfg.image_height, cfg.image_width):
             raise ValueError(
                 f"images must be (B, 3, {cfg.image_height}, {cfg.image_width}) for config {cfg.name!r}, "
@@ -135,9 +175,10 @@ class BEVOdometryNet(nn.Module):
             )
             images = 4.0 * (images - blur)
         feat = self.image_encoder(images)  # (B, F, Hf, Wf)
-        bev, depth = self.lift(feat)  # (B, C, rows, cols), (B, D, Hf, Wf)
+        predicted = self.attitude_head(feat) if cfg.attitude == "learned" else None  # (B, 2)
+        bev, depth = self.lift(feat, predicted if attitude is None else attitude)  # (B, C, rows, cols), (B, D, Hf, Wf)
         w_pos, w_valid, desc = self.head(bev)
-        return BEVMaps(w_pos, w_valid, desc, depth if return_depth else None)
+        return BEVMaps(w_pos, w_valid, desc, depth if return_depth else None, predicted)
 
     # ------------------------------------------------------------------ match
     def match(
@@ -211,15 +252,23 @@ class BEVOdometryNet(nn.Module):
         cfg = self.cfg
         return procrustes_covariance(p, q, w, T_ij, ok, cfg.cov_floor_xy, cfg.cov_floor_theta, cfg.cov_scale)
 
-    def forward(self, img_i: torch.Tensor, img_j: torch.Tensor, return_depth: bool = False, **kw) -> PoseEstimate:
+    def forward(
+        self,
+        img_i: torch.Tensor,
+        img_j: torch.Tensor,
+        return_depth: bool = False,
+        attitude: torch.Tensor | None = None,
+        **kw,
+    ) -> PoseEstimate:
         """``match(encode(img_i), encode(img_j), **kw)`` (both frames encoded in one batch).
 
         ``return_depth``: also return both frames' depth probabilities (``PoseEstimate.depth``,
-        frames i then j), for depth supervision.
+        frames i then j), for depth supervision. ``attitude``: (2B, 2) pitch and roll of frames
+        i then j (see :meth:`encode`); the head's estimates come back in ``PoseEstimate.attitude``.
         """
         B = img_i.shape[0]
-        maps = self.encode(torch.cat([img_i, img_j], dim=0), return_depth=return_depth)
+        maps = self.encode(torch.cat([img_i, img_j], dim=0), return_depth=return_depth, attitude=attitude)
         mi = BEVMaps(maps.w_pos[:B], maps.w_valid[:B], maps.desc[:B])
         mj = BEVMaps(maps.w_pos[B:], maps.w_valid[B:], maps.desc[B:])
         est = self.match(mi, mj, **kw)
-        return est._replace(depth=maps.depth) if return_depth else est
+        return est._replace(depth=maps.depth if return_depth else None, attitude=maps.attitude)

@@ -26,9 +26,18 @@ from bevfg.io import atomic_write_text
 @dataclass(frozen=True)
 class Variant:
     name: str
-    config: str  # training config name or path
+    config: str  # training config name or path ("" for a test-time variant of another: ``checkpoint_of``)
     overrides: tuple[str, ...] = ()
     note: str = ""
+    checkpoint_of: str = ""  # evaluate this variant's checkpoint instead of training one
+    # what the test frames are lifted at (network.heldout.predict_steps): "auto", "true" (ground-truth
+    # pitch and roll), "gyro" (integrated from a simulated 3-axis gyro), "nominal"
+    attitude: str = "auto"
+
+
+def variant_checkpoint(v: Variant, out: Path) -> Path:
+    """Where variant ``v``'s final checkpoint lies under the study directory ``out``."""
+    return out / (v.checkpoint_of or v.name) / "final.ckpt"
 
 
 #: The study's variants; the first is the shipped design.
@@ -96,6 +105,66 @@ VARIANTS = (
         ("init_from=runs/study/cpu_v3_ft2/final.ckpt",),
         "control of cpu_v3_depth2: cpu_v3_ft2 trained on with the same stage, no depth loss",
     ),
+    Variant(
+        "cpu_v3_ft_trueatt",
+        "",
+        note="the shipped cpu_v3_ft, each test frame lifted at its true pitch and roll (test-time oracle)",
+        checkpoint_of="cpu_v3_ft",
+        attitude="true",
+    ),
+    Variant(
+        "cpu_v3_ft3_trueatt",
+        "",
+        note="cpu_v3_ft3, each test frame lifted at its true pitch and roll (test-time oracle)",
+        checkpoint_of="cpu_v3_ft3",
+        attitude="true",
+    ),
+    Variant(
+        "cpu_v3_level",
+        "level_ft",
+        ("init_from=runs/study/cpu_v3_ft2/final.ckpt",),
+        "cpu_v3_ft3's stage with every frame lifted at its true pitch and roll, training and test (attitude: given)",
+    ),
+    Variant(
+        "cpu_v3_level_gyro",
+        "",
+        note="cpu_v3_level, test frames lifted at pitch and roll integrated from a simulated 3-axis gyro (leak 2 s)",
+        checkpoint_of="cpu_v3_level",
+        attitude="gyro",
+    ),
+    Variant(
+        "cpu_v3_level_nominal",
+        "",
+        note="cpu_v3_level, test frames lifted at the nominal mount (no attitude source)",
+        checkpoint_of="cpu_v3_level",
+        attitude="nominal",
+    ),
+    Variant(
+        "cpu_v3_level2",
+        "level_ft2",
+        ("init_from=runs/study/cpu_v3_level/final.ckpt",),
+        "cpu_v3_level trained on 2500 steps at lr 1e-4 decaying 0.7 per epoch, still at the true attitude",
+    ),
+    Variant(
+        "cpu_v3_level2_gyro",
+        "",
+        note="cpu_v3_level2, test frames lifted at the gyro-integrated pitch and roll (leak 2 s)",
+        checkpoint_of="cpu_v3_level2",
+        attitude="gyro",
+    ),
+    Variant(
+        "cpu_v3_att",
+        "attitude_ft",
+        ("init_from=runs/study/cpu_v3_ft2/final.ckpt",),
+        "cpu_v3_ft3's stage + an attitude head (trained on the true attitude); the head's estimate lifts at test",
+    ),
+    Variant(
+        "cpu_v3_att_trueatt",
+        "",
+        note="cpu_v3_att lifted at the true attitude at test instead of its head's (the head's ceiling)",
+        checkpoint_of="cpu_v3_att",
+        attitude="true",
+    ),
 )
 
 
@@ -107,6 +176,9 @@ def train_variants(variants, out: Path, budget_min: float, parallel: int, thread
     while pending or running:
         while pending and len(running) < parallel:
             v = pending.pop(0)
+            if v.checkpoint_of:  # test-time variant: nothing to train (its base is listed before it)
+                finals[v.name] = variant_checkpoint(v, out)
+                continue
             run_dir = out / v.name
             final = run_dir / "final.ckpt"
             if final.exists():
@@ -152,19 +224,24 @@ def _mean_eval(evals: list) -> dict:
     return out
 
 
-def _cache_key(ckpt: Path, test_seqs, stride: int, lengths) -> dict:
+def _cache_key(ckpt: Path, test_seqs, stride: int, lengths, attitude: str = "auto") -> dict:
     """What a variant's cached row depends on: the checkpoint file and the evaluation settings."""
     st = ckpt.stat()
-    return {"ckpt": str(ckpt.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "stride": stride,
-            "lengths": list(lengths or ()), "test": [str(s.root) for s in test_seqs]}  # fmt: skip
+    key = {"ckpt": str(ckpt.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "stride": stride,
+           "lengths": list(lengths or ()), "test": [str(s.root) for s in test_seqs]}  # fmt: skip
+    return key if attitude == "auto" else {**key, "attitude": attitude}
 
 
-def evaluate_study(finals: dict[str, Path], train_seqs, test_seqs, stride: int, lengths) -> list[dict]:
+def evaluate_study(
+    finals: dict[str, Path], train_seqs, test_seqs, stride: int, lengths, attitude: dict | None = None
+) -> list[dict]:
     """One row per variant and per baseline, pooled over the test sequences.
 
-    A variant's row is cached beside its checkpoint (``study_row.json``) and reused while the
-    checkpoint file and the evaluation settings are unchanged, so adding a variant re-evaluates
-    only the new one.
+    ``attitude``: variant name -> what its test frames are lifted at (default "auto"; see
+    :func:`network.heldout.predict_steps`). A variant's row is cached beside its checkpoint
+    (``study_row.json``, or ``study_row_<attitude>.json``) and reused while the checkpoint
+    file and the evaluation settings are unchanged, so adding a variant re-evaluates only
+    the new one.
     """
     import torch
 
@@ -190,15 +267,16 @@ def evaluate_study(finals: dict[str, Path], train_seqs, test_seqs, stride: int, 
     torch.set_num_threads(2)
     for name, ckpt_path in finals.items():
         ckpt_path = Path(ckpt_path)
-        key = _cache_key(ckpt_path, test_seqs, stride, lengths)
-        cache = ckpt_path.with_name("study_row.json")
+        source = (attitude or {}).get(name, "auto")
+        key = _cache_key(ckpt_path, test_seqs, stride, lengths, source)
+        cache = ckpt_path.with_name("study_row.json" if source == "auto" else f"study_row_{source}.json")
         if cache.is_file():
             cached = json.loads(cache.read_text())
             if cached.get("key") == key:
                 rows.append({**cached["row"], "variant": name})
                 continue
         model, _ = model_from_checkpoint(ckpt_path)
-        preds = [predict_steps(model, seq, stride) for seq in test_seqs]
+        preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         st = load_checkpoint(ckpt_path)["state"]
         add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],
                           "pairs": st["pairs_seen"]})  # fmt: skip

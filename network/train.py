@@ -27,7 +27,7 @@ from bevfg.config import from_dict, load_config, save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
-from network.losses import depth_ce, pose_loss, se2_theta
+from network.losses import attitude_loss, depth_ce, pose_loss, se2_theta
 from network.model import BEVOdometryNet
 from network.pairs import PairConfig, build_pools, pair_targets, sample_epoch
 from network.regress import regress_nll
@@ -69,6 +69,9 @@ class OptimConfig:
     # distribution against the depth bin of the sequence's depth_2/ maps (the simulator's rendered
     # depth; no reader projects LiDAR into such maps yet).
     depth_weight: float = 0.0
+    # Attitude head (network attitude: learned; 0 = off): smooth-L1 of the head's pitch and roll,
+    # in degrees, against the ground truth. The lift uses the true attitude while training.
+    attitude_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -117,24 +120,27 @@ def _atomic_torch_save(obj, path: Path) -> None:
 
 #: Network settings a fine-tuning run (``init_from``) may change: the calibration factor, and the
 #: lift stride (a finer stride adds FPN lateral layers, which start at zero: see :func:`load_grown`).
-INIT_MAY_DIFFER = ("cov_scale", "lift_stride")
+INIT_MAY_DIFFER = ("cov_scale", "lift_stride", "attitude")
 
 
 def load_grown(model: BEVOdometryNet, state: dict) -> list[str]:
-    """Load ``state`` into ``model``, which may have FPN lateral layers the state lacks.
+    """Load ``state`` into ``model``, which may have layers the state lacks.
 
-    Those layers (a finer ``lift_stride`` than the state's network) are zero-initialised, so
+    FPN laterals of a finer ``lift_stride`` than the state's network are zero-initialised, so
     the grown network starts from the old one's features bilinearly upsampled to the finer
-    stride. Any other missing or unexpected key is an error. Returns the new layers' keys.
+    stride; a new attitude head keeps its own initialisation (it starts at the nominal mount).
+    Any other missing or unexpected key is an error. Returns the new layers' keys.
     """
     missing, unexpected = model.load_state_dict(state, strict=False)
-    foreign = [k for k in missing if not k.startswith("image_encoder.fpn.lateral.")] + list(unexpected)
+    new_ok = ("image_encoder.fpn.lateral.", "attitude_head.")
+    foreign = [k for k in missing if not k.startswith(new_ok)] + list(unexpected)
     if foreign:
         raise ConfigError(f"init_from: weights do not fit this network (e.g. {foreign[:3]})")
     params = dict(model.named_parameters())
     with torch.no_grad():
         for k in missing:
-            params[k].zero_()
+            if k.startswith("image_encoder.fpn.lateral.") and k in params:
+                params[k].zero_()
     return sorted(missing)
 
 
@@ -239,7 +245,8 @@ def validate(model, store: FrameStore, pairs: np.ndarray, targets: np.ndarray, d
     for b in range(0, len(pairs), batch):
         rows = pairs[b : b + batch]
         img_i, img_j = store.batch(rows, augment_seed=None, device=device)
-        est = model(img_i, img_j).T_ij.double().cpu().numpy()
+        att = store.attitude_batch(rows, device) if model.cfg.attitude == "given" else None  # learned: its own
+        est = model(img_i, img_j, attitude=att).T_ij.double().cpu().numpy()
         gt = targets[b : b + batch]
         dt = est[:, :2, 2] - gt[:, :2, 2]
         t_err.append(np.linalg.norm(dt, axis=1))
@@ -295,6 +302,11 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     if net_cfg.pose_head == "regress" and (cfg.optim.match_weight > 0 or cfg.optim.match_ce_weight > 0):
         raise ConfigError(
             "optim.match_weight / match_ce_weight need keypoint matches: set them to 0 for pose_head=regress"
+        )
+    if (net_cfg.attitude == "learned") != (cfg.optim.attitude_weight > 0):
+        raise ConfigError(
+            f"optim.attitude_weight ({cfg.optim.attitude_weight}) trains the attitude head: set it > 0 exactly "
+            f"when the network has attitude: learned (this one: {net_cfg.attitude})"
         )
 
     # 1. Data: sequences, candidate pairs, the fixed validation pairs.
@@ -401,12 +413,13 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             targets = np.concatenate([pair_targets(train_seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in rows])
             img_i, img_j = store.batch(rows, augment_seed=(state["epoch"], b), device=device)
             T_gt = torch.as_tensor(targets, dtype=torch.float32, device=device)
+            att = store.attitude_batch(rows, device) if net_cfg.attitude != "none" else None
             step = state["step"]
             gct = step < cfg.optim.gct_steps
             use_valid = cfg.use_valid and step >= cfg.optim.gkp_steps
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
                 est = ddp_model(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid,
-                                return_depth=cfg.optim.depth_weight > 0)  # fmt: skip
+                                return_depth=cfg.optim.depth_weight > 0, attitude=att)  # fmt: skip
             loss, parts = pose_loss(est.T_ij.float(), T_gt, alpha=cfg.optim.alpha)
             if cfg.optim.match_weight > 0:
                 m_loss = match_loss(est, T_gt, net_cfg)
@@ -424,6 +437,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                 d_loss = depth_ce(est.depth, store.depth_batch(rows, device))
                 loss = loss + cfg.optim.depth_weight * d_loss
                 parts = {**parts, "depth_ce": d_loss}
+            if cfg.optim.attitude_weight > 0:
+                a_loss = attitude_loss(est.attitude.float(), att)
+                loss = loss + cfg.optim.attitude_weight * a_loss
+                parts = {**parts, "attitude": a_loss}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
@@ -476,3 +493,5 @@ def _check_config(cfg: TrainConfig) -> None:
         raise ConfigError("optim.batch_size must be >= 1")
     if cfg.optim.depth_weight < 0:
         raise ConfigError(f"optim.depth_weight must be >= 0, got {cfg.optim.depth_weight}")
+    if cfg.optim.attitude_weight < 0:
+        raise ConfigError(f"optim.attitude_weight must be >= 0, got {cfg.optim.attitude_weight}")

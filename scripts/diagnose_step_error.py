@@ -13,7 +13,10 @@ as the study does) and reports, in markdown:
    the two are close, the residuals of one step share one offset: more keypoints or robust
    weights cannot average it away; the BEV content itself is displaced.
 3. The residual by keypoint distance and the error by step length.
-4. With ``--depth-seq`` (a sequence rendered with ``depth=true``): the predicted depth
+4. The forward error against the body's pitch change over the step (least-squares fits),
+   and, as a test-time row of section 1, the same model lifting every frame at its true
+   pitch and roll.
+5. With ``--depth-seq`` (a sequence rendered with ``depth=true``): the predicted depth
    (argmax bin) against the rendered depth, per band of feature rows.
 
     .venv/bin/python scripts/diagnose_step_error.py models/bevdwpvo-cpu/model.pt \
@@ -34,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, se2_xyt
-from network.dataset import FrameStore, preprocess, to_tensor
+from network.dataset import FrameStore, frame_attitude, preprocess, to_tensor
 from network.keypoints import block_soft_argmax, sample_bilinear
 from network.model import BEVMaps
 from network.procrustes import se2_inverse, se2_matrix, weighted_procrustes
@@ -89,12 +92,14 @@ def match_variant(model, mi: BEVMaps, mj: BEVMaps, tau_f=1.0, block=None, refine
     return se2_inverse(se2_matrix(sol.R, sol.t)), kp, xy, w
 
 
-def encode_all(model, seq, frames, flip=False) -> BEVMaps:
+def encode_all(model, seq, frames, flip=False, true_attitude=False) -> BEVMaps:
     size = (model.cfg.image_width, model.cfg.image_height)
     maps = []
     for b in range(0, len(frames), 8):
-        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in frames[b : b + 8]]), "cpu")
-        maps.append(model.encode(x.flip(-1) if flip else x))
+        ids = frames[b : b + 8]
+        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in ids]), "cpu")
+        att = torch.as_tensor(frame_attitude(seq, ids), dtype=torch.float32) if true_attitude else None
+        maps.append(model.encode(x.flip(-1) if flip else x, attitude=att))
     return BEVMaps(*[torch.cat([getattr(m, f) for m in maps]) for f in ("w_pos", "w_valid", "desc")])
 
 
@@ -109,6 +114,34 @@ def errors(g: np.ndarray, e: np.ndarray) -> tuple[float, float, float]:
     mv = L > 0.05
     yaw = np.rad2deg(np.abs(np.angle(np.exp(1j * (e[:, 2] - g[:, 2])))))
     return 100 * d[mv].sum() / L[mv].sum(), float(np.median(d[mv])), float(yaw.mean())
+
+
+def pitch_table(g: np.ndarray, e: np.ndarray, att: np.ndarray) -> list[str]:
+    """Least-squares fit of each step's forward error on the change of body pitch (and on more)."""
+    ex = e[:, 0] - g[:, 0]
+    dp = att[:, 2] - att[:, 0]
+    one = np.ones(len(ex))
+    out = [
+        f"Body pitch change over a step: std {np.degrees(dp.std()):.3f} deg (pitch itself: "
+        f"{np.degrees(att[:, [0, 2]].std()):.3f} deg). The lift assumes the nominal mount, so a pitch change moves",
+        "the ground of one frame against the other's. Fits of the forward error x_est - x_true (m):",
+        "",
+        "| regressors | coefficients | R^2 | mean abs residual m |",
+        "|---|---|---|---|",
+        f"| none | - | 0 | {np.abs(ex - ex.mean()).mean():.3f} |",
+    ]
+    fits = {
+        "pitch_j - pitch_i (per rad), 1": np.c_[dp, one],
+        "pitch_i, pitch_j, 1": np.c_[att[:, 0], att[:, 2], one],
+        "pitch_i, pitch_j, roll_i, roll_j, 1": np.c_[att, one][:, [0, 2, 1, 3, 4]],
+    }
+    for name, X in fits.items():
+        c, *_ = np.linalg.lstsq(X, ex, rcond=None)
+        r = ex - X @ c
+        out.append(
+            f"| {name} | {', '.join(f'{v:.2f}' for v in c)} | {1 - r.var() / ex.var():.3f} | {np.abs(r).mean():.3f} |"
+        )
+    return out
 
 
 def depth_table(model, seq_dir: Path, frames: int = 10) -> list[str]:
@@ -163,15 +196,20 @@ def main(argv=None) -> None:
     model, _ = model_from_checkpoint(args.model)
     size = (model.cfg.image_width, model.cfg.image_height)
     extra = ["mean with the backward estimate", "mean with the mirrored images"]
+    if model.cfg.attitude == "none":
+        extra.append("lifted at the true pitch and roll (oracle)")
     res: dict[str, list] = {k: [] for k in [*VARIANTS, *extra]}
-    G, P, Q, QT, Wt = [], [], [], [], []
+    G, P, Q, QT, Wt, ATT = [], [], [], [], [], []
     with torch.no_grad():
         for s in args.sequences:
             seq = open_sequence(s)
             model.set_camera(seq.camera.resized(*size))
             frames = np.arange(0, len(seq), args.stride)
-            mi, mj = pair(encode_all(model, seq, frames))
+            given = model.cfg.attitude == "given"
+            mi, mj = pair(encode_all(model, seq, frames, true_attitude=given))
             T_gt = gt_steps(seq.gt_se2, frames)
+            att = frame_attitude(seq, frames)
+            ATT.append(np.c_[att[:-1], att[1:]])  # (M-1, 4): pitch_i, roll_i, pitch_j, roll_j
             G.append(se2_xyt(T_gt))
             for name, kw in VARIANTS.items():
                 T, kp, q, w = match_variant(model, mi, mj, **kw)
@@ -190,8 +228,14 @@ def main(argv=None) -> None:
             res["mean with the backward estimate"].append((fwd + back) / 2)
             # Mirrored images see the mirrored world (exact for a centred principal point, as the
             # simulator's): their (x, y, theta) step is (x, -y, -theta) of the true one.
-            fl = se2_xyt(match_variant(model, *pair(encode_all(model, seq, frames, flip=True)))[0].double().numpy())
+            fl = encode_all(model, seq, frames, flip=True, true_attitude=given)
+            fl = se2_xyt(match_variant(model, *pair(fl))[0].double().numpy())
             res["mean with the mirrored images"].append((fwd + fl * np.array([1.0, -1.0, -1.0])) / 2)
+            if model.cfg.attitude == "none":
+                lv = pair(encode_all(model, seq, frames, true_attitude=True))
+                res["lifted at the true pitch and roll (oracle)"].append(
+                    se2_xyt(match_variant(model, *lv)[0].double().numpy())
+                )
     g = np.concatenate(G)
     lines = [
         f"# Step-error diagnosis of {args.model}",
@@ -244,8 +288,9 @@ def main(argv=None) -> None:
         s = bins == b
         lines.append(f"| {b + 1} | {g[s, 0].mean():.2f} | {(e[s, 0] - g[s, 0]).mean():+.3f} | "
                      f"{np.abs(e[s, 0] - g[s, 0]).mean():.3f} |")  # fmt: skip
+    lines += ["", "## 4. Forward error against the body's pitch change", "", *pitch_table(g, e, np.concatenate(ATT))]
     if args.depth_seq:
-        lines += ["", "## 4. Predicted against rendered depth", "", *depth_table(model, args.depth_seq)]
+        lines += ["", "## 5. Predicted against rendered depth", "", *depth_table(model, args.depth_seq)]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

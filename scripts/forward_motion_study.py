@@ -15,7 +15,7 @@ import glob
 from pathlib import Path
 
 from bevfg.data import open_sequence
-from network.study import VARIANTS, evaluate_study, format_rows, train_variants, write_results
+from network.study import VARIANTS, evaluate_study, format_rows, train_variants, variant_checkpoint, write_results
 
 
 def main() -> int:
@@ -33,13 +33,15 @@ def main() -> int:
     out = Path(args.out)
     chosen = [v for v in VARIANTS if v.name in args.variants.split(",")]
     if args.eval_only:
-        finals = {v.name: out / v.name / "final.ckpt" for v in chosen if (out / v.name / "final.ckpt").exists()}
+        finals = {v.name: variant_checkpoint(v, out) for v in chosen if variant_checkpoint(v, out).exists()}
     else:
         finals = train_variants(chosen, out, args.budget_min, args.parallel)
     train_seqs = [open_sequence(p) for p in sorted(glob.glob(args.train))]
     test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
-    rows = evaluate_study(finals, train_seqs, test_seqs, args.stride, args.lengths)
-    variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note} for v in chosen}
+    lifted = {v.name: v.attitude for v in chosen}
+    rows = evaluate_study(finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted)
+    variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note, "attitude": v.attitude,
+                         "checkpoint_of": v.checkpoint_of} for v in chosen}  # fmt: skip
     meta = {"stride": args.stride, "test": [str(s.root) for s in test_seqs], "budget_min": args.budget_min}
     meta["variants"] = variants
     path = write_results(rows, out, meta)

@@ -76,6 +76,11 @@ class NetworkFrontEnd:
                 f"{model}: the model has a {cfg.pose_head!r} pose head, front end {self.name!r} runs "
                 f"{self.pose_head!r} models; use --frontend {other}"
             )
+        if cfg.attitude == "given":
+            raise BevfgError(
+                f"{model}: the model lifts with a given per-frame attitude (attitude: given), which the "
+                "pipeline does not feed; use a model with attitude none or learned"
+            )
         self.input_size = (cfg.image_width, cfg.image_height)
         self.input_camera = camera.resized(*self.input_size)
         self.model_path = model

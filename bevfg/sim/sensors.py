@@ -41,6 +41,22 @@ class SensorDraw:
         }
 
 
+def simulate_gyro(t: np.ndarray, w_true: np.ndarray, cfg: SensorConfig, rng: np.random.Generator) -> np.ndarray:
+    """A 3-axis gyro (N, 3), rad/s, from the true body rates (N, 3) at times t (N,).
+
+    The gyro model of :func:`simulate_sensors` (initial bias, bias random walk, white noise),
+    drawn independently per axis. (The simulator's logs carry the z axis only; the attitude
+    study draws the full gyro from the ground-truth rotation with this.)
+    """
+    w_true = np.asarray(w_true, dtype=np.float64)
+    n = len(t)
+    dt = np.diff(np.asarray(t, dtype=np.float64), prepend=t[0])[:, None]
+    bias = rng.normal(0.0, cfg.gyro_bias_rps, 3) + np.cumsum(
+        rng.normal(0.0, 1.0, (n, 3)) * cfg.gyro_bias_rw * np.sqrt(dt), 0
+    )
+    return w_true + bias + rng.normal(0.0, cfg.gyro_noise_rps, (n, 3))
+
+
 def simulate_sensors(
     t: np.ndarray, v: np.ndarray, omega: np.ndarray, gyro_true: np.ndarray, cfg: SensorConfig, track: float, rng
 ) -> tuple[WheelLog, ImuLog, SensorDraw]:

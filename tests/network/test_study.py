@@ -34,3 +34,25 @@ def test_study_rows_are_cached_until_the_checkpoint_changes(tiny_sim_root, tmp_p
     os.utime(final, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # a new checkpoint file: evaluated again
     with pytest.raises(AssertionError, match="re-evaluated"):
         study.evaluate_study({"v": final}, [seq], [seq], stride=3, lengths=[10])
+
+
+@pytest.mark.slow
+def test_a_true_attitude_row_of_a_checkpoint_is_its_own_row_and_cache(tiny_sim_root, tmp_path):
+    from network import study
+    from network.train import train
+    from tests.network.test_train import _cfg
+
+    final = train(_cfg(tiny_sim_root, tmp_path / "v", max_steps=2), progress=False)
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    finals = {"v": final, "v_true": final}
+    rows = study.evaluate_study(finals, [seq], [seq], stride=3, lengths=[10], attitude={"v_true": "true"})
+    assert [r["variant"] for r in rows[:2]] == ["v", "v_true"]
+    assert rows[0]["step_trans_err_pct"] != rows[1]["step_trans_err_pct"]  # lifted differently
+    assert (final.parent / "study_row.json").is_file() and (final.parent / "study_row_true.json").is_file()
+
+
+def test_test_time_variants_train_nothing_and_use_their_bases_checkpoint(tmp_path):
+    from network.study import Variant, train_variants
+
+    v = Variant("base_true", "", checkpoint_of="base", attitude="true")
+    assert train_variants([v], tmp_path, budget_min=1, parallel=1) == {"base_true": tmp_path / "base" / "final.ckpt"}

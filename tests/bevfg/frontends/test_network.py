@@ -101,3 +101,17 @@ def test_torch_only_model_dir_then_export_in_place(packaged, tmp_path):
     assert again["calibration"] == card["calibration"]
     assert {"encoder.onnx", "matcher.onnx"} <= set(again["files"])
     assert make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="onnx").gap_factors
+
+
+@pytest.mark.parametrize("backend", ["torch", "onnx"])
+def test_a_given_attitude_model_is_refused(tiny_sim_root, tmp_path, backend):
+    from bevfg.errors import BevfgError
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    cfg = load_network_config("cpu", [*TINY_NET, "attitude=given"])
+    net = BEVOdometryNet(cfg, seq.camera.resized(cfg.image_width, cfg.image_height))
+    state = {"format": CHECKPOINT_FORMAT, "network_config": to_dict(cfg), "camera": camera_to_dict(net.camera),
+             "model": net.state_dict(), "train_config": {}}  # fmt: skip
+    torch.save(state, tmp_path / "x.ckpt")
+    with pytest.raises(BevfgError, match="attitude"):
+        make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "x.ckpt", backend=backend)

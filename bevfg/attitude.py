@@ -1,0 +1,86 @@
+"""Body pitch and roll from a 3-axis gyro (for the network's levelled lift, METHOD.md §1 rotations).
+
+Rotations are ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order), body angular
+velocity ``w`` with ``dR/dt = R [w]_x``. :func:`body_rates` differentiates a rotation
+sequence into body rates; :func:`pitch_roll_from_gyro` integrates body rates back into
+pitch and roll with the ZYX Euler-rate kinematics
+
+    roll'  = w_x + tan(pitch) (sin(roll) w_y + cos(roll) w_z)
+    pitch' = cos(roll) w_y - sin(roll) w_z
+
+and an optional leak (a first-order high-pass, time constant ``tau_s``): a gyro bias then
+makes a bounded, slowly varying offset (``bias * tau``) instead of a growing drift. The lift
+is insensitive to an offset common to the two frames of a step and sensitive to the
+difference (docs/training.md, the attitude study), which is what a gyro measures well.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["body_rates", "pitch_roll_from_gyro", "rotation_zyx"]
+
+
+def rotation_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """(N,) angles, radians -> (N, 3, 3) ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    cy, sy, cp, sp, cr, sr = (f(np.asarray(a, dtype=np.float64)) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    R = np.empty((len(cy), 3, 3))
+    R[:, 0] = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1)
+    R[:, 1] = np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1)
+    R[:, 2] = np.stack([-sp, cp * sr, cp * cr], -1)
+    return R
+
+
+def body_rates(t: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Body angular velocity (N, 3), rad/s, of rotations R (N, 3, 3) sampled at times t (N,), N >= 2.
+
+    Central differences ``vee(R_{k-1}^T R_{k+1}) / (t_{k+1} - t_{k-1})`` inside, one-sided at
+    the ends (second order in the step for smooth motion).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    if len(t) < 2 or R.shape != (len(t), 3, 3):
+        raise ValueError(f"need N >= 2 times and (N, 3, 3) rotations, got {t.shape} and {R.shape}")
+    lo = np.r_[0, np.arange(len(t) - 2), len(t) - 2]
+    hi = np.r_[1, np.arange(2, len(t)), len(t) - 1]
+    dR = np.einsum("nji,njk->nik", R[lo], R[hi])  # R_lo^T R_hi
+    skew = 0.5 * (dR - np.transpose(dR, (0, 2, 1)))
+    ang = np.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], -1)  # sin(angle) * axis
+    s = np.linalg.norm(ang, axis=1, keepdims=True)
+    scale = np.where(s > 1e-12, np.arcsin(np.clip(s, 0.0, 1.0)) / np.maximum(s, 1e-12), 1.0)
+    return ang * scale / (t[hi] - t[lo])[:, None]
+
+
+def pitch_roll_from_gyro(
+    t: np.ndarray, gyro: np.ndarray, tau_s: float = np.inf, initial: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
+    """Integrate body rates (N, 3) at times t (N,) into (pitch, roll) (N, 2), radians.
+
+    ``tau_s``: the leak's time constant (inf: plain integration). ``initial``: (pitch, roll)
+    at t[0]. Midpoint rule: the kinematics at the half-step state, with the mean of the two
+    samples' rates.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    w = np.asarray(gyro, dtype=np.float64)
+    if w.shape != (len(t), 3):
+        raise ValueError(f"gyro must be (N, 3) for {len(t)} times, got {w.shape}")
+    if not tau_s > 0:
+        raise ValueError(f"tau_s must be positive (inf for no leak), got {tau_s}")
+
+    def rate(p, r, wk):
+        wx, wy, wz = wk
+        return np.cos(r) * wy - np.sin(r) * wz - p / tau_s, wx + np.tan(p) * (
+            np.sin(r) * wy + np.cos(r) * wz
+        ) - r / tau_s
+
+    out = np.empty((len(t), 2))
+    p, r = initial
+    out[0] = p, r
+    for k in range(1, len(t)):
+        dt = t[k] - t[k - 1]
+        wk = 0.5 * (w[k] + w[k - 1])
+        dp, dr = rate(p, r, wk)
+        dp, dr = rate(p + 0.5 * dt * dp, r + 0.5 * dt * dr, wk)
+        p, r = p + dt * dp, r + dt * dr
+        out[k] = p, r
+    return out

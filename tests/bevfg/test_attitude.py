@@ -1,0 +1,69 @@
+"""Gyro -> pitch and roll: body rates of known rotations, integration, the leak."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bevfg.attitude import body_rates, pitch_roll_from_gyro, rotation_zyx
+
+
+def _motion(n: int = 2001, dt: float = 0.005):
+    t = np.arange(n) * dt
+    yaw = 0.4 * t + 0.3 * np.sin(0.7 * t)  # turning
+    pitch = np.radians(0.8) * np.sin(2 * np.pi * 1.5 * t) + np.radians(0.3)
+    roll = np.radians(0.5) * np.sin(2 * np.pi * 0.9 * t + 1.0)
+    return t, yaw, pitch, roll
+
+
+def test_rotation_zyx_matches_the_product_of_axis_rotations():
+    y, p, r = 0.7, -0.2, 0.3
+    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    np.testing.assert_allclose(rotation_zyx([y], [p], [r])[0], Rz @ Ry @ Rx, atol=1e-15)
+
+
+def test_a_constant_yaw_rate_is_a_body_z_rate():
+    t = np.linspace(0, 2, 201)
+    R = rotation_zyx(0.5 * t, np.zeros_like(t), np.zeros_like(t))
+    np.testing.assert_allclose(body_rates(t, R), np.tile([0, 0, 0.5], (len(t), 1)), atol=1e-9)
+
+
+def test_a_constant_body_rate_is_recovered_about_any_axis():
+    # R(t) = R0 exp(t [w]x): build by rotating about the body axis w (Rodrigues), then differentiate
+    w = np.array([0.05, -0.1, 0.3])
+    t = np.linspace(0, 1, 101)
+    a = np.linalg.norm(w)
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / a
+    R0 = rotation_zyx([0.3], [0.1], [-0.2])[0]
+    R = np.stack([R0 @ (np.eye(3) + np.sin(a * s) * K + (1 - np.cos(a * s)) * K @ K) for s in t])
+    np.testing.assert_allclose(body_rates(t, R), np.tile(w, (len(t), 1)), atol=1e-9)
+
+
+def test_integrating_exact_body_rates_returns_the_pitch_and_roll():
+    t, yaw, pitch, roll = _motion()
+    w = body_rates(t, rotation_zyx(yaw, pitch, roll))
+    est = pitch_roll_from_gyro(t, w, initial=(pitch[0], roll[0]))
+    np.testing.assert_allclose(est[:, 0], pitch, atol=2e-5)  # ~0.001 deg over 10 s
+    np.testing.assert_allclose(est[:, 1], roll, atol=2e-5)
+
+
+def test_the_leak_bounds_a_gyro_bias_at_bias_times_tau():
+    t = np.arange(0, 60, 0.01)
+    bias = np.array([0.0, 0.003, 0.0])  # pitch-rate bias, rad/s
+    plain = pitch_roll_from_gyro(t, np.tile(bias, (len(t), 1)))
+    leaky = pitch_roll_from_gyro(t, np.tile(bias, (len(t), 1)), tau_s=2.0)
+    assert plain[-1, 0] == pytest.approx(0.003 * t[-1], rel=1e-6)  # drift grows
+    assert leaky[-1, 0] == pytest.approx(0.003 * 2.0, rel=1e-3)  # settles at bias * tau
+    step = leaky[-1, 0] - leaky[-31, 0]  # over a 0.3 s step: no change once settled
+    assert abs(step) < 1e-6
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        pitch_roll_from_gyro(np.arange(3.0), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="tau_s"):
+        pitch_roll_from_gyro(np.arange(3.0), np.zeros((3, 3)), tau_s=0.0)
+    with pytest.raises(ValueError, match="N >= 2"):
+        body_rates(np.zeros(1), np.eye(3)[None])
