@@ -416,7 +416,7 @@ class LiftSplat(nn.Module):
         return ground_log_prior_torch(self.cfg, depth).float()
 
     def levelled_cells(self, R: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-        """BEV cell (B, Pc) of every candidate frustum point of the rotated frames; bev cells = outside."""
+        """BEV cell (B, Pc) of every candidate frustum point of the rotated frames; rows * cols: outside the grid."""
         dirs = self.cand_ray.to(R.dtype).unsqueeze(0) @ R.transpose(1, 2)  # (B, Pc, 3)
         pts = centre.unsqueeze(1) + self.cand_depth.to(R.dtype).view(1, -1, 1) * dirs
         cell = _cell_of(pts, self.cfg)
