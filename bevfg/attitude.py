@@ -1,6 +1,7 @@
 """Body pitch and roll from a 3-axis gyro (for the network's levelled lift, METHOD.md §1 rotations).
 
-Rotations are ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order), body angular
+Rotations are ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order,
+:func:`bevfg.data.base.euler_zyx`; :func:`bevfg.data.base.zyx_angles` inverts it), body angular
 velocity ``w`` with ``dR/dt = R [w]_x``. :func:`body_rates` differentiates a rotation
 sequence into body rates; :func:`pitch_roll_from_gyro` integrates body rates back into
 pitch and roll with the ZYX Euler-rate kinematics
@@ -18,17 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["body_rates", "pitch_roll_from_gyro", "rotation_zyx"]
-
-
-def rotation_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
-    """(N,) angles, radians -> (N, 3, 3) ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    cy, sy, cp, sp, cr, sr = (f(np.asarray(a, dtype=np.float64)) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
-    R = np.empty((len(cy), 3, 3))
-    R[:, 0] = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1)
-    R[:, 1] = np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1)
-    R[:, 2] = np.stack([-sp, cp * sr, cp * cr], -1)
-    return R
+__all__ = ["body_rates", "pitch_roll_from_gyro"]
 
 
 def body_rates(t: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import torch
 
+from bevfg.data.base import euler_zyx, zyx_angles
 from bevfg.errors import BevfgError, ConfigError
 from bevfg.types import Camera
 
@@ -95,8 +96,7 @@ def frame_attitude(seq, frames) -> np.ndarray:
     R = np.asarray(seq.gt_poses)[np.asarray(frames, dtype=np.int64), :3, :3]
     if not np.isfinite(R).all():
         raise ConfigError(f"{seq.root}: some of the frames asked for have no valid ground-truth pose (attitude)")
-    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    roll, pitch, _ = zyx_angles(R)
     return np.stack([pitch, roll], axis=1)
 
 
@@ -110,7 +110,7 @@ def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> n
     """
     import zlib
 
-    from bevfg.attitude import body_rates, pitch_roll_from_gyro, rotation_zyx
+    from bevfg.attitude import body_rates, pitch_roll_from_gyro
     from bevfg.sim.config import SensorConfig
     from bevfg.sim.sensors import simulate_gyro
 
@@ -119,7 +119,7 @@ def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> n
         raise ConfigError(f"{path}: missing; the gyro attitude is drawn from the simulator's 100 Hz ground truth")
     gt = np.genfromtxt(path, delimiter=",", names=True)
     t = gt["t"]
-    w = simulate_gyro(t, body_rates(t, rotation_zyx(gt["yaw"], gt["pitch"], gt["roll"])), SensorConfig(),
+    w = simulate_gyro(t, body_rates(t, euler_zyx(gt["roll"], gt["pitch"], gt["yaw"])), SensorConfig(),
                       np.random.default_rng(zlib.crc32(str(seq.name).encode()) if seed is None else seed))  # fmt: skip
     att = pitch_roll_from_gyro(t, w, tau_s=tau_s)
     ts = np.asarray(seq.stamps)[np.asarray(frames, dtype=np.int64)]

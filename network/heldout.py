@@ -12,6 +12,42 @@ import torch
 from bevfg.eval.steps import StepErrors, chain_steps, gt_steps, step_errors
 from bevfg.types import Trajectory
 from network.dataset import frame_attitude, gyro_attitude, preprocess, to_tensor
+from network.model import BEVMaps
+
+
+@torch.no_grad()
+def encode_frames(
+    model, seq, frames, attitude: np.ndarray | None = None, device="cpu", batch: int = 8, flip: bool = False
+) -> BEVMaps:
+    """BEV maps of ``frames`` (M,) of a sequence, ``batch`` at a time (the model's camera must be set).
+
+    ``attitude``: (M, 2) pitch, roll the frames are lifted at (None: the model's own choice).
+    ``flip``: mirror the images left-right. The maps carry the attitude head's estimates, if any.
+    """
+    size = (model.cfg.image_width, model.cfg.image_height)
+    maps = []
+    for b in range(0, len(frames), batch):
+        ids = frames[b : b + batch]
+        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in ids]), device)
+        att = None if attitude is None else torch.as_tensor(attitude[b : b + batch], dtype=torch.float32, device=device)
+        maps.append(model.encode(x.flip(-1) if flip else x, attitude=att))
+    heads = [m.attitude for m in maps if m.attitude is not None]
+    return BEVMaps(
+        *[torch.cat([getattr(m, f) for m in maps]) for f in ("w_pos", "w_valid", "desc")],
+        attitude=torch.cat(heads) if heads else None,
+    )
+
+
+@torch.no_grad()
+def consecutive_steps(model, maps: BEVMaps, batch: int = 8) -> np.ndarray:
+    """Steps (M-1, 3, 3) between consecutive frames of ``maps`` (M frames), ``model.match``."""
+    steps = []
+    for a in range(0, len(maps.desc) - 1, batch):
+        b = min(a + batch, len(maps.desc) - 1)
+        mi = BEVMaps(maps.w_pos[a:b], maps.w_valid[a:b], maps.desc[a:b])
+        mj = BEVMaps(maps.w_pos[a + 1 : b + 1], maps.w_valid[a + 1 : b + 1], maps.desc[a + 1 : b + 1])
+        steps.append(model.match(mi, mj).T_ij.double().cpu().numpy())
+    return np.concatenate(steps)
 
 
 @torch.no_grad()
@@ -34,25 +70,9 @@ def predict_steps(
     sources = {"true": frame_attitude, "gyro": gyro_attitude, "nominal": lambda s, f: np.zeros((len(f), 2))}
     if attitude not in (*sources, "own"):
         raise ValueError(f"attitude must be auto, true, gyro or nominal, got {attitude!r}")
-    att_all = sources[attitude](seq, frames) if attitude in sources else None
-    maps = []
-    for b in range(0, len(frames), batch):
-        ids = frames[b : b + batch]
-        imgs = np.stack([preprocess(seq.image(int(k)), size) for k in ids])
-        att = None if att_all is None else torch.as_tensor(att_all[b : b + batch], dtype=torch.float32, device=device)
-        maps.append(model.encode(to_tensor(imgs, device), attitude=att))
-    w_pos = torch.cat([m.w_pos for m in maps])
-    w_valid = torch.cat([m.w_valid for m in maps])
-    desc = torch.cat([m.desc for m in maps])
-    from network.model import BEVMaps
-
-    steps = []
-    for a in range(0, len(frames) - 1, batch):
-        b = min(a + batch, len(frames) - 1)
-        mi = BEVMaps(w_pos[a:b], w_valid[a:b], desc[a:b])
-        mj = BEVMaps(w_pos[a + 1 : b + 1], w_valid[a + 1 : b + 1], desc[a + 1 : b + 1])
-        steps.append(model.match(mi, mj).T_ij.double().cpu().numpy())
-    return frames, np.concatenate(steps)
+    att = sources[attitude](seq, frames) if attitude in sources else None
+    maps = encode_frames(model, seq, frames, att, device, batch)
+    return frames, consecutive_steps(model, maps, batch)
 
 
 def evaluate_steps(seq, frames: np.ndarray, steps: np.ndarray) -> tuple[StepErrors, Trajectory, Trajectory]:

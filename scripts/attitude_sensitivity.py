@@ -27,32 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, step_errors
-from network.dataset import frame_attitude, gyro_attitude, preprocess, to_tensor
-from network.model import BEVMaps
+from network.dataset import frame_attitude, gyro_attitude
+from network.heldout import consecutive_steps, encode_frames
 from network.study import _pool
 from network.train import model_from_checkpoint
-
-
-def encode(model, seq, frames, attitude: np.ndarray | None) -> tuple[BEVMaps, np.ndarray | None]:
-    """BEV maps of ``frames`` lifted at ``attitude`` (M, 2) radians (None: the model's own choice)."""
-    size = (model.cfg.image_width, model.cfg.image_height)
-    maps, heads = [], []
-    for b in range(0, len(frames), 8):
-        ids = frames[b : b + 8]
-        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in ids]), "cpu")
-        att = None if attitude is None else torch.as_tensor(attitude[b : b + 8], dtype=torch.float32)
-        m = model.encode(x, attitude=att)
-        maps.append(m)
-        if m.attitude is not None:
-            heads.append(m.attitude.numpy())
-    out = BEVMaps(*[torch.cat([getattr(m, f) for m in maps]) for f in ("w_pos", "w_valid", "desc")])
-    return out, (np.concatenate(heads) if heads else None)
-
-
-def steps_of(model, maps: BEVMaps) -> np.ndarray:
-    mi = BEVMaps(maps.w_pos[:-1], maps.w_valid[:-1], maps.desc[:-1])
-    mj = BEVMaps(maps.w_pos[1:], maps.w_valid[1:], maps.desc[1:])
-    return model.match(mi, mj).T_ij.double().numpy()
 
 
 def main(argv=None) -> None:
@@ -90,13 +68,13 @@ def main(argv=None) -> None:
                 cases[f"integrated gyro, leak {tau:g} s"] = gyro
                 gyro_err.setdefault(tau, []).append(gyro - true)
             if model.cfg.attitude == "learned":
-                _, head = encode(model, seq, frames, None)
+                head = encode_frames(model, seq, frames).attitude.numpy()
                 head_err.append(head - true)
                 cases["the head's estimate"] = head
                 cases["the head's pitch, roll zero"] = head * np.array([1.0, 0.0])
             for name, att in cases.items():
-                maps, _ = encode(model, seq, frames, att)
-                rows.setdefault(name, []).append(step_errors(T_gt, steps_of(model, maps)))
+                steps = consecutive_steps(model, encode_frames(model, seq, frames, att))
+                rows.setdefault(name, []).append(step_errors(T_gt, steps))
     lines = [
         f"# Attitude sensitivity of {args.model}",
         "",

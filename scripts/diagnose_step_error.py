@@ -37,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, se2_xyt
-from network.dataset import FrameStore, frame_attitude, preprocess, to_tensor
+from network.dataset import FrameStore, frame_attitude, to_tensor
+from network.heldout import encode_frames
 from network.keypoints import block_soft_argmax, sample_bilinear
 from network.model import BEVMaps
 from network.procrustes import se2_inverse, se2_matrix, weighted_procrustes
@@ -93,14 +94,8 @@ def match_variant(model, mi: BEVMaps, mj: BEVMaps, tau_f=1.0, block=None, refine
 
 
 def encode_all(model, seq, frames, flip=False, true_attitude=False) -> BEVMaps:
-    size = (model.cfg.image_width, model.cfg.image_height)
-    maps = []
-    for b in range(0, len(frames), 8):
-        ids = frames[b : b + 8]
-        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in ids]), "cpu")
-        att = torch.as_tensor(frame_attitude(seq, ids), dtype=torch.float32) if true_attitude else None
-        maps.append(model.encode(x.flip(-1) if flip else x, attitude=att))
-    return BEVMaps(*[torch.cat([getattr(m, f) for m in maps]) for f in ("w_pos", "w_valid", "desc")])
+    att = frame_attitude(seq, frames) if true_attitude else None
+    return encode_frames(model, seq, frames, att, flip=flip)
 
 
 def pair(m: BEVMaps) -> tuple[BEVMaps, BEVMaps]:

@@ -408,6 +408,14 @@ def euler_zyx(roll, pitch, yaw) -> np.ndarray:
     return R
 
 
+def zyx_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(roll, pitch, yaw) (N,) of rotations (N, 3, 3) with R = Rz(yaw) Ry(pitch) Rx(roll): inverts :func:`euler_zyx`."""
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    return roll, pitch, yaw
+
+
 def xyzrpy_to_se3(xyzrpy: np.ndarray, degrees: bool = False) -> np.ndarray:
     """(..., 6) (x, y, z, roll, pitch, yaw) -> (..., 4, 4) with :func:`euler_zyx` rotation."""
     v = np.asarray(xyzrpy, dtype=np.float64)

@@ -26,6 +26,7 @@ import yaml
 from tqdm import tqdm
 
 from bevfg.config import from_dict, load_config, load_yaml, to_dict
+from bevfg.data.base import zyx_angles
 from bevfg.errors import ConfigError, InputFileError
 from bevfg.geometry import R_BODY_CAM, se3_inverse
 from bevfg.io import (
@@ -147,14 +148,6 @@ def _drop_colliding(cars: MovingCars, motion, frame_idx: np.ndarray, dt_frame: f
         cars.obj[sel],
         cars.span,
     )
-
-
-def _euler_zyx(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(roll, pitch, yaw) of rotations (N, 3, 3) with R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-    return roll, pitch, yaw
 
 
 _WRITE_AHEAD = 3  # rendered frames that may wait for the writer thread
@@ -279,7 +272,7 @@ def simulate(
     write_wheel_csv(tmp / "wheel.csv", wheel)
     write_imu_csv(tmp / "imu.csv", imu)
     T_0b = se3_inverse(sim.T_Wb[0]) @ sim.T_Wb
-    roll, pitch, yaw = _euler_zyx(T_0b[:, :3, :3])
+    roll, pitch, yaw = zyx_angles(T_0b[:, :3, :3])
     gt = np.column_stack(
         [sim.t_log, T_0b[:, 0, 3], T_0b[:, 1, 3], T_0b[:, 2, 3], roll, pitch, np.unwrap(yaw), sim.v, sim.omega]
     )

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bevfg.attitude import body_rates, pitch_roll_from_gyro, rotation_zyx
+from bevfg.attitude import body_rates, pitch_roll_from_gyro
+from bevfg.data.base import euler_zyx
 
 
 def _motion(n: int = 2001, dt: float = 0.005):
@@ -16,17 +17,9 @@ def _motion(n: int = 2001, dt: float = 0.005):
     return t, yaw, pitch, roll
 
 
-def test_rotation_zyx_matches_the_product_of_axis_rotations():
-    y, p, r = 0.7, -0.2, 0.3
-    Rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
-    Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
-    Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
-    np.testing.assert_allclose(rotation_zyx([y], [p], [r])[0], Rz @ Ry @ Rx, atol=1e-15)
-
-
 def test_a_constant_yaw_rate_is_a_body_z_rate():
     t = np.linspace(0, 2, 201)
-    R = rotation_zyx(0.5 * t, np.zeros_like(t), np.zeros_like(t))
+    R = euler_zyx(np.zeros_like(t), np.zeros_like(t), 0.5 * t)
     np.testing.assert_allclose(body_rates(t, R), np.tile([0, 0, 0.5], (len(t), 1)), atol=1e-9)
 
 
@@ -36,14 +29,14 @@ def test_a_constant_body_rate_is_recovered_about_any_axis():
     t = np.linspace(0, 1, 101)
     a = np.linalg.norm(w)
     K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / a
-    R0 = rotation_zyx([0.3], [0.1], [-0.2])[0]
+    R0 = euler_zyx(-0.2, 0.1, 0.3)
     R = np.stack([R0 @ (np.eye(3) + np.sin(a * s) * K + (1 - np.cos(a * s)) * K @ K) for s in t])
     np.testing.assert_allclose(body_rates(t, R), np.tile(w, (len(t), 1)), atol=1e-9)
 
 
 def test_integrating_exact_body_rates_returns_the_pitch_and_roll():
     t, yaw, pitch, roll = _motion()
-    w = body_rates(t, rotation_zyx(yaw, pitch, roll))
+    w = body_rates(t, euler_zyx(roll, pitch, yaw))
     est = pitch_roll_from_gyro(t, w, initial=(pitch[0], roll[0]))
     np.testing.assert_allclose(est[:, 0], pitch, atol=2e-5)  # ~0.001 deg over 10 s
     np.testing.assert_allclose(est[:, 1], roll, atol=2e-5)

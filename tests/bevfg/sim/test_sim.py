@@ -10,10 +10,10 @@ import pytest
 import yaml
 
 from bevfg.config import to_dict
+from bevfg.data.base import zyx_angles
 from bevfg.geometry import camera_to_body, se3_inverse
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.sim import GT_COLUMNS, SIM_VERSION, is_complete, load_sim_config, prepare, simulate
-from bevfg.sim.sequence import _euler_zyx
 
 SMALL = ["frames=12", "depth=true", "camera.width=160", "camera.height=48", "world.moving_cars=30"]
 SEED = 4242
@@ -95,7 +95,7 @@ def test_camera_poses_give_body_motion(seq):
     assert (seq / "gt_motion.csv").read_text().splitlines()[0] == ",".join(GT_COLUMNS)
     g = gt[::10]
     np.testing.assert_allclose(T_wb[:, :3, 3], g[:, 1:4], atol=1e-9)
-    roll, pitch, yaw = _euler_zyx(T_wb[:, :3, :3])
+    roll, pitch, yaw = zyx_angles(T_wb[:, :3, :3])
     np.testing.assert_allclose(roll, g[:, 4], atol=1e-9)
     np.testing.assert_allclose(pitch, g[:, 5], atol=1e-9)
     np.testing.assert_allclose(np.unwrap(yaw), g[:, 6], atol=1e-9)
