@@ -19,7 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["body_rates", "pitch_roll_from_gyro"]
+__all__ = ["LEAK_S", "body_rates", "frame_attitude_from_imu", "pitch_roll_from_gyro"]
+
+#: The leak's time constant the pipeline integrates with (docs/attitude_sensitivity.md: 1-2 s
+#: give the step's pitch change to about 0.05 degrees with the simulator's gyro).
+LEAK_S = 2.0
 
 
 def body_rates(t: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -75,3 +79,30 @@ def pitch_roll_from_gyro(
         p, r = p + dt * dp, r + dt * dr
         out[k] = p, r
     return out
+
+
+def frame_attitude_from_imu(imu, stamps: np.ndarray, tau_s: float = LEAK_S, source: str = "IMU log") -> np.ndarray:
+    """Pitch and roll (M, 2), radians, at frame times ``stamps`` (M,) from a three-axis :class:`ImuLog`.
+
+    The whole log is integrated once (:func:`pitch_roll_from_gyro`, leak ``tau_s``, starting
+    level) and read at the stamps by linear interpolation. ``source`` names the log in errors.
+    """
+    from bevfg.errors import BevfgError
+
+    if not imu.three_axis:
+        raise BevfgError(
+            f"{source}: has the z gyro only; the model needs gyro_x and gyro_y for the frames' pitch and roll"
+        )
+    stamps = np.asarray(stamps, dtype=np.float64)
+    t = np.asarray(imu.t, dtype=np.float64)
+    if len(t) < 2:
+        raise BevfgError(f"{source}: needs at least 2 samples for the frames' pitch and roll, has {len(t)}")
+    out = (stamps < t[0] - 1e-6) | (stamps > t[-1] + 1e-6)
+    if out.any():
+        k = int(np.argmax(out))
+        raise BevfgError(
+            f"{source}: covers [{t[0]:.3f}, {t[-1]:.3f}] s, but frames need the attitude at {stamps[k]:.3f} s "
+            f"({int(out.sum())} frame(s) outside)"
+        )
+    att = pitch_roll_from_gyro(t, imu.rates(), tau_s=tau_s)
+    return np.stack([np.interp(stamps, t, att[:, 0]), np.interp(stamps, t, att[:, 1])], axis=1)

@@ -128,10 +128,25 @@ class ImuLog:
     Attributes:
         t: (M,) seconds, strictly increasing.
         gyro_z: (M,) yaw rate about body z (up), rad/s.
+        gyro_x, gyro_y: (M,) rates about body x (forward) and y (left), rad/s, when the
+            source logs all three axes (the levelled network's pitch and roll come from them).
     """
 
     t: np.ndarray
     gyro_z: np.ndarray
+    gyro_x: np.ndarray | None = None
+    gyro_y: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def three_axis(self) -> bool:
+        """Whether the log has all three axes."""
+        return self.gyro_x is not None and self.gyro_y is not None
+
+    def rates(self) -> np.ndarray:
+        """Body rates (M, 3): x, y, z (a three-axis log only)."""
+        if not self.three_axis:
+            raise ValueError("the IMU log has the z axis only (no gyro_x, gyro_y)")
+        return np.stack([self.gyro_x, self.gyro_y, self.gyro_z], axis=1)

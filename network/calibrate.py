@@ -57,13 +57,20 @@ def gap_factor(gaps, factors, gap: float) -> float:
 
 
 @torch.no_grad()
-def pair_predictions(model, store, rows: np.ndarray, batch: int = 8):
-    """Estimates and covariances (P, 3, 3) of pairs (P, 3) rows (seq, i, j) of a FrameStore."""
+def pair_predictions(model, store, rows: np.ndarray, batch: int = 8, attitude: str = "gyro"):
+    """Estimates and covariances (P, 3, 3) of pairs (P, 3) rows (seq, i, j) of a FrameStore.
+
+    A levelled model (network ``attitude: given``) lifts each frame at the ``attitude``
+    source's pitch and roll (:meth:`FrameStore.attitude_batch`: "gyro", as the pipeline
+    runs it, or "true").
+    """
     model.eval()
     T, C = [], []
+    given = model.cfg.attitude == "given"
     for b in range(0, len(rows), batch):
         img_i, img_j = store.batch(rows[b : b + batch], augment_seed=None, device="cpu")
-        est = model(img_i, img_j)
+        att = store.attitude_batch(rows[b : b + batch], "cpu", attitude) if given else None
+        est = model(img_i, img_j, attitude=att)
         T.append(est.T_ij.double().numpy())
         C.append(est.cov.double().numpy())
     return np.concatenate(T), np.concatenate(C)

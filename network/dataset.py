@@ -197,10 +197,24 @@ class FrameStore:
         t = [self.depth_targets(s, i) for s, i, _ in rows] + [self.depth_targets(s, j) for s, _, j in rows]
         return torch.from_numpy(np.stack(t).astype(np.int64)).to(device)
 
-    def attitude_batch(self, rows: np.ndarray, device) -> torch.Tensor:
-        """Ground-truth pitch, roll of pairs (B, 3) rows (seq, i, j) -> (2B, 2) float32, frames i then j."""
-        att = [frame_attitude(self.seqs[s], [i])[0] for s, i, _ in rows]
-        att += [frame_attitude(self.seqs[s], [j])[0] for s, _, j in rows]
+    def attitude_batch(self, rows: np.ndarray, device, source: str = "true") -> torch.Tensor:
+        """Pitch, roll of pairs (B, 3) rows (seq, i, j) -> (2B, 2) float32, frames i then j.
+
+        ``source``: "true" (ground truth, :func:`frame_attitude`) or "gyro" (integrated from the
+        simulated three-axis gyro, :func:`gyro_attitude`; computed once per sequence).
+        """
+        if source == "true":
+            of = lambda s, k: frame_attitude(self.seqs[s], [k])[0]  # noqa: E731
+        elif source == "gyro":
+            cache = self.__dict__.setdefault("_gyro_attitude", {})
+
+            def of(s, k):
+                if s not in cache:
+                    cache[s] = gyro_attitude(self.seqs[s], np.arange(len(self.seqs[s])))
+                return cache[s][k]
+        else:
+            raise ValueError(f"attitude source must be true or gyro, got {source!r}")
+        att = [of(s, i) for s, i, _ in rows] + [of(s, j) for s, _, j in rows]
         return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 
     def batch(self, rows: np.ndarray, augment_seed, device) -> tuple[torch.Tensor, torch.Tensor]:

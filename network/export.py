@@ -1,6 +1,7 @@
 """ONNX export of ``encode`` and ``match`` as two graphs (each frame is encoded once).
 
-- ``encoder.onnx``: ``images (B, 3, H, W) float32 in [0, 1]`` ->
+- ``encoder.onnx``: ``images (B, 3, H, W) float32 in [0, 1]`` (and, for a network lifted at a
+  given attitude, ``attitude (B, 2) float32``: body pitch, roll in radians) ->
   ``w_pos (B, 1, rows, cols)``, ``w_valid (B, 1, rows, cols)``, ``desc (B, 248, rows, cols)``.
   The camera's voxel indices and ground prior are baked in as constants: export again
   after :meth:`BEVOdometryNet.set_camera`.
@@ -26,7 +27,6 @@ import torch
 from torch import nn
 
 from bevfg.config import to_dict
-from bevfg.errors import BevfgError
 from network.model import BEVMaps, BEVOdometryNet
 
 __all__ = ["ENCODER_FILE", "MATCHER_FILE", "OPSET", "EncoderGraph", "MatcherGraph", "export_onnx"]
@@ -46,8 +46,8 @@ class EncoderGraph(nn.Module):
         super().__init__()
         self.net = net
 
-    def forward(self, images: torch.Tensor):
-        m = self.net.encode(images)
+    def forward(self, images: torch.Tensor, attitude: torch.Tensor | None = None):
+        m = self.net.encode(images, attitude=attitude)
         return m.w_pos, m.w_valid, m.desc
 
 
@@ -77,27 +77,25 @@ def export_onnx(model: BEVOdometryNet, out_dir: str | Path, use_valid: bool | No
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if model.cfg.attitude == "given":
-        raise BevfgError(
-            f"config {model.cfg.name!r} lifts each frame at a given attitude (attitude: given): the exported "
-            "encoder takes images only; export a model with attitude none or learned"
-        )
     net = copy.deepcopy(model).to("cpu", torch.float32).eval()
     net.set_camera(net.camera)  # the cast rounded the lift's float64 geometry buffers: rebuild them
     cfg = net.cfg
     use_valid = net.use_valid if use_valid is None else bool(use_valid)
     images = torch.rand(2, 3, cfg.image_height, cfg.image_width)
+    given = cfg.attitude == "given"
+    attitude = torch.tensor([[0.01, -0.004], [-0.006, 0.003]]) if given else None  # (2, 2) pitch, roll
+    enc_inputs = ["images", "attitude"] if given else ["images"]
     enc_path, match_path = out / ENCODER_FILE, out / MATCHER_FILE
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer warnings about shape-derived Python ints (static here)
-        maps = net.encode(images)
+        maps = net.encode(images, attitude=attitude)
         torch.onnx.export(
             EncoderGraph(net),
-            (images,),
+            (images, attitude) if given else (images,),
             str(enc_path),
-            input_names=["images"],
+            input_names=enc_inputs,
             output_names=list(ENCODER_OUTPUTS),
-            dynamic_axes={n: {0: "batch"} for n in ("images", *ENCODER_OUTPUTS)},
+            dynamic_axes={n: {0: "batch"} for n in (*enc_inputs, *ENCODER_OUTPUTS)},
             opset_version=OPSET,
             dynamo=False,
         )

@@ -379,13 +379,12 @@ class LiftSplat(nn.Module):
         lo = np.array([cfg.x_min, cfg.y_min, cfg.z_min]) - m
         hi = np.array([cfg.x_max, cfg.y_max, cfg.z_max]) + m
         cand = np.nonzero(((pts >= lo) & (pts < hi)).all(-1).reshape(-1))[0]
-        HW = Hf * Wf
         self.register_buffer("rays_body", torch.from_numpy(rays).to(dev), persistent=False)  # (Hf, Wf, 3)
         self.register_buffer("cam_centre", torch.from_numpy(centre.copy()).to(dev), persistent=False)  # (3,)
-        self.register_buffer("cand_point", torch.from_numpy(cand).to(dev), persistent=False)  # (Pc,)
-        self.register_buffer("cand_pixel", torch.from_numpy(cand % HW).to(dev), persistent=False)
-        self.register_buffer("cand_ray", torch.from_numpy(rays.reshape(-1, 3)[cand % HW]).to(dev), persistent=False)
-        self.register_buffer("cand_depth", torch.from_numpy(d[cand // HW]).to(dev), persistent=False)
+        self.register_buffer("cand_point", torch.from_numpy(cand).to(dev), persistent=False)  # (Pc,) into (D, Hf, Wf)
+        self.register_buffer(
+            "bin_depth", torch.from_numpy(np.asarray(d, dtype=np.float64).copy()).to(dev), persistent=False
+        )  # (D,)
 
     def depth_logits(self, feat: torch.Tensor, log_prior: torch.Tensor | None = None) -> torch.Tensor:
         """(B, D, Hf, Wf) depth logits (head + prior; ``log_prior`` (B, D, Hf, Wf) replaces the buffer)."""
@@ -404,21 +403,27 @@ class LiftSplat(nn.Module):
         R = attitude_rotation(att)
         return R, (R @ self.cam_centre.to(R.dtype).unsqueeze(-1)).squeeze(-1)
 
-    def levelled_prior(self, R: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-        """The ground prior (B, D, Hf, Wf) of the frames rotated by R (:meth:`levelled_geometry`)."""
+    def levelled_rays(self, R: torch.Tensor) -> torch.Tensor:
+        """Each pixel's ray (B, Hf * Wf, 3) in the levelled frame of frames rotated by R (B, 3, 3)."""
+        return self.rays_body.to(R.dtype).reshape(1, -1, 3) @ R.transpose(1, 2)
+
+    def levelled_prior(self, rays: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """The ground prior (B, D, Hf, Wf) of the frames' levelled rays and camera centres (B, 3)."""
         Hf, Wf = self.cfg.feature_size
-        rz = (self.rays_body.to(R.dtype).reshape(1, -1, 3) @ R.transpose(1, 2))[..., 2].reshape(
-            -1, Hf, Wf
-        )  # (B, Hf, Wf)
+        rz = rays[..., 2].reshape(-1, Hf, Wf)  # (B, Hf, Wf)
         down = rz < -1e-9
         depth = torch.where(down, -centre[:, 2, None, None] / torch.where(down, rz, -torch.ones_like(rz)), torch.inf)
         depth = torch.where(depth > 0, depth, torch.inf)
         return ground_log_prior_torch(self.cfg, depth).float()
 
-    def levelled_cells(self, R: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
-        """BEV cell (B, Pc) of every candidate frustum point of the rotated frames; rows * cols: outside the grid."""
-        dirs = self.cand_ray.to(R.dtype).unsqueeze(0) @ R.transpose(1, 2)  # (B, Pc, 3)
-        pts = centre.unsqueeze(1) + self.cand_depth.to(R.dtype).view(1, -1, 1) * dirs
+    def levelled_cells(self, rays: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """BEV cell (B, Pc) of every candidate frustum point of the frames; rows * cols: outside the grid.
+
+        Every frustum point is placed (B, D, Hf * Wf, 3) and the candidates gathered from them, so an
+        exported encoder stores the (Pc,) candidate indices and not their points.
+        """
+        pts = centre[:, None, None] + self.bin_depth.to(rays.dtype).view(1, -1, 1, 1) * rays.unsqueeze(1)
+        pts = pts.reshape(rays.shape[0], -1, 3).index_select(1, self.cand_point)  # (B, Pc, 3)
         cell = _cell_of(pts, self.cfg)
         return torch.where(cell >= 0, cell, self.cfg.bev_rows * self.cfg.bev_cols)
 
@@ -439,14 +444,14 @@ class LiftSplat(nn.Module):
             if attitude.shape != (feat.shape[0], 2):
                 raise ValueError(f"attitude must be (B, 2) pitch, roll in radians, got {tuple(attitude.shape)}")
             R, centre = self.levelled_geometry(attitude)
-            prior = self.levelled_prior(R, centre) if cfg.depth_prior == "ground" else None
+            rays = self.levelled_rays(R)
+            prior = self.levelled_prior(rays, centre) if cfg.depth_prior == "ground" else None
             depth = F.softmax(self.depth_logits(feat, prior), dim=1)
-            cells = self.levelled_cells(R, centre)  # (B, Pc)
-            bev = levelled_pooling(depth, context, self.cand_point, self.cand_pixel, cells, n_cells)
-            mass = levelled_pooling(depth, None, self.cand_point, self.cand_pixel, cells, n_cells)
-            inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, self.cand_pixel, cells, n_cells).clamp(
-                min=1
-            )
+            cells = self.levelled_cells(rays, centre)  # (B, Pc)
+            pixel = self.cand_point % (Hf * Wf)
+            bev = levelled_pooling(depth, context, self.cand_point, pixel, cells, n_cells)
+            mass = levelled_pooling(depth, None, self.cand_point, pixel, cells, n_cells)
+            inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, pixel, cells, n_cells).clamp(min=1)
         if cfg.bev_norm == "count":
             bev = bev * inv_count.to(bev.dtype)
         elif cfg.bev_norm == "mass":

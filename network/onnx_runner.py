@@ -71,6 +71,8 @@ class OnnxOdometry:
         except Exception as e:  # onnxruntime raises its own exception types
             raise InputFileError(enc if "encoder" in str(e) else mat, f"cannot load ONNX model: {e}") from None
         self._match_inputs = [i.name for i in self.matcher.get_inputs()]
+        #: Whether the encoder takes a per-frame attitude (a network lifted at a given pitch and roll).
+        self.needs_attitude = "attitude" in [i.name for i in self.encoder.get_inputs()]
         shape = self.encoder.get_inputs()[0].shape  # [batch, 3, H, W]
         self.image_size = (int(shape[3]), int(shape[2]))  # (width, height)
         meta = Path(enc).with_name("network.json")
@@ -82,13 +84,26 @@ class OnnxOdometry:
         d = Path(directory)
         return cls(d / "encoder.onnx", d / "matcher.onnx", threads, spin)
 
-    def encode(self, images: np.ndarray) -> OnnxMaps:
-        """Images (B, 3, H, W) float in [0, 1] -> :class:`OnnxMaps`."""
+    def encode(self, images: np.ndarray, attitude: np.ndarray | None = None) -> OnnxMaps:
+        """Images (B, 3, H, W) float in [0, 1] (and attitude (B, 2): pitch, roll, radians) -> :class:`OnnxMaps`.
+
+        ``attitude`` is needed by an encoder exported with one and refused by others.
+        """
         images = np.ascontiguousarray(images, dtype=np.float32)
         w, h = self.image_size
         if images.ndim != 4 or images.shape[1:] != (3, h, w):
             raise ValueError(f"images must be (B, 3, {h}, {w}), got {images.shape}")
-        return OnnxMaps(*self.encoder.run(list(_ENC_OUT), {"images": images}))
+        feeds = {"images": images}
+        if self.needs_attitude:
+            if attitude is None:
+                raise ValueError("this encoder lifts each frame at its attitude: pass encode(images, attitude=(B, 2))")
+            attitude = np.ascontiguousarray(attitude, dtype=np.float32)
+            if attitude.shape != (len(images), 2):
+                raise ValueError(f"attitude must be ({len(images)}, 2), got {attitude.shape}")
+            feeds["attitude"] = attitude
+        elif attitude is not None:
+            raise ValueError("this encoder takes images only (it was exported without an attitude input)")
+        return OnnxMaps(*self.encoder.run(list(_ENC_OUT), feeds))
 
     def match(self, maps_i: OnnxMaps, maps_j: OnnxMaps) -> OnnxPose:
         """Relative pose T_ij (pose of j seen from i) of two batches of maps."""

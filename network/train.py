@@ -118,9 +118,11 @@ def _atomic_torch_save(obj, path: Path) -> None:
     os.replace(tmp, path)
 
 
-#: Network settings a fine-tuning run (``init_from``) may change: the calibration factor, and the
-#: lift stride (a finer stride adds FPN lateral layers, which start at zero: see :func:`load_grown`).
-INIT_MAY_DIFFER = ("cov_scale", "lift_stride", "attitude")
+#: Network settings a fine-tuning run (``init_from``) may change: the calibration factor, the
+#: lift stride (a finer stride adds FPN lateral layers, which start at zero: see :func:`load_grown`),
+#: the attitude source (a learned head starts at its init) and the input size (every weight is
+#: convolutional; the lift's tables are rebuilt for the new camera).
+INIT_MAY_DIFFER = ("cov_scale", "lift_stride", "attitude", "image_width", "image_height")
 
 
 def load_grown(model: BEVOdometryNet, state: dict) -> list[str]:

@@ -305,4 +305,4 @@ def read_oxts(folder: str | Path, frame_stamps: np.ndarray | None = None) -> tup
         bad = np.nonzero(np.diff(t) <= 0)[0]
         if len(bad):
             raise InputFileError(ts_file, "timestamps are not strictly increasing", int(bad[0]) + 2)
-    return WheelLog(t, col["vf"], col["wu"]), ImuLog(t, col["wz"])
+    return WheelLog(t, col["vf"], col["wu"]), ImuLog(t, col["wz"], col["wx"], col["wy"])

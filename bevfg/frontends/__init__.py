@@ -3,7 +3,8 @@
 A front end turns each frame into a :class:`FrameCode` once (``encode``) and any two codes
 into a :class:`bevfg.types.RelativePose` (``match``), so the pipeline can pair a frame
 with several others without recomputing it. Each declares ``metric_scale`` (are its
-translations in metres?) and ``has_covariance`` (does ``match`` fill ``cov``?).
+translations in metres?) and ``has_covariance`` (does ``match`` fill ``cov``?). A front end
+with ``needs_attitude`` true (a levelled network) takes ``encode(..., attitude=(pitch, roll))``.
 
 Implementations are registered by name in :data:`FRONTENDS` and built with
 :func:`make_frontend`; modules are imported only when used (torch is not imported by a

@@ -76,11 +76,9 @@ class NetworkFrontEnd:
                 f"{model}: the model has a {cfg.pose_head!r} pose head, front end {self.name!r} runs "
                 f"{self.pose_head!r} models; use --frontend {other}"
             )
-        if cfg.attitude == "given":
-            raise BevfgError(
-                f"{model}: the model lifts with a given per-frame attitude (attitude: given), which the "
-                "pipeline does not feed; use a model with attitude none or learned"
-            )
+        #: Whether :meth:`encode` needs each frame's body pitch and roll (a levelled model,
+        #: network ``attitude: given``; the pipeline integrates them from a three-axis gyro).
+        self.needs_attitude = cfg.attitude == "given"
         self.input_size = (cfg.image_width, cfg.image_height)
         self.input_camera = camera.resized(*self.input_size)
         self.model_path = model
@@ -117,6 +115,12 @@ class NetworkFrontEnd:
                     f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
                 )
             self._onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
+            if self._onnx.needs_attitude != self.needs_attitude:
+                raise BevfgError(
+                    f"{model}: encoder.onnx {'takes' if self._onnx.needs_attitude else 'lacks'} an attitude input "
+                    f"but model.pt has attitude {cfg.attitude!r}; "
+                    f"re-export with 'bevfg export {ckpt_path} --out {model}'"
+                )
         else:
             raise BevfgError(f"unknown backend {backend!r} (onnx or torch)")
 
@@ -129,6 +133,7 @@ class NetworkFrontEnd:
             "input": f"{self.input_size[0]}x{self.input_size[1]}",
             "trained_steps": self.ckpt.get("state", {}).get("step"),
             "max_baseline_m": self.max_baseline_m,
+            "attitude": self.cfg.attitude,
         }
 
     def _prepare(self, image: np.ndarray) -> np.ndarray:
@@ -140,14 +145,26 @@ class NetworkFrontEnd:
             image = cv2.resize(image, self.input_size, interpolation=cv2.INTER_AREA)
         return (image.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]  # (1, 3, H, W)
 
-    def encode(self, image: np.ndarray, k: int, t: float) -> FrameCode:
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        """Encode one (H, W, 3) RGB image; ``attitude`` (pitch, roll) radians for a levelled model."""
         x = self._prepare(image)
+        att = None
+        if self.needs_attitude:
+            if attitude is None:
+                raise BevfgError(
+                    f"{self.model_path}: the model lifts each frame at the body's pitch and roll (attitude: given); "
+                    "encode needs attitude=(pitch, roll)"
+                )
+            att = np.asarray(attitude, dtype=np.float32).reshape(1, 2)
+        elif attitude is not None:
+            raise BevfgError(f"{self.model_path}: the model takes images only (attitude {self.cfg.attitude!r})")
         if self._onnx is not None:
-            return FrameCode(k, t, self._onnx.encode(x))
+            return FrameCode(k, t, self._onnx.encode(x, att))
         import torch
 
         with torch.no_grad():
-            maps = self.net.encode(torch.from_numpy(x).to(self.device))
+            a = None if att is None else torch.from_numpy(att).to(self.device)
+            maps = self.net.encode(torch.from_numpy(x).to(self.device), attitude=a)
         return FrameCode(k, t, maps)
 
     def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:

@@ -9,8 +9,11 @@
 
 ``imu.csv``::
 
-    t,gyro_z
+    t,gyro_z[,gyro_x,gyro_y]
     0.00,0.0012                        # s, rad/s (about body z, up)
+
+``gyro_x``/``gyro_y`` (rad/s about body x forward, y left) are optional, both or neither; the
+simulator writes them, and a network lifted at the body's attitude needs them.
 
 Extra columns are kept out of the typed log but allowed (e.g. accelerometer axes).
 """
@@ -28,6 +31,7 @@ from bevfg.types import ImuLog, WheelLog
 
 WHEEL_COLUMNS = ("t", "v_left", "v_right", "v", "omega")
 IMU_COLUMNS = ("t", "gyro_z")
+IMU_XY_COLUMNS = ("gyro_x", "gyro_y")
 
 
 def _read_csv(path: str | Path, required: tuple[str, ...], what: str) -> dict[str, np.ndarray]:
@@ -60,7 +64,7 @@ def _read_csv(path: str | Path, required: tuple[str, ...], what: str) -> dict[st
     t = cols["t"]
     for name in required:
         bad = np.nonzero(~np.isfinite(cols[name]))[0]
-        if len(bad) and name in ("t", "v", "omega", "gyro_z"):
+        if len(bad) and name in ("t", "v", "omega", "gyro_z", "gyro_x", "gyro_y"):
             raise InputFileError(path, f"non-finite {name}", int(lines[bad[0]]))
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if len(bad):
@@ -75,9 +79,15 @@ def read_wheel_csv(path: str | Path) -> WheelLog:
 
 
 def read_imu_csv(path: str | Path) -> ImuLog:
-    """Read ``imu.csv`` (columns t, gyro_z required)."""
-    c = _read_csv(path, IMU_COLUMNS, "IMU")
-    return ImuLog(c["t"], c["gyro_z"])
+    """Read ``imu.csv`` (columns t, gyro_z required; gyro_x, gyro_y optional, both or neither)."""
+    with open(require_file(path, "IMU CSV"), encoding="utf-8", errors="replace") as f:
+        header = [h.strip() for h in f.readline().strip().split(",")]
+    xy = [c for c in IMU_XY_COLUMNS if c in header]
+    if len(xy) == 1:
+        other = IMU_XY_COLUMNS[1 - IMU_XY_COLUMNS.index(xy[0])]
+        raise InputFileError(path, f"header has {xy[0]} but not {other} (give both or neither)", 1)
+    c = _read_csv(path, IMU_COLUMNS + tuple(xy), "IMU")
+    return ImuLog(c["t"], c["gyro_z"], c.get("gyro_x"), c.get("gyro_y"))
 
 
 def _write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> Path:
@@ -104,5 +114,8 @@ def write_wheel_csv(path: str | Path, log: WheelLog) -> Path:
 
 
 def write_imu_csv(path: str | Path, log: ImuLog) -> Path:
-    """Write ``imu.csv`` with the header t,gyro_z (atomic)."""
-    return _write_csv(path, {"t": log.t, "gyro_z": log.gyro_z})
+    """Write ``imu.csv`` with the header t,gyro_z (plus gyro_x,gyro_y for a three-axis log; atomic)."""
+    cols = {"t": log.t, "gyro_z": log.gyro_z}
+    if log.three_axis:
+        cols.update(gyro_x=log.gyro_x, gyro_y=log.gyro_y)
+    return _write_csv(path, cols)

@@ -96,14 +96,21 @@ class Odometry:
                 self.log.sensor_notes.append(f"gyro [{t0:.3f}, {t1:.3f}]: {e}")
         return wheel, gyro
 
-    def step(self, image: np.ndarray, t: float, k: int | None = None) -> np.ndarray:
-        """Process one frame: (H, W, 3) uint8 RGB image at time t -> online pose (3, 3)."""
+    def step(self, image: np.ndarray, t: float, k: int | None = None, attitude: np.ndarray | None = None) -> np.ndarray:
+        """Process one frame: (H, W, 3) uint8 RGB image at time t -> online pose (3, 3).
+
+        ``attitude``: the body's (pitch, roll) in radians at t, for a front end that lifts each
+        frame at it (``frontend.needs_attitude``); passed on to its ``encode``.
+        """
         k = self._next_k if k is None else int(k)
         self._next_k = k + 1
         key = self._key
         self._key += 1
         self._frame_of_key[key] = k
-        code = self.frontend.encode(image, k, float(t))
+        if attitude is None:
+            code = self.frontend.encode(image, k, float(t))
+        else:
+            code = self.frontend.encode(image, k, float(t), attitude=attitude)
         visual = []
         predicted = None  # the new frame's pose predicted from the consecutive edge
         for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads

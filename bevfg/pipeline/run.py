@@ -29,6 +29,9 @@ from bevfg.types import Trajectory
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_MODEL = REPO / "models" / "bevdwpvo-cpu"
 DEFAULT_MODELS = {"bev-dwpvo": DEFAULT_MODEL, "bev-regress": REPO / "models" / "bevregress-cpu"}
+#: The shipped levelled bev-dwpvo model (each frame lifted at the gyro's pitch and roll): the
+#: default when the run has a three-axis gyro log.
+LEVELLED_MODEL = REPO / "models" / "bevdwpvo-cpu-level"
 
 
 @dataclass(frozen=True)
@@ -70,9 +73,43 @@ def _load_log(spec: str, own, reader, what: str):
     return reader(spec)
 
 
-def resolve_model(opts: RunOptions) -> str:
-    """The model of a run: ``opts.model``, else the shipped model of its front end."""
-    return opts.model or str(DEFAULT_MODELS.get(opts.frontend, DEFAULT_MODEL))
+def resolve_model(opts: RunOptions, imu=None) -> str:
+    """The model of a run: ``opts.model``, else the shipped model of its front end.
+
+    With ``imu`` (the run's IMU log) of three axes, bev-dwpvo's default is the levelled model.
+    """
+    if opts.model:
+        return opts.model
+    if opts.frontend == "bev-dwpvo" and imu is not None and imu.three_axis and LEVELLED_MODEL.is_dir():
+        return str(LEVELLED_MODEL)
+    return str(DEFAULT_MODELS.get(opts.frontend, DEFAULT_MODEL))
+
+
+def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
+    """Per-frame (pitch, roll) (M, 2) at ``stamps`` (M,) for a front end that lifts each frame at them.
+
+    Integrated from the three-axis gyro ``log`` (named ``source`` in errors), whether or not the
+    gyro is also fused in the graph. Returns ``(attitudes, info)``, or ``(None, None)`` for a
+    front end that takes images only.
+    """
+    from bevfg.attitude import LEAK_S, frame_attitude_from_imu
+
+    if not getattr(frontend, "needs_attitude", False):
+        return None, None
+    if log is None:
+        raise BevfgError(
+            f"{root}: the model lifts each frame at the body's pitch and roll, integrated from a "
+            "three-axis gyro, and the sequence has no IMU log; give --imu FILE (t, gyro_z, gyro_x, gyro_y) "
+            f"or run an image-only model (--model {DEFAULT_MODEL})"
+        )
+    att = frame_attitude_from_imu(log, stamps, source=source)
+    info = {
+        "source": source,
+        "leak_s": LEAK_S,
+        "pitch_std_deg": float(np.degrees(att[:, 0].std())),
+        "roll_std_deg": float(np.degrees(att[:, 1].std())),
+    }
+    return att, info
 
 
 def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None) -> str:
@@ -121,12 +158,16 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     if imu is not None:
         fused.append("sensors.gyro=true")
     graph_cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *fused))
+    # The gyro that gives a levelled front end its pitch and roll: --imu's, else the sequence's own.
+    att_log, att_source = (imu, opts.imu) if opts.imu not in ("", "auto") else (seq.imu, f"{seq.root}: its IMU log")
+    model = resolve_model(opts, att_log)
     if frontend is None:
-        frontend = make_frontend(opts.frontend, camera=seq.camera, model=resolve_model(opts), backend=opts.backend)
+        frontend = make_frontend(opts.frontend, camera=seq.camera, model=model, backend=opts.backend)
     stride = opts.stride or int(getattr(frontend, "recommended_stride", 1))
     frames = list(range(opts.start, end, stride))
     if len(frames) < 2:
         raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
+    attitude, attitude_info = _frame_attitudes(frontend, seq.root, att_log, att_source, seq.stamps[frames])
     out = Path(out)
     (out / "plots").mkdir(parents=True, exist_ok=True)
 
@@ -134,13 +175,13 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     odo = Odometry(frontend, graph_cfg, wheel=wheel, imu=imu)
     codes_for_plots = {}
     t0 = time.perf_counter()
-    for k in tqdm(frames, desc=f"run {seq.name}", unit="frame", disable=not progress):
+    for n, k in enumerate(tqdm(frames, desc=f"run {seq.name}", unit="frame", disable=not progress)):
         try:
             image = seq.image(k)
         except InputFileError as e:
             odo.skip(k, str(e))
             continue
-        odo.step(image, seq.stamps[k], k)
+        odo.step(image, seq.stamps[k], k, attitude=None if attitude is None else attitude[n])
         if len(codes_for_plots) < opts.match_plots and len(odo.window) >= 2 and k % max(len(frames) // 4, 1) == 0:
             codes_for_plots[k] = odo.last_codes[-2:]
     elapsed = time.perf_counter() - t0
@@ -179,13 +220,12 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
         "frames_per_s": round(result.frames_per_s, 2),
         "frontend": getattr(frontend, "describe", lambda: {"name": opts.frontend})(),
         "fused": fused,
+        **({"attitude": attitude_info} if attitude_info else {}),
     }
     atomic_write_text(out / "metrics.json", json.dumps({"run": info, "metrics": result.metrics}, indent=2) + "\n")
     if result.table:
         atomic_write_text(out / "metrics.txt", result.table + "\n")
-    save_config(
-        {"options": to_dict(replace(opts, model=resolve_model(opts))), "graph": to_dict(graph_cfg)}, out / "config.yaml"
-    )
+    save_config({"options": to_dict(replace(opts, model=model)), "graph": to_dict(graph_cfg)}, out / "config.yaml")
     plots = write_plots(out / "plots", gt, trajs, results, frontend, codes_for_plots) if opts.plots else []
     write_report(out, seq, info, result, plots)
     return result

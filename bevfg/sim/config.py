@@ -10,8 +10,9 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
-#: Bumped whenever the bytes written for a given seed and config change.
-SIM_VERSION = "1.1"
+#: Bumped whenever the bytes written for a given seed and config change
+#: (1.2: imu.csv gains gyro_x, gyro_y; every other file as in 1.1).
+SIM_VERSION = "1.2"
 
 
 class Facing(enum.Enum):

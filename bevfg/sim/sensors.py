@@ -45,8 +45,8 @@ def simulate_gyro(t: np.ndarray, w_true: np.ndarray, cfg: SensorConfig, rng: np.
     """A 3-axis gyro (N, 3), rad/s, from the true body rates (N, 3) at times t (N,).
 
     The gyro model of :func:`simulate_sensors` (initial bias, bias random walk, white noise),
-    drawn independently per axis. (The simulator's logs carry the z axis only; the attitude
-    study draws the full gyro from the ground-truth rotation with this.)
+    drawn independently per axis. The simulator's ``imu.csv`` takes its x and y axes from this
+    (:func:`bevfg.sim.sequence.gyro_xy`; the z axis comes from :func:`simulate_sensors`).
     """
     w_true = np.asarray(w_true, dtype=np.float64)
     n = len(t)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import shutil
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -25,6 +25,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from bevfg.attitude import body_rates
 from bevfg.config import from_dict, load_config, load_yaml, to_dict
 from bevfg.data.base import zyx_angles
 from bevfg.errors import ConfigError, InputFileError
@@ -41,10 +42,10 @@ from bevfg.io import (
 from bevfg.io.atomic import atomic_write_bytes
 from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
 from bevfg.sim.render import Renderer, make_look
-from bevfg.sim.sensors import simulate_sensors
+from bevfg.sim.sensors import simulate_gyro, simulate_sensors
 from bevfg.sim.vehicle import body_poses, drive, plan_route
 from bevfg.sim.world import MovingCars, Terrain, World, build_world, make_roads
-from bevfg.types import Camera
+from bevfg.types import Camera, ImuLog
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "sim"
 PRESETS = ("train", "val", "test", "demo")
@@ -197,6 +198,16 @@ def _png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+def gyro_xy(sim: SimResult, cfg: SimConfig, seed: int, imu: ImuLog) -> ImuLog:
+    """``imu`` with the x and y axes added: the true body rates read by the same gyro model.
+
+    They have their own random stream (so the z axis and every other output stay as they were
+    before the simulator logged three axes).
+    """
+    w = simulate_gyro(sim.t_log, body_rates(sim.t_log, sim.T_Wb[:, :3, :3]), cfg.sensors, _rng(seed, 10))
+    return replace(imu, gyro_x=w[:, 0], gyro_y=w[:, 1])
+
+
 def _meta(cfg: SimConfig, seed: int, name: str, sim: SimResult, draw) -> dict:
     K = sim.camera.K
     dist = float(np.sum(np.linalg.norm(np.diff(sim.T_Wb[:, :2, 3], axis=0), axis=1)))
@@ -270,7 +281,7 @@ def simulate(
         sim.t_log, sim.v, sim.omega, sim.gyro_true, cfg.sensors, cfg.vehicle.track_m, _rng(seed, 9)
     )
     write_wheel_csv(tmp / "wheel.csv", wheel)
-    write_imu_csv(tmp / "imu.csv", imu)
+    write_imu_csv(tmp / "imu.csv", gyro_xy(sim, cfg, seed, imu))
     T_0b = se3_inverse(sim.T_Wb[0]) @ sim.T_Wb
     roll, pitch, yaw = zyx_angles(T_0b[:, :3, :3])
     gt = np.column_stack(

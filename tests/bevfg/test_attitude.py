@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bevfg.attitude import body_rates, pitch_roll_from_gyro
+from bevfg.attitude import body_rates, frame_attitude_from_imu, pitch_roll_from_gyro
 from bevfg.data.base import euler_zyx
 
 
@@ -60,3 +60,21 @@ def test_bad_input_is_refused():
         pitch_roll_from_gyro(np.arange(3.0), np.zeros((3, 3)), tau_s=0.0)
     with pytest.raises(ValueError, match="N >= 2"):
         body_rates(np.zeros(1), np.eye(3)[None])
+
+
+def test_frame_attitudes_from_a_three_axis_log():
+    from bevfg.errors import BevfgError
+    from bevfg.types import ImuLog
+
+    t, yaw, pitch, roll = _motion()
+    pitch, roll = pitch - pitch[0], roll - roll[0]  # the integration starts level
+    w = body_rates(t, euler_zyx(roll, pitch, yaw))
+    stamps = np.array([0.0, 1.234, 5.0, t[-1]])
+    att = frame_attitude_from_imu(ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), stamps, tau_s=np.inf)
+    want = np.c_[np.interp(stamps, t, pitch), np.interp(stamps, t, roll)]
+    np.testing.assert_allclose(att, want, atol=2e-5)
+    assert np.abs(want).max() > 0.01  # (the body does pitch and roll)
+    with pytest.raises(BevfgError, match="z gyro only"):
+        frame_attitude_from_imu(ImuLog(t, w[:, 2]), stamps, source="seq/imu.csv")
+    with pytest.raises(BevfgError, match=r"seq/imu.csv: covers \[0.000, 10.000\] s.*1 frame"):
+        frame_attitude_from_imu(ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), [1.0, 10.5], source="seq/imu.csv")

@@ -208,7 +208,13 @@ def test_sensor_csv_round_trip(tmp_path):
     no_lr = read_wheel_csv(write_wheel_csv(tmp_path / "w2.csv", WheelLog(t, w.v, w.omega)))
     assert np.all(np.isnan(no_lr.v_left))
     imu = ImuLog(t, np.cos(t))
-    np.testing.assert_array_equal(read_imu_csv(write_imu_csv(tmp_path / "imu.csv", imu)).gyro_z, imu.gyro_z)
+    back = read_imu_csv(write_imu_csv(tmp_path / "imu.csv", imu))
+    np.testing.assert_array_equal(back.gyro_z, imu.gyro_z)
+    assert not back.three_axis and back.gyro_x is None
+    imu3 = ImuLog(t, np.cos(t), 0.1 * np.sin(t), -0.2 * t)
+    back = read_imu_csv(write_imu_csv(tmp_path / "imu3.csv", imu3))
+    assert back.three_axis
+    np.testing.assert_array_equal(back.rates(), np.c_[imu3.gyro_x, imu3.gyro_y, imu3.gyro_z])
 
 
 def test_sensor_csv_bad_input(tmp_path):
@@ -223,4 +229,10 @@ def test_sensor_csv_bad_input(tmp_path):
         read_imu_csv(p)
     p.write_text("t,gyro_z\n0,1\n0,2\n")
     with pytest.raises(InputFileError, match=r":3: timestamps are not strictly increasing"):
+        read_imu_csv(p)
+    p.write_text("t,gyro_z,gyro_x\n0,1,0\n")
+    with pytest.raises(InputFileError, match=r":1: header has gyro_x but not gyro_y"):
+        read_imu_csv(p)
+    p.write_text("t,gyro_z,gyro_x,gyro_y\n0,1,0,0\n0.01,1,,0\n")
+    with pytest.raises(InputFileError, match=r":3: non-finite gyro_x"):
         read_imu_csv(p)

@@ -93,7 +93,7 @@ def test_pitching_down_brings_the_ground_prior_nearer():
     lift = _lift(CFG, load_camera("sim", CFG))
     with torch.no_grad():
         R, centre = lift.levelled_geometry(torch.tensor([[0.0, 0.0], [0.01, 0.0]]))
-        prior = lift.levelled_prior(R, centre)  # (2, D, Hf, Wf)
+        prior = lift.levelled_prior(lift.levelled_rays(R), centre)  # (2, D, Hf, Wf)
     d = torch.as_tensor(CFG.depth_values(), dtype=prior.dtype)
     ground = (prior[0] < 0).any(0)  # pixels with a ground prior in range
     peak0, peak1 = d[prior[0].argmax(0)][ground], d[prior[1].argmax(0)][ground]
@@ -143,8 +143,7 @@ def test_given_attitude_model_needs_the_attitude_and_the_head_model_reports_its_
     assert est.attitude.shape == (2, 2)
 
 
-def test_the_attitude_head_model_exports_to_onnx_and_a_given_attitude_model_does_not(tmp_path):
-    from bevfg.errors import BevfgError
+def test_the_attitude_head_model_exports_to_onnx(tmp_path):
     from network.export import export_onnx
     from network.onnx_runner import OnnxOdometry
 
@@ -159,14 +158,39 @@ def test_the_attitude_head_model_exports_to_onnx_and_a_given_attitude_model_does
         want = net.encode(x)
     assert want.attitude.abs().min() > 1e-3
     ort = OnnxOdometry(enc, match)
+    assert not ort.needs_attitude
     got = ort.encode(x.numpy())
     np.testing.assert_allclose(got[2], want.desc.numpy(), atol=2e-4, rtol=1e-3)
     np.testing.assert_allclose(got[0], want.w_pos.numpy(), atol=2e-4, rtol=1e-3)
     one = ort.encode(x[1:].numpy())  # another batch size than the export's
     np.testing.assert_allclose(one[2], want.desc[1:].numpy(), atol=2e-4, rtol=1e-3)
-    given, _ = _tiny_model("given")
-    with pytest.raises(BevfgError, match="attitude: given"):
-        export_onnx(given, tmp_path / "g")
+    with pytest.raises(ValueError, match="images only"):
+        ort.encode(x.numpy(), attitude=np.zeros((2, 2)))
+
+
+def test_a_given_attitude_model_exports_with_an_attitude_input(tmp_path):
+    from network.export import export_onnx
+    from network.onnx_runner import OnnxOdometry
+
+    net, cfg = _tiny_model("given")
+    enc, match = export_onnx(net, tmp_path)
+    ort = OnnxOdometry(enc, match)
+    assert ort.needs_attitude
+    x = torch.rand(3, 3, cfg.image_height, cfg.image_width)
+    att = torch.tensor([[0.02, -0.01], [-0.03, 0.0], [0.0, 0.015]])  # within the +-3 deg clamp
+    with torch.no_grad():
+        want = net.encode(x, attitude=att)
+        level = net.encode(x, attitude=torch.zeros(3, 2))
+    assert (want.desc - level.desc).abs().max() > 1e-3  # the attitude moves the maps
+    got = ort.encode(x.numpy(), attitude=att.numpy())
+    np.testing.assert_allclose(got[2], want.desc.numpy(), atol=2e-4, rtol=1e-3)
+    np.testing.assert_allclose(got[1], want.w_valid.numpy(), atol=2e-4, rtol=1e-3)
+    one = ort.encode(x[2:].numpy(), attitude=att[2:].numpy())
+    np.testing.assert_allclose(one[2], want.desc[2:].numpy(), atol=2e-4, rtol=1e-3)
+    with pytest.raises(ValueError, match="attitude"):
+        ort.encode(x.numpy())
+    with pytest.raises(ValueError, match=r"\(3, 2\)"):
+        ort.encode(x.numpy(), attitude=np.zeros((2, 2)))
 
 
 def test_a_new_attitude_head_keeps_its_init_when_fine_tuning():

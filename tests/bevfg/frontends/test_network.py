@@ -103,15 +103,57 @@ def test_torch_only_model_dir_then_export_in_place(packaged, tmp_path):
     assert make_frontend("bev-dwpvo", camera=seq.camera, model=slim, backend="onnx").gap_factors
 
 
-@pytest.mark.parametrize("backend", ["torch", "onnx"])
-def test_a_given_attitude_model_is_refused(tiny_sim_root, tmp_path, backend):
-    from bevfg.errors import BevfgError
-
+@pytest.fixture(scope="module")
+def levelled(tiny_sim_root, tmp_path_factory):
+    """A random-weight tiny model lifted at a given attitude (network ``attitude: given``), packaged."""
     seq = open_sequence(tiny_sim_root / "sequences" / "00")
     cfg = load_network_config("cpu", [*TINY_NET, "attitude=given"])
-    net = BEVOdometryNet(cfg, seq.camera.resized(cfg.image_width, cfg.image_height))
+    torch.manual_seed(0)
+    net = BEVOdometryNet(cfg, seq.camera.resized(cfg.image_width, cfg.image_height)).eval()
+    tmp = tmp_path_factory.mktemp("levelled")
     state = {"format": CHECKPOINT_FORMAT, "network_config": to_dict(cfg), "camera": camera_to_dict(net.camera),
              "model": net.state_dict(), "train_config": {}}  # fmt: skip
-    torch.save(state, tmp_path / "x.ckpt")
-    with pytest.raises(BevfgError, match="attitude"):
-        make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "x.ckpt", backend=backend)
+    torch.save(state, tmp / "x.ckpt")
+    return seq, package_model(tmp / "x.ckpt", tmp / "model")
+
+
+def test_a_levelled_model_runs_on_both_backends_at_the_given_attitude(levelled):
+    from bevfg.errors import BevfgError
+
+    seq, model = levelled
+    fe_t = make_frontend("bev-dwpvo", camera=seq.camera, model=model, backend="torch")
+    fe_o = make_frontend("bev-dwpvo", camera=seq.camera, model=model, backend="onnx")
+    assert fe_t.needs_attitude and fe_o.needs_attitude and fe_o.describe()["attitude"] == "given"
+    att = {0: (0.01, -0.005), 2: (-0.008, 0.002)}
+    a = [fe_t.encode(seq.image(k), k, seq.stamps[k], attitude=att[k]) for k in (0, 2)]
+    b = [fe_o.encode(seq.image(k), k, seq.stamps[k], attitude=att[k]) for k in (0, 2)]
+    np.testing.assert_allclose(b[0].data.desc, a[0].data.desc.numpy(), atol=2e-4, rtol=1e-3)
+    ra, rb = fe_t.match(*a), fe_o.match(*b)
+    np.testing.assert_allclose(ra.T_ij, rb.T_ij, atol=5e-4)
+    level = fe_o.encode(seq.image(0), 0, seq.stamps[0], attitude=(0.0, 0.0))
+    assert np.abs(level.data.desc - b[0].data.desc).max() > 1e-4  # the attitude reaches the lift
+    for fe in (fe_t, fe_o):
+        with pytest.raises(BevfgError, match="pitch and roll"):
+            fe.encode(seq.image(0), 0, seq.stamps[0])
+
+
+def test_an_image_only_model_refuses_an_attitude(packaged):
+    from bevfg.errors import BevfgError
+
+    seq, model = packaged
+    fe = make_frontend("bev-dwpvo", camera=seq.camera, model=model, backend="onnx")
+    assert not fe.needs_attitude
+    with pytest.raises(BevfgError, match="images only"):
+        fe.encode(seq.image(0), 0, seq.stamps[0], attitude=(0.0, 0.0))
+
+
+def test_an_encoder_exported_without_the_attitude_input_is_refused(levelled, packaged, tmp_path):
+    import shutil
+
+    from bevfg.errors import BevfgError
+
+    seq, model = levelled
+    mixed = shutil.copytree(model, tmp_path / "mixed")
+    shutil.copy(packaged[1] / "encoder.onnx", mixed / "encoder.onnx")  # an image-only graph beside model.pt
+    with pytest.raises(BevfgError, match="re-export"):
+        make_frontend("bev-dwpvo", camera=seq.camera, model=mixed, backend="onnx")

@@ -201,3 +201,54 @@ def test_batch_yaml_variants(tiny_sim_root, tmp_path):
     spec.write_text(f"sequences: [{tiny_sim_root}]\nvariants:\n  bad: {{whel: auto}}\n")
     with pytest.raises(BevfgError, match="unknown key 'whel'"):
         jobs_from_spec(spec)
+
+
+class LevelledOracle(OracleFrontEnd):
+    """An oracle that, like a levelled network, needs each frame's pitch and roll; it records them."""
+
+    needs_attitude = True
+
+    def __init__(self, seq, seed=0):
+        super().__init__(seq, seed)
+        self.attitudes = {}
+
+    def encode(self, image, k, t, attitude=None):
+        assert attitude is not None
+        self.attitudes[k] = np.asarray(attitude)
+        return super().encode(image, k, t)
+
+
+def test_the_run_feeds_a_levelled_front_end_the_gyros_pitch_and_roll(seq_dir, tmp_path):
+    from network.dataset import frame_attitude
+
+    seq = open_sequence(seq_dir)
+    assert seq.imu is not None and seq.imu.three_axis  # the simulator logs all three axes
+    fe = LevelledOracle(seq)
+    run_sequence(seq_dir, tmp_path / "run", RunOptions(plots=False), False, fe)
+    frames = sorted(fe.attitudes)
+    assert frames == list(range(len(seq)))
+    got, true = np.array([fe.attitudes[k] for k in frames]), frame_attitude(seq, frames)
+    assert np.degrees(true[:, 0]).std() > 0.05  # the body does pitch
+    assert np.degrees(np.abs(got - true)).max() < 0.5  # gyro bias x leak: an offset of a few tenths at most
+    step = np.degrees(np.abs(np.diff(got - true, axis=0))).max()
+    assert step < 0.05, step  # what the lift needs: the change between frames
+    info = json.loads((tmp_path / "run" / "metrics.json").read_text())["run"]["attitude"]
+    assert info["leak_s"] == 2.0 and "IMU log" in info["source"]
+
+
+def test_a_levelled_front_end_without_a_three_axis_gyro_is_refused(seq_dir, tmp_path):
+    lines = (seq_dir / "imu.csv").read_text().splitlines()
+    z_only = [",".join(line.split(",")[:2]) for line in lines]  # t, gyro_z
+    (seq_dir / "imu.csv").write_text("\n".join(z_only) + "\n")
+    seq = open_sequence(seq_dir)
+    with pytest.raises(BevfgError, match="gyro_x and gyro_y"):
+        run_sequence(seq_dir, tmp_path / "run", RunOptions(plots=False), False, LevelledOracle(seq))
+    (seq_dir / "imu.csv").unlink()
+    with pytest.raises(BevfgError, match="no IMU log; give --imu"):
+        run_sequence(seq_dir, tmp_path / "run2", RunOptions(plots=False), False, LevelledOracle(seq))
+    # A three-axis log given with --imu serves (here: the simulator's, written elsewhere).
+    full = tmp_path / "imu3.csv"
+    full.write_text("\n".join(lines) + "\n")
+    fe = LevelledOracle(open_sequence(seq_dir))
+    run_sequence(seq_dir, tmp_path / "run3", RunOptions(plots=False, imu=str(full)), False, fe)
+    assert len(fe.attitudes) == len(fe.gt)

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
+from bevfg.attitude import body_rates
 from bevfg.config import to_dict
-from bevfg.data.base import zyx_angles
+from bevfg.data.base import euler_zyx, zyx_angles
 from bevfg.geometry import camera_to_body, se3_inverse
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.sim import GT_COLUMNS, SIM_VERSION, is_complete, load_sim_config, prepare, simulate
@@ -64,6 +65,13 @@ def test_layout_and_readback(seq, small_cfg):
     imu = read_imu_csv(seq / "imu.csv")
     assert len(wheel) == len(imu) == (n - 1) * 10 + 1
     np.testing.assert_allclose(np.diff(wheel.t), 0.01)
+    # three gyro axes; x and y read the body rates of the ground-truth rotation (noise 0.002 rad/s,
+    # bias 0.003 rad/s at 1 sigma, so well within 0.03 rad/s)
+    assert imu.three_axis
+    gt = np.genfromtxt(seq / "gt_motion.csv", delimiter=",", names=True)
+    w = body_rates(gt["t"], euler_zyx(gt["roll"], gt["pitch"], gt["yaw"]))
+    np.testing.assert_allclose(imu.rates()[:, :2], w[:, :2], atol=0.03)
+    assert np.corrcoef(imu.gyro_y, w[:, 1])[0, 1] > 0.5  # the pitch vibration shows
     assert meta["seed"] == SEED and meta["version"] == SIM_VERSION
     assert meta["config"] == to_dict(small_cfg)
     assert (meta["camera"]["width"], meta["camera"]["height"]) == (160, 48)
