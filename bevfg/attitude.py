@@ -10,7 +10,13 @@ pitch and roll with the ZYX Euler-rate kinematics
     pitch' = cos(roll) w_y - sin(roll) w_z
 
 and an optional leak (a first-order high-pass, time constant ``tau_s``): a gyro bias then
-makes a bounded, slowly varying offset (``bias * tau``) instead of a growing drift. The lift
+makes a bounded, slowly varying offset (``bias * tau``) instead of a growing drift, and the
+attitude is relative to the slowly varying mean, the road's grade. An offset common to a
+step's two frames still scales the lifted ground (0.3 degrees is 3 % at 10 m), so
+:func:`remove_rate_bias` first takes the bias out: pitch and roll stay bounded, so over a
+long window their rates average to nearly nothing and the mean rate is the bias. (Not quite
+in a sustained turn while pitched: the body x rate then has a mean ``-sin(pitch) yaw'``, which
+the window takes for bias; a full circle per 20 s on a 3 % grade would be 0.002 rad/s.) The lift
 is insensitive to an offset common to the two frames of a step and sensitive to the
 difference (docs/training.md, the attitude study), which is what a gyro measures well.
 """
@@ -19,11 +25,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LEAK_S", "body_rates", "frame_attitude_from_imu", "pitch_roll_from_gyro"]
+__all__ = [
+    "BIAS_WINDOW_S",
+    "LEAK_S",
+    "body_rates",
+    "frame_attitude_from_imu",
+    "pitch_roll_from_gyro",
+    "remove_rate_bias",
+]
 
-#: The leak's time constant the pipeline integrates with (docs/attitude_sensitivity.md: 1-2 s
-#: give the step's pitch change to about 0.05 degrees with the simulator's gyro).
-LEAK_S = 2.0
+#: What the pipeline integrates with (docs/attitude_sensitivity.md, "The pipeline's gyro
+#: attitude"): the x and y rates less their mean over a centred 20 s window (a bounded pitch and
+#: roll average to no rate, a gyro bias does not), then a 10 s leak.
+LEAK_S = 10.0
+BIAS_WINDOW_S = 20.0
 
 
 def body_rates(t: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -81,11 +96,36 @@ def pitch_roll_from_gyro(
     return out
 
 
-def frame_attitude_from_imu(imu, stamps: np.ndarray, tau_s: float = LEAK_S, source: str = "IMU log") -> np.ndarray:
+def remove_rate_bias(t: np.ndarray, gyro: np.ndarray, window_s: float, axes=(0, 1)) -> np.ndarray:
+    """Body rates (N, 3) less, on ``axes``, their mean over a window of ``window_s`` centred on each sample.
+
+    The window is cut at the ends of the log (never extended). Returns a new array.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    w = np.array(gyro, dtype=np.float64)
+    if not window_s > 0:
+        raise ValueError(f"window_s must be positive, got {window_s}")
+    lo = np.searchsorted(t, t - window_s / 2)
+    hi = np.searchsorted(t, t + window_s / 2, side="right")
+    for a in axes:
+        c = np.concatenate([[0.0], np.cumsum(w[:, a])])
+        w[:, a] -= (c[hi] - c[lo]) / (hi - lo)
+    return w
+
+
+def frame_attitude_from_imu(
+    imu,
+    stamps: np.ndarray,
+    tau_s: float = LEAK_S,
+    bias_window_s: float | None = BIAS_WINDOW_S,
+    source: str = "IMU log",
+) -> np.ndarray:
     """Pitch and roll (M, 2), radians, at frame times ``stamps`` (M,) from a three-axis :class:`ImuLog`.
 
-    The whole log is integrated once (:func:`pitch_roll_from_gyro`, leak ``tau_s``, starting
-    level) and read at the stamps by linear interpolation. ``source`` names the log in errors.
+    The x and y rates lose their bias (:func:`remove_rate_bias` over ``bias_window_s``; None:
+    kept), the whole log is integrated once (:func:`pitch_roll_from_gyro`, leak ``tau_s``,
+    starting level) and read at the stamps by linear interpolation. ``source`` names the log
+    in errors.
     """
     from bevfg.errors import BevfgError
 
@@ -104,5 +144,6 @@ def frame_attitude_from_imu(imu, stamps: np.ndarray, tau_s: float = LEAK_S, sour
             f"{source}: covers [{t[0]:.3f}, {t[-1]:.3f}] s, but frames need the attitude at {stamps[k]:.3f} s "
             f"({int(out.sum())} frame(s) outside)"
         )
-    att = pitch_roll_from_gyro(t, imu.rates(), tau_s=tau_s)
+    w = imu.rates() if bias_window_s is None else remove_rate_bias(t, imu.rates(), bias_window_s)
+    att = pitch_roll_from_gyro(t, w, tau_s=tau_s)
     return np.stack([np.interp(stamps, t, att[:, 0]), np.interp(stamps, t, att[:, 1])], axis=1)

@@ -57,12 +57,12 @@ def gap_factor(gaps, factors, gap: float) -> float:
 
 
 @torch.no_grad()
-def pair_predictions(model, store, rows: np.ndarray, batch: int = 8, attitude: str = "gyro"):
+def pair_predictions(model, store, rows: np.ndarray, batch: int = 8, attitude: str = "imu"):
     """Estimates and covariances (P, 3, 3) of pairs (P, 3) rows (seq, i, j) of a FrameStore.
 
     A levelled model (network ``attitude: given``) lifts each frame at the ``attitude``
-    source's pitch and roll (:meth:`FrameStore.attitude_batch`: "gyro", as the pipeline
-    runs it, or "true").
+    source's pitch and roll (:meth:`FrameStore.attitude_batch`: "imu", the sequences' own
+    gyro integrated as the pipeline does; "gyro"; or "true").
     """
     model.eval()
     T, C = [], []

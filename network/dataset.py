@@ -126,6 +126,16 @@ def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> n
     return np.stack([np.interp(ts, t, att[:, 0]), np.interp(ts, t, att[:, 1])], axis=1)
 
 
+def imu_attitude(seq, frames) -> np.ndarray:
+    """Pitch and roll (M, 2) of frames (M,) from the sequence's own three-axis IMU log, as ``bevfg run``."""
+    from bevfg.attitude import frame_attitude_from_imu
+
+    if seq.imu is None:
+        raise ConfigError(f"{seq.root}: no IMU log, so no gyro attitude")
+    ts = np.asarray(seq.stamps)[np.asarray(frames, dtype=np.int64)]
+    return frame_attitude_from_imu(seq.imu, ts, source=f"{seq.root}: its IMU log")
+
+
 class FrameStore:
     """Resized frames of a list of sequences sharing one camera model.
 
@@ -200,20 +210,23 @@ class FrameStore:
     def attitude_batch(self, rows: np.ndarray, device, source: str = "true") -> torch.Tensor:
         """Pitch, roll of pairs (B, 3) rows (seq, i, j) -> (2B, 2) float32, frames i then j.
 
-        ``source``: "true" (ground truth, :func:`frame_attitude`) or "gyro" (integrated from the
-        simulated three-axis gyro, :func:`gyro_attitude`; computed once per sequence).
+        ``source``: "true" (ground truth, :func:`frame_attitude`), "imu" (integrated from the
+        sequence's own three-axis IMU log as ``bevfg run`` does,
+        :func:`bevfg.attitude.frame_attitude_from_imu`) or "gyro" (from a simulated three-axis
+        gyro, :func:`gyro_attitude`); the last two are computed once per sequence.
         """
         if source == "true":
             of = lambda s, k: frame_attitude(self.seqs[s], [k])[0]  # noqa: E731
-        elif source == "gyro":
-            cache = self.__dict__.setdefault("_gyro_attitude", {})
+        elif source in ("imu", "gyro"):
+            cache = self.__dict__.setdefault(f"_{source}_attitude", {})
+            whole = imu_attitude if source == "imu" else gyro_attitude
 
             def of(s, k):
                 if s not in cache:
-                    cache[s] = gyro_attitude(self.seqs[s], np.arange(len(self.seqs[s])))
+                    cache[s] = whole(self.seqs[s], np.arange(len(self.seqs[s])))
                 return cache[s][k]
         else:
-            raise ValueError(f"attitude source must be true or gyro, got {source!r}")
+            raise ValueError(f"attitude source must be true, imu or gyro, got {source!r}")
         att = [of(s, i) for s, i, _ in rows] + [of(s, j) for s, _, j in rows]
         return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 

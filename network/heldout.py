@@ -11,7 +11,7 @@ import torch
 
 from bevfg.eval.steps import StepErrors, chain_steps, gt_steps, step_errors
 from bevfg.types import Trajectory
-from network.dataset import frame_attitude, gyro_attitude, preprocess, to_tensor
+from network.dataset import frame_attitude, gyro_attitude, imu_attitude, preprocess, to_tensor
 from network.model import BEVMaps
 
 
@@ -58,6 +58,8 @@ def predict_steps(
 
     ``attitude``: what each frame is lifted at. "true": its ground-truth pitch and roll;
     "gyro": those integrated from a simulated 3-axis gyro (:func:`network.dataset.gyro_attitude`);
+    "imu": those integrated from the sequence's own three-axis IMU log, as ``bevfg run`` does
+    (:func:`bevfg.attitude.frame_attitude_from_imu`);
     "nominal": the nominal mount (the model's own head is bypassed); "auto": "true" for a
     network with ``attitude: given``, else the model's own (nominal, or its head's estimate).
     """
@@ -67,9 +69,14 @@ def predict_steps(
     frames = np.arange(0, len(seq), stride)
     if attitude == "auto":
         attitude = "true" if model.cfg.attitude == "given" else "own"
-    sources = {"true": frame_attitude, "gyro": gyro_attitude, "nominal": lambda s, f: np.zeros((len(f), 2))}
+    sources = {
+        "true": frame_attitude,
+        "gyro": gyro_attitude,
+        "imu": imu_attitude,
+        "nominal": lambda s, f: np.zeros((len(f), 2)),
+    }
     if attitude not in (*sources, "own"):
-        raise ValueError(f"attitude must be auto, true, gyro or nominal, got {attitude!r}")
+        raise ValueError(f"attitude must be auto, true, gyro, imu or nominal, got {attitude!r}")
     att = sources[attitude](seq, frames) if attitude in sources else None
     maps = encode_frames(model, seq, frames, att, device, batch)
     return frames, consecutive_steps(model, maps, batch)

@@ -31,7 +31,8 @@ class Variant:
     note: str = ""
     checkpoint_of: str = ""  # evaluate this variant's checkpoint instead of training one
     # what the test frames are lifted at (network.heldout.predict_steps): "auto", "true" (ground-truth
-    # pitch and roll), "gyro" (integrated from a simulated 3-axis gyro), "nominal"
+    # pitch and roll), "gyro" (integrated from a simulated 3-axis gyro), "imu" (integrated from the
+    # sequence's own three-axis imu.csv, as bevfg run does), "nominal"
     attitude: str = "auto"
 
 
@@ -153,6 +154,13 @@ VARIANTS = (
         attitude="gyro",
     ),
     Variant(
+        "cpu_v3_level2_imu",
+        "",
+        note="cpu_v3_level2 lifted at the pitch and roll from the test sequences' own imu.csv (as bevfg run)",
+        checkpoint_of="cpu_v3_level2",
+        attitude="imu",
+    ),
+    Variant(
         "cpu_v3_att",
         "attitude_ft",
         ("init_from=runs/study/cpu_v3_ft2/final.ckpt",),
@@ -164,6 +172,19 @@ VARIANTS = (
         note="cpu_v3_att lifted at the true attitude at test instead of its head's (the head's ceiling)",
         checkpoint_of="cpu_v3_att",
         attitude="true",
+    ),
+    Variant(
+        "cpu_v3_full",
+        "level_full",
+        ("init_from=runs/study/cpu_v3_level2/final.ckpt",),
+        "cpu_v3_level2 grown to the simulator's native 640x192 input, 1000 steps at lr 2e-4, true attitude",
+    ),
+    Variant(
+        "cpu_v3_full_imu",
+        "",
+        note="cpu_v3_full lifted at the pitch and roll from the test sequences' imu.csv",
+        checkpoint_of="cpu_v3_full",
+        attitude="imu",
     ),
 )
 

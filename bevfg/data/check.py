@@ -94,7 +94,7 @@ def check_sequence(seq: Sequence, images: ImageCheck = ImageCheck.ENDS) -> Seque
     else:
         rep.missing.append("wheel odometry")
     if seq.imu is not None:
-        rep.imu = _log_summary(seq.imu.t, seq.stamps)
+        rep.imu = {**_log_summary(seq.imu.t, seq.stamps), "gyro_axes": "xyz" if seq.imu.three_axis else "z"}
     else:
         rep.missing.append("IMU")
     rep.depth = seq.depth_paths is not None
@@ -150,9 +150,10 @@ def _fmt_log(name: str, log: dict | None) -> str:
     if log is None:
         return f"  {name:<13} missing"
     rate = f"{log['rate_hz']:.1f} Hz" if log["rate_hz"] else "-"
+    axes = f", gyro {log['gyro_axes']}" if "gyro_axes" in log else ""
     return (
         f"  {name:<13} {log['samples']} samples, {log['t_start']:.3f} .. {log['t_end']:.3f} s ({rate}), "
-        f"{log['samples_within_frames']} within the frames' span"
+        f"{log['samples_within_frames']} within the frames' span{axes}"
     )
 
 

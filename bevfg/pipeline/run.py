@@ -92,7 +92,7 @@ def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
     gyro is also fused in the graph. Returns ``(attitudes, info)``, or ``(None, None)`` for a
     front end that takes images only.
     """
-    from bevfg.attitude import LEAK_S, frame_attitude_from_imu
+    from bevfg.attitude import BIAS_WINDOW_S, LEAK_S, frame_attitude_from_imu
 
     if not getattr(frontend, "needs_attitude", False):
         return None, None
@@ -106,6 +106,7 @@ def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
     info = {
         "source": source,
         "leak_s": LEAK_S,
+        "bias_window_s": BIAS_WINDOW_S,
         "pitch_std_deg": float(np.degrees(att[:, 0].std())),
         "roll_std_deg": float(np.degrees(att[:, 1].std())),
     }

@@ -10,7 +10,8 @@ sequences:
   - data/sim/sequences/32
   - data/sim/sequences/33
 variants:
-  bev-dwpvo: {frontend: bev-dwpvo, stride: 3, plots: false}
+  bev-dwpvo: {frontend: bev-dwpvo, model: models/bevdwpvo-cpu, stride: 3, plots: false}  # images only
+  bev-dwpvo-level: {frontend: bev-dwpvo, model: models/bevdwpvo-cpu-level, stride: 3, plots: false}  # + gyro attitude
   bev-regress: {frontend: bev-regress, backend: torch, stride: 3, plots: false}  # shipped without ONNX (size)
   ipm: {frontend: ipm, stride: 3, plots: false}
   classic: {frontend: classic, stride: 3, plots: false}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bevfg.attitude import body_rates, frame_attitude_from_imu, pitch_roll_from_gyro
+from bevfg.attitude import body_rates, frame_attitude_from_imu, pitch_roll_from_gyro, remove_rate_bias
 from bevfg.data.base import euler_zyx
 
 
@@ -70,7 +70,7 @@ def test_frame_attitudes_from_a_three_axis_log():
     pitch, roll = pitch - pitch[0], roll - roll[0]  # the integration starts level
     w = body_rates(t, euler_zyx(roll, pitch, yaw))
     stamps = np.array([0.0, 1.234, 5.0, t[-1]])
-    att = frame_attitude_from_imu(ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), stamps, tau_s=np.inf)
+    att = frame_attitude_from_imu(ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), stamps, tau_s=np.inf, bias_window_s=None)
     want = np.c_[np.interp(stamps, t, pitch), np.interp(stamps, t, roll)]
     np.testing.assert_allclose(att, want, atol=2e-5)
     assert np.abs(want).max() > 0.01  # (the body does pitch and roll)
@@ -78,3 +78,27 @@ def test_frame_attitudes_from_a_three_axis_log():
         frame_attitude_from_imu(ImuLog(t, w[:, 2]), stamps, source="seq/imu.csv")
     with pytest.raises(BevfgError, match=r"seq/imu.csv: covers \[0.000, 10.000\] s.*1 frame"):
         frame_attitude_from_imu(ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), [1.0, 10.5], source="seq/imu.csv")
+
+
+def test_the_rate_bias_is_the_windowed_mean_and_a_biased_gyro_keeps_no_offset():
+    from bevfg.types import ImuLog
+
+    t, _, pitch, roll = _motion(n=8001)  # 40 s
+    yaw = 0.3 * np.sin(0.7 * t)  # weaving, no sustained turn (which, pitched, has a mean x rate)
+    pitch, roll = pitch - pitch[0], roll - roll[0]  # starting level, as the integration does
+    w = body_rates(t, euler_zyx(roll, pitch, yaw))
+    bias = np.array([0.004, -0.003, 0.002])
+    clean = remove_rate_bias(t, w + bias, 20.0)
+    np.testing.assert_array_equal(clean[:, 2], (w + bias)[:, 2])  # z (turning) untouched
+    np.testing.assert_allclose(clean[:, :2], remove_rate_bias(t, w, 20.0)[:, :2], atol=1e-12)  # a constant bias goes
+    mid = (t > 10) & (t < 30)  # a full window: the vibration's mean rate is ~0, the bias is gone
+    assert np.abs(clean[mid, :2] - w[mid, :2]).max() < 2e-4
+    biased = ImuLog(t, w[:, 2] + bias[2], w[:, 0] + bias[0], w[:, 1] + bias[1])
+    true = np.c_[pitch, roll][mid]
+    leak_only = frame_attitude_from_imu(biased, t[mid], tau_s=10.0, bias_window_s=None)
+    cleaned = frame_attitude_from_imu(biased, t[mid], tau_s=10.0)
+    assert np.abs(leak_only - true).mean() > np.radians(1.0)  # bias x tau: up to 0.04 rad
+    err = cleaned - true
+    assert np.abs(err - err.mean(0)).max() < np.radians(0.2)  # about the mean attitude (the leak's level)
+    change = lambda a: a[60:] - a[:-60]  # noqa: E731  over 0.3 s, a step of the network
+    assert np.abs(change(cleaned) - change(true)).max() < np.radians(0.05)  # (0.8 deg of vibration here)

@@ -223,9 +223,11 @@ def test_training_the_attitude_head_lowers_its_error(tiny_sim_root, tmp_path):
     _, oracle = predict_steps(model, seq, stride=4, attitude="true")
     _, gyro = predict_steps(model, seq, stride=4, attitude="gyro")
     _, nominal = predict_steps(model, seq, stride=4, attitude="nominal")
-    assert own.shape == oracle.shape == gyro.shape == nominal.shape == (len(frames) - 1, 3, 3)
+    _, imu = predict_steps(model, seq, stride=4, attitude="imu")  # the sequence's own imu.csv
+    assert own.shape == oracle.shape == gyro.shape == nominal.shape == imu.shape == (len(frames) - 1, 3, 3)
     assert not np.allclose(own, oracle)  # the head's estimate, not the truth, lifts by default
     assert not np.allclose(own, nominal) and not np.allclose(oracle, gyro)
+    assert not np.allclose(imu, gyro) and not np.allclose(imu, oracle)
 
 
 def test_attitude_weight_must_match_the_network(tiny_sim_root, tmp_path):

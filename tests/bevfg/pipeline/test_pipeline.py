@@ -219,6 +219,7 @@ class LevelledOracle(OracleFrontEnd):
 
 
 def test_the_run_feeds_a_levelled_front_end_the_gyros_pitch_and_roll(seq_dir, tmp_path):
+    from bevfg.attitude import BIAS_WINDOW_S, LEAK_S
     from network.dataset import frame_attitude
 
     seq = open_sequence(seq_dir)
@@ -233,7 +234,7 @@ def test_the_run_feeds_a_levelled_front_end_the_gyros_pitch_and_roll(seq_dir, tm
     step = np.degrees(np.abs(np.diff(got - true, axis=0))).max()
     assert step < 0.05, step  # what the lift needs: the change between frames
     info = json.loads((tmp_path / "run" / "metrics.json").read_text())["run"]["attitude"]
-    assert info["leak_s"] == 2.0 and "IMU log" in info["source"]
+    assert info["leak_s"] == LEAK_S and info["bias_window_s"] == BIAS_WINDOW_S and "IMU log" in info["source"]
 
 
 def test_a_levelled_front_end_without_a_three_axis_gyro_is_refused(seq_dir, tmp_path):
