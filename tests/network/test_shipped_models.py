@@ -1,0 +1,39 @@
+"""The models shipped in models/: files as their cards list them, ONNX Runtime equal to torch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from network.package import _sha256
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+SHIPPED = {"bevdwpvo-cpu": "none", "bevdwpvo-cpu-level": "given"}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_a_shipped_model_is_what_its_card_says_and_both_backends_agree(name):
+    from network.onnx_runner import OnnxOdometry
+    from network.train import model_from_checkpoint
+
+    d = MODELS / name
+    card = json.loads((d / "model_card.json").read_text())
+    for f, meta in card["files"].items():
+        assert (d / f).stat().st_size == meta["bytes"], f
+        assert _sha256(d / f) == meta["sha256"], f
+    net, _ = model_from_checkpoint(d / "model.pt")
+    assert net.cfg.attitude == SHIPPED[name]
+    ort = OnnxOdometry.from_dir(d)
+    assert ort.needs_attitude == (SHIPPED[name] == "given")
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 1, (2, 3, net.cfg.image_height, net.cfg.image_width)).astype(np.float32)
+    att = np.array([[0.004, -0.002], [-0.003, 0.001]], dtype=np.float32) if ort.needs_attitude else None
+    with torch.no_grad():
+        want = net.eval().encode(torch.from_numpy(x), attitude=None if att is None else torch.from_numpy(att))
+    got = ort.encode(x, att)
+    np.testing.assert_allclose(got.desc, want.desc.numpy(), atol=5e-4, rtol=1e-3)
+    np.testing.assert_allclose(got.w_valid, want.w_valid.numpy(), atol=5e-4, rtol=1e-3)
