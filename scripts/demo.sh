@@ -8,6 +8,6 @@ OUT=${DEMO_OUT:-demo_out}
 start=$(date +%s)
 echo "== 1/2 simulating the demo sequence (data/sim/sequences/90, seed 9000) =="
 $PY -m bevfg sim --preset demo --out data/sim
-echo "== 2/2 running the shipped model (models/bevdwpvo-cpu, ONNX Runtime) with wheel fusion =="
+echo "== 2/2 running the shipped model (models/bevdwpvo-cpu-level: each frame lifted at the gyro's pitch and roll; ONNX Runtime) with wheel fusion =="
 $PY -m bevfg run data/sim/sequences/90 --out "$OUT" --wheel auto
 echo "demo finished in $(( $(date +%s) - start )) s; open $OUT/report.md"

@@ -253,3 +253,17 @@ def test_a_levelled_front_end_without_a_three_axis_gyro_is_refused(seq_dir, tmp_
     fe = LevelledOracle(open_sequence(seq_dir))
     run_sequence(seq_dir, tmp_path / "run3", RunOptions(plots=False, imu=str(full)), False, fe)
     assert len(fe.attitudes) == len(fe.gt)
+
+
+def test_the_default_model_is_the_levelled_one_where_a_three_axis_gyro_is_logged():
+    from bevfg.pipeline.run import DEFAULT_MODEL, DEFAULT_MODELS, LEVELLED_MODEL, resolve_model
+    from bevfg.types import ImuLog
+
+    t = np.arange(5) * 0.01
+    z_only, xyz = ImuLog(t, t), ImuLog(t, t, t, t)
+    assert LEVELLED_MODEL.is_dir()
+    assert resolve_model(RunOptions(), xyz) == str(LEVELLED_MODEL)
+    assert resolve_model(RunOptions(), z_only) == str(DEFAULT_MODEL)
+    assert resolve_model(RunOptions(), None) == str(DEFAULT_MODEL)
+    assert resolve_model(RunOptions(model="mine"), xyz) == "mine"
+    assert resolve_model(RunOptions(frontend="bev-regress"), xyz) == str(DEFAULT_MODELS["bev-regress"])
