@@ -1,6 +1,7 @@
 """Where the shipped model's time goes: encode and match, torch vs ONNX Runtime, per thread count.
 
     .venv/bin/python bench/bench_onnx.py [--model models/bevdwpvo-cpu] [--threads 1 2] [--profile]
+    .venv/bin/python bench/bench_onnx.py --model models/bevdwpvo-cpu-level   # the levelled model
 
 The checkpoint is exported with the current network/export.py to a temporary directory
 ("ort"); the ONNX files in the model directory are timed beside it ("ort shipped") when
@@ -79,18 +80,25 @@ def _node_profile(path: Path, feeds: dict, runs: int, top: int) -> None:
         print(f"    {node[:56]:56s} {op:16s} {us / runs / 1e3:7.2f} ms")
 
 
+def _attitude(net) -> np.ndarray | None:
+    """A small (1, 2) pitch, roll for a levelled model (network ``attitude: given``), else None."""
+    return np.array([[0.004, -0.002]], dtype=np.float32) if net.cfg.attitude == "given" else None
+
+
 def _time_split(net, dirs: dict[str, Path], imgs: list, threads: int, rounds: int, calls: int):
     """Per-call (wall, cpu) seconds of encode and of match, torch and each ONNX export, ``threads`` threads."""
     torch.set_num_threads(threads)
     x = torch.from_numpy(imgs[0])
+    att = _attitude(net)
+    a_t = None if att is None else torch.from_numpy(att)
     with torch.no_grad():
-        mi, mj = (net.encode(torch.from_numpy(a)) for a in imgs)
+        mi, mj = (net.encode(torch.from_numpy(a), attitude=a_t) for a in imgs)
         oi, oj = (OnnxMaps(*(t.numpy() for t in m[:3])) for m in (mi, mj))
-        enc = {"torch": lambda: net.encode(x)}
+        enc = {"torch": lambda: net.encode(x, attitude=a_t)}
         mat = {"torch": lambda: net.match(mi, mj)}
         for k, d in dirs.items():
             r = OnnxOdometry(d / ENCODER_FILE, d / MATCHER_FILE, threads=threads)
-            enc[k] = lambda r=r: r.encode(imgs[0])
+            enc[k] = lambda r=r: r.encode(imgs[0], att)
             mat[k] = lambda r=r: r.match(oi, oj)
         return _time_alternating(enc, rounds, calls), _time_alternating(mat, rounds, 2 * calls)
 
@@ -130,12 +138,14 @@ def main() -> int:
             print("ONNX Runtime per-node profile:")
             feeds = {}
             with torch.no_grad():
+                att = _attitude(net)
                 for side, a in zip("ij", imgs, strict=True):
-                    maps = net.encode(torch.from_numpy(a))
+                    maps = net.encode(torch.from_numpy(a), attitude=None if att is None else torch.from_numpy(att))
                     feeds.update({f"{n}_{side}": t.numpy() for n, t in zip(NAMES, maps[:3], strict=True)})
             for k, d in dirs.items():
                 print(f" {k}:")
-                _node_profile(d / ENCODER_FILE, {"images": imgs[0]}, 20, 8)
+                enc_feeds = {"images": imgs[0]} if att is None else {"images": imgs[0], "attitude": att}
+                _node_profile(d / ENCODER_FILE, enc_feeds, 20, 8)
                 _node_profile(d / MATCHER_FILE, feeds, 40, 8)
     return 0
 

@@ -22,7 +22,12 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
     """Flags shared by `bevfg run` and `bevfg batch` (where --backend picks local/Ray workers)."""
     d = RunOptions()
     parser.add_argument("--frontend", default=d.frontend, help=f"front end (default {d.frontend})")
-    parser.add_argument("--model", default=d.model, help="model directory or checkpoint (default: the shipped model)")
+    parser.add_argument(
+        "--model",
+        default=d.model,
+        help="model directory or checkpoint (default: the shipped model; for bev-dwpvo the levelled "
+        "models/bevdwpvo-cpu-level when the run has a three-axis gyro log, else models/bevdwpvo-cpu)",
+    )
     parser.add_argument(
         backend_flag, dest="backend", default=d.backend, choices=("onnx", "torch"), help="inference backend"
     )
@@ -36,7 +41,12 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
         help="override a graph config value (repeatable), e.g. --set window=30",
     )
     parser.add_argument("--wheel", default=d.wheel, help="wheel.csv to fuse, or 'auto' for the sequence's own log")
-    parser.add_argument("--imu", default=d.imu, help="imu.csv (gyro) to fuse, or 'auto' for the sequence's own log")
+    parser.add_argument(
+        "--imu",
+        default=d.imu,
+        help="imu.csv (gyro) to fuse, or 'auto' for the sequence's own log; a levelled model takes "
+        "its pitch and roll from this file, else from the sequence's own log",
+    )
     parser.add_argument(
         "--stride", type=int, default=d.stride, help="use every Nth frame (default 0: the model's recommended stride)"
     )
