@@ -95,6 +95,8 @@ def match_variant(model, mi: BEVMaps, mj: BEVMaps, tau_f=1.0, block=None, refine
 
 def encode_all(model, seq, frames, flip=False, true_attitude=False) -> BEVMaps:
     att = frame_attitude(seq, frames) if true_attitude else None
+    if att is not None and flip:
+        att = att * np.array([1.0, -1.0])  # the mirrored world rolls the other way
     return encode_frames(model, seq, frames, att, flip=flip)
 
 
