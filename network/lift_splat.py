@@ -450,8 +450,15 @@ class LiftSplat(nn.Module):
             cells = self.levelled_cells(rays, centre)  # (B, Pc)
             pixel = self.cand_point % (Hf * Wf)
             bev = levelled_pooling(depth, context, self.cand_point, pixel, cells, n_cells)
-            mass = levelled_pooling(depth, None, self.cand_point, pixel, cells, n_cells)
-            inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, pixel, cells, n_cells).clamp(min=1)
+            # (the mass and the count are pooled only for the normalisation that uses them)
+            mass = (
+                levelled_pooling(depth, None, self.cand_point, pixel, cells, n_cells)
+                if cfg.bev_norm == "mass"
+                else None
+            )
+            inv_count = None
+            if cfg.bev_norm == "count":
+                inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, pixel, cells, n_cells).clamp(min=1)
         if cfg.bev_norm == "count":
             bev = bev * inv_count.to(bev.dtype)
         elif cfg.bev_norm == "mass":
