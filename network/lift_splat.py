@@ -275,11 +275,28 @@ def levelled_pooling(
     """:func:`voxel_pooling` with a cell per frame: candidate points (Pc,) go to ``cells`` (B, Pc).
 
     A cell index of ``n_cells`` drops the point. ``depth`` None pools ones (the point count per
-    cell); ``context`` None pools the depth alone. Static shapes throughout, so it exports (the
-    rows form of :func:`_voxel_pooling_rows`: a frame's cells are offset by ``b * (n_cells + 1)``).
+    cell); ``context`` None pools the depth alone. Static shapes throughout, so it exports (while
+    exporting, the rows form of :func:`_voxel_pooling_rows`, points leading; a frame's cells are
+    offset by ``b * (n_cells + 1)``).
     Returns (B, C, n_cells).
     """
     B, P = cells.shape
+    if torch.onnx.is_in_onnx_export():
+        # Points as rows (B, Pc, C): ONNX Runtime gathers whole rows of channels-last context fast
+        # (a gather along the last axis of (B, C, H*W) took 60 % of the encoder's time).
+        vals = (
+            torch.ones(B, P, 1, dtype=torch.float32, device=cells.device)
+            if depth is None
+            else depth.reshape(B, -1).index_select(1, point).unsqueeze(2)
+        )  # (B, Pc, 1)
+        if context is not None:
+            vals = context.reshape(B, context.shape[1], -1).transpose(1, 2).index_select(1, pixel) * vals
+        C = vals.shape[2]
+        offset = (torch.arange(B, device=cells.device) * (n_cells + 1)).view(B, 1)
+        rows = (cells + offset).reshape(-1, 1)  # (B*Pc, 1)
+        out = torch.zeros(B * (n_cells + 1), C, dtype=vals.dtype, device=vals.device)
+        out = _ScatterAddRows.apply(out, rows, vals.reshape(-1, C))
+        return out.view(B, n_cells + 1, C).permute(0, 2, 1)[..., :n_cells]
     vals = (
         torch.ones(B, 1, P, dtype=torch.float32, device=cells.device)
         if depth is None
@@ -288,12 +305,6 @@ def levelled_pooling(
     if context is not None:
         vals = context.reshape(B, context.shape[1], -1).index_select(2, pixel) * vals  # (B, C, Pc)
     C = vals.shape[1]
-    if torch.onnx.is_in_onnx_export():
-        offset = (torch.arange(B, device=cells.device) * (n_cells + 1)).view(B, 1)
-        rows = (cells + offset).reshape(-1, 1)  # (B*Pc, 1)
-        out = torch.zeros(B * (n_cells + 1), C, dtype=vals.dtype, device=vals.device)
-        out = _ScatterAddRows.apply(out, rows, vals.permute(0, 2, 1).reshape(-1, C))
-        return out.view(B, n_cells + 1, C).permute(0, 2, 1)[..., :n_cells]
     out = torch.zeros(B, C, n_cells + 1, dtype=vals.dtype, device=vals.device)
     return out.scatter_add(2, cells.unsqueeze(1).expand(B, C, P), vals)[..., :n_cells]
 
