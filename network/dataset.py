@@ -110,9 +110,10 @@ def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> n
     """
     import zlib
 
-    from bevfg.attitude import body_rates, pitch_roll_from_gyro
+    from bevfg.attitude import body_rates, frame_attitude_from_imu
     from bevfg.sim.config import SensorConfig
     from bevfg.sim.sensors import simulate_gyro
+    from bevfg.types import ImuLog
 
     path = Path(seq.root) / "gt_motion.csv"
     if not path.is_file():
@@ -121,9 +122,10 @@ def gyro_attitude(seq, frames, tau_s: float = 2.0, seed: int | None = None) -> n
     t = gt["t"]
     w = simulate_gyro(t, body_rates(t, euler_zyx(gt["roll"], gt["pitch"], gt["yaw"])), SensorConfig(),
                       np.random.default_rng(zlib.crc32(str(seq.name).encode()) if seed is None else seed))  # fmt: skip
-    att = pitch_roll_from_gyro(t, w, tau_s=tau_s)
     ts = np.asarray(seq.stamps)[np.asarray(frames, dtype=np.int64)]
-    return np.stack([np.interp(ts, t, att[:, 0]), np.interp(ts, t, att[:, 1])], axis=1)
+    return frame_attitude_from_imu(
+        ImuLog(t, w[:, 2], w[:, 0], w[:, 1]), ts, tau_s=tau_s, bias_window_s=None, source=str(path)
+    )
 
 
 def imu_attitude(seq, frames) -> np.ndarray:
@@ -134,6 +136,11 @@ def imu_attitude(seq, frames) -> np.ndarray:
         raise ConfigError(f"{seq.root}: no IMU log, so no gyro attitude")
     ts = np.asarray(seq.stamps)[np.asarray(frames, dtype=np.int64)]
     return frame_attitude_from_imu(seq.imu, ts, source=f"{seq.root}: its IMU log")
+
+
+#: Where a frame's pitch and roll come from (name -> ``f(seq, frames) -> (M, 2)``), for the study,
+#: validation and calibration of levelled models.
+ATTITUDE_SOURCES = {"true": frame_attitude, "gyro": gyro_attitude, "imu": imu_attitude}
 
 
 class FrameStore:
@@ -215,18 +222,18 @@ class FrameStore:
         :func:`bevfg.attitude.frame_attitude_from_imu`) or "gyro" (from a simulated three-axis
         gyro, :func:`gyro_attitude`); the last two are computed once per sequence.
         """
+        if source not in ATTITUDE_SOURCES:
+            raise ValueError(f"attitude source must be one of {', '.join(ATTITUDE_SOURCES)}, got {source!r}")
         if source == "true":
             of = lambda s, k: frame_attitude(self.seqs[s], [k])[0]  # noqa: E731
-        elif source in ("imu", "gyro"):
+        else:
             cache = self.__dict__.setdefault(f"_{source}_attitude", {})
-            whole = imu_attitude if source == "imu" else gyro_attitude
 
             def of(s, k):
                 if s not in cache:
-                    cache[s] = whole(self.seqs[s], np.arange(len(self.seqs[s])))
+                    cache[s] = ATTITUDE_SOURCES[source](self.seqs[s], np.arange(len(self.seqs[s])))
                 return cache[s][k]
-        else:
-            raise ValueError(f"attitude source must be true, imu or gyro, got {source!r}")
+
         att = [of(s, i) for s, i, _ in rows] + [of(s, j) for s, _, j in rows]
         return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 

@@ -11,7 +11,7 @@ import torch
 
 from bevfg.eval.steps import StepErrors, chain_steps, gt_steps, step_errors
 from bevfg.types import Trajectory
-from network.dataset import frame_attitude, gyro_attitude, imu_attitude, preprocess, to_tensor
+from network.dataset import ATTITUDE_SOURCES, preprocess, to_tensor
 from network.model import BEVMaps
 
 
@@ -69,12 +69,7 @@ def predict_steps(
     frames = np.arange(0, len(seq), stride)
     if attitude == "auto":
         attitude = "true" if model.cfg.attitude == "given" else "own"
-    sources = {
-        "true": frame_attitude,
-        "gyro": gyro_attitude,
-        "imu": imu_attitude,
-        "nominal": lambda s, f: np.zeros((len(f), 2)),
-    }
+    sources = {**ATTITUDE_SOURCES, "nominal": lambda s, f: np.zeros((len(f), 2))}
     if attitude not in (*sources, "own"):
         raise ValueError(f"attitude must be auto, true, gyro, imu or nominal, got {attitude!r}")
     att = sources[attitude](seq, frames) if attitude in sources else None

@@ -393,6 +393,7 @@ class LiftSplat(nn.Module):
         self.register_buffer("rays_body", torch.from_numpy(rays).to(dev), persistent=False)  # (Hf, Wf, 3)
         self.register_buffer("cam_centre", torch.from_numpy(centre.copy()).to(dev), persistent=False)  # (3,)
         self.register_buffer("cand_point", torch.from_numpy(cand).to(dev), persistent=False)  # (Pc,) into (D, Hf, Wf)
+        self.register_buffer("cand_pixel", torch.from_numpy(cand % (Hf * Wf)).to(dev), persistent=False)  # (Pc,)
         self.register_buffer(
             "bin_depth", torch.from_numpy(np.asarray(d, dtype=np.float64).copy()).to(dev), persistent=False
         )  # (D,)
@@ -459,17 +460,18 @@ class LiftSplat(nn.Module):
             prior = self.levelled_prior(rays, centre) if cfg.depth_prior == "ground" else None
             depth = F.softmax(self.depth_logits(feat, prior), dim=1)
             cells = self.levelled_cells(rays, centre)  # (B, Pc)
-            pixel = self.cand_point % (Hf * Wf)
-            bev = levelled_pooling(depth, context, self.cand_point, pixel, cells, n_cells)
+            bev = levelled_pooling(depth, context, self.cand_point, self.cand_pixel, cells, n_cells)
             # (the mass and the count are pooled only for the normalisation that uses them)
             mass = (
-                levelled_pooling(depth, None, self.cand_point, pixel, cells, n_cells)
+                levelled_pooling(depth, None, self.cand_point, self.cand_pixel, cells, n_cells)
                 if cfg.bev_norm == "mass"
                 else None
             )
             inv_count = None
             if cfg.bev_norm == "count":
-                inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, pixel, cells, n_cells).clamp(min=1)
+                inv_count = 1.0 / levelled_pooling(None, None, self.cand_point, self.cand_pixel, cells, n_cells).clamp(
+                    min=1
+                )
         if cfg.bev_norm == "count":
             bev = bev * inv_count.to(bev.dtype)
         elif cfg.bev_norm == "mass":
