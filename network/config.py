@@ -58,6 +58,7 @@ class NetworkConfig:
     norm: Literal["batch", "group"] = "batch"  # normalisation layers of backbone and UNet
     image_width: int = 320  # network input width, pixels (images are resized to this)
     image_height: int = 96  # network input height, pixels
+    crop_top: float = 0.0  # fraction of the source image's rows cut from the top before the resize
     lift_stride: int = 4  # image pixels per frustum cell (2, 4, 8, 16); FPN upsamples to it
 
     # --- depth bins and context (lift) ---------------------------------------------
@@ -112,6 +113,9 @@ class NetworkConfig:
     # "procrustes": keypoints + soft matching + weighted Procrustes (BEV-DWPVO); "regress": the paper's
     # "BEV + CNNs + MLPs" baseline, a CNN+MLP on the two descriptor maps regresses T_ij (network/regress.py)
     pose_head: Literal["procrustes", "regress"] = "procrustes"
+    # > 0: the translation solve fits the step's relative pitch beside it (ridge weight on it, m² per
+    # rad², network.procrustes.pitch_aware_translation); 0: plain Procrustes
+    pitch_ridge: float = 0.0
 
     # --- covariance ---------------------------------------------------------------------------
     cov_floor_xy: float = 0.02  # std floor added to x and y, metres
@@ -124,6 +128,10 @@ class NetworkConfig:
 
         if self.image_width <= 0 or self.image_height <= 0:
             bad(f"image size must be positive, got {self.image_width}x{self.image_height}")
+        if self.pitch_ridge < 0:
+            bad(f"pitch_ridge must be >= 0 (0: off), got {self.pitch_ridge}")
+        if not 0.0 <= self.crop_top < 0.9:
+            bad(f"crop_top must be a fraction in [0, 0.9), got {self.crop_top}")
         if self.lift_stride not in (2, 4, 8, 16):
             bad(f"lift_stride must be 2, 4, 8 or 16, got {self.lift_stride}")
         top = 32 if self.backbone == "resnet50" else 16
@@ -254,12 +262,14 @@ def camera_from_config(cc: CameraConfig) -> Camera:
 def load_camera(path_or_name: str | Path, cfg: NetworkConfig | None = None, overrides=()) -> Camera:
     """A nominal camera by name (``configs/network/cameras/NAME.yaml``) or YAML path.
 
-    With ``cfg`` the camera is resized to the network's input size.
+    With ``cfg`` the camera is that of the network's input images (cropped by ``crop_top``, resized).
     """
     cc = load_config(CameraConfig, _resolve(path_or_name, CONFIG_DIR / "cameras", "camera config"), overrides)
     cam = camera_from_config(cc)
     if cfg is not None:
-        cam = cam.resized(cfg.image_width, cfg.image_height)
+        from network.dataset import input_camera
+
+        cam = input_camera(cam, cfg)
     return cam
 
 
@@ -268,5 +278,5 @@ def check_camera(cfg: NetworkConfig, camera: Camera) -> None:
     if (camera.width, camera.height) != (cfg.image_width, cfg.image_height):
         raise ConfigError(
             f"camera is {camera.width}x{camera.height} but network config {cfg.name!r} expects "
-            f"{cfg.image_width}x{cfg.image_height}; use camera.resized({cfg.image_width}, {cfg.image_height})"
+            f"{cfg.image_width}x{cfg.image_height}; use network.dataset.input_camera(camera, cfg)"
         )

@@ -24,6 +24,16 @@ def input_size(net_cfg) -> tuple[int, int]:
     return int(net_cfg.image_width), int(net_cfg.image_height)
 
 
+def crop_rows(crop_top: float, height: int) -> int:
+    """Pixel rows cut from the top of a ``height``-row source image (``crop_top``: a fraction)."""
+    return round(float(crop_top) * int(height))
+
+
+def input_camera(camera: Camera, net_cfg) -> Camera:
+    """The camera of the network's input images: the source camera cropped (``crop_top``), then resized."""
+    return camera.cropped_top(crop_rows(net_cfg.crop_top, camera.height)).resized(*input_size(net_cfg))
+
+
 def open_training_sequences(specs, where: str) -> list:
     """Open every sequence named by ``specs``; all need ground truth.
 
@@ -59,8 +69,14 @@ def same_camera(a: Camera, b: Camera, rtol: float = 1e-3) -> bool:
     )
 
 
-def preprocess(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Resize an (H, W, 3) uint8 RGB image to ``size`` = (width, height), uint8."""
+def preprocess(image: np.ndarray, size: tuple[int, int], crop_top: float = 0.0) -> np.ndarray:
+    """Cut the top ``crop_top`` of an (H, W, 3) uint8 RGB image's rows, resize it to ``size`` = (width, height).
+
+    As :func:`input_camera` does to its camera.
+    """
+    top = crop_rows(crop_top, image.shape[0])
+    if top:
+        image = image[top:]
     if image.shape[1] == size[0] and image.shape[0] == size[1]:
         return image
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
@@ -160,7 +176,8 @@ class FrameStore:
         self.size = input_size(net_cfg)
         self.augment = augment
         self.seed = seed
-        cams = [s.camera.resized(*self.size) for s in seqs]
+        self.crop_top = float(net_cfg.crop_top)
+        cams = [input_camera(s.camera, net_cfg) for s in seqs]
         self.camera = camera or cams[0]
         for s, c in zip(seqs, cams, strict=True):
             if not same_camera(c, self.camera):
@@ -176,7 +193,7 @@ class FrameStore:
         key = (int(seq), int(k))
         img = self._cache.get(key)
         if img is None:
-            img = preprocess(self.seqs[seq].image(k), self.size)
+            img = preprocess(self.seqs[seq].image(k), self.size, self.crop_top)
             self._cache[key] = img
         return img
 
@@ -200,8 +217,9 @@ class FrameStore:
             if d is None:
                 raise ConfigError(f"{self.seqs[seq].root}: frame {k} has no depth map")
             Hf, Wf = self.net_cfg.feature_size
-            # The map covers the image (resized, not cropped, to the input): bring it to a whole
-            # multiple of the feature map's size.
+            d = d[crop_rows(self.crop_top, d.shape[0]) :]  # the rows the network sees
+            # The map covers the image (resized to the input): bring it to a whole multiple of the
+            # feature map's size.
             H, W = Hf * max(1, d.shape[0] // Hf), Wf * max(1, d.shape[1] // Wf)
             if d.shape != (H, W):
                 d = cv2.resize(np.nan_to_num(d, nan=0.0), (W, H), interpolation=cv2.INTER_NEAREST)

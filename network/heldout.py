@@ -11,7 +11,7 @@ import torch
 
 from bevfg.eval.steps import StepErrors, chain_steps, gt_steps, step_errors
 from bevfg.types import Trajectory
-from network.dataset import ATTITUDE_SOURCES, preprocess, to_tensor
+from network.dataset import ATTITUDE_SOURCES, input_camera, preprocess, to_tensor
 from network.model import BEVMaps
 
 
@@ -28,7 +28,7 @@ def encode_frames(
     maps = []
     for b in range(0, len(frames), batch):
         ids = frames[b : b + batch]
-        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size) for k in ids]), device)
+        x = to_tensor(np.stack([preprocess(seq.image(int(k)), size, model.cfg.crop_top) for k in ids]), device)
         att = None if attitude is None else torch.as_tensor(attitude[b : b + batch], dtype=torch.float32, device=device)
         maps.append(model.encode(x.flip(-1) if flip else x, attitude=att))
     heads = [m.attitude for m in maps if m.attitude is not None]
@@ -64,8 +64,7 @@ def predict_steps(
     network with ``attitude: given``, else the model's own (nominal, or its head's estimate).
     """
     model.eval()
-    size = (model.cfg.image_width, model.cfg.image_height)
-    model.set_camera(seq.camera.resized(*size))
+    model.set_camera(input_camera(seq.camera, model.cfg))
     frames = np.arange(0, len(seq), stride)
     if attitude == "auto":
         attitude = "true" if model.cfg.attitude == "given" else "own"

@@ -24,7 +24,13 @@ from network.config import NetworkConfig
 from network.keypoints import block_soft_argmax, cell_centres, grid_of, sample_bilinear
 from network.lift_splat import LiftSplat
 from network.matcher import soft_match
-from network.procrustes import procrustes_covariance, se2_inverse, se2_matrix, weighted_procrustes
+from network.procrustes import (
+    pitch_aware_translation,
+    procrustes_covariance,
+    se2_inverse,
+    se2_matrix,
+    weighted_procrustes,
+)
 from network.regress import RegressHead
 from network.unet import UNetHead
 
@@ -219,12 +225,12 @@ class BEVOdometryNet(nn.Module):
             w = m.score * v_i * v_j  # Eq. S_final
         else:
             w = m.score
-        sol = weighted_procrustes(kp_i, m.xy, w)  # q = R p + t  ->  T_ji
+        sol = self._solve(kp_i, m.xy, w)  # q = R p + t  ->  T_ji
         T_ij = se2_inverse(se2_matrix(sol.R, sol.t))  # THE inversion: T_ij = inv(T_ji)
         if R_ij_gt is not None:
             if R_ij_gt.shape != (kp_i.shape[0], 2, 2):
                 raise ValueError(f"R_ij_gt must be (B, 2, 2), got {tuple(R_ij_gt.shape)}")
-            gct = weighted_procrustes(kp_i, m.xy, w, R_fixed=R_ij_gt.transpose(1, 2))  # R_ji = R_ij^T
+            gct = self._solve(kp_i, m.xy, w, R_fixed=R_ij_gt.transpose(1, 2))  # R_ji = R_ij^T
             T_gct = se2_inverse(se2_matrix(gct.R, gct.t))
             cov = self._covariance(kp_i, m.xy, w, T_gct, sol.ok)
             # Predicted rotation, translation from the ground-truth-rotation solve.
@@ -232,6 +238,15 @@ class BEVOdometryNet(nn.Module):
         else:
             cov = self._covariance(kp_i, m.xy, w, T_ij, sol.ok)
         return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score, m.prob)
+
+    def _solve(self, p, q, w, R_fixed=None):
+        """Weighted Procrustes; with ``cfg.pitch_ridge`` its translation refitted beside the relative pitch."""
+        sol = weighted_procrustes(p, q, w, R_fixed=R_fixed)
+        if self.cfg.pitch_ridge > 0:
+            height = float(self.camera.T_body_cam[2, 3])
+            t, _ = pitch_aware_translation(p, q, w, sol.R, height, self.cfg.pitch_ridge)
+            sol = sol._replace(t=t)
+        return sol
 
     def _regress(self, maps_i: BEVMaps, maps_j: BEVMaps) -> PoseEstimate:
         """The "BEV + CNNs + MLPs" baseline: T_ij and a diagonal covariance straight from the maps."""

@@ -17,6 +17,7 @@ import torch
 
 from bevfg.config import to_dict
 from bevfg.io import atomic_write_text
+from network.dataset import input_camera
 from network.train import camera_to_dict, load_checkpoint, model_from_checkpoint
 
 #: Model-card fields package_model writes itself (everything else is an extra field).
@@ -52,7 +53,7 @@ def package_model(
     ckpt = load_checkpoint(checkpoint)
     model, _ = model_from_checkpoint(checkpoint)
     if camera is not None:
-        model.set_camera(camera.resized(model.cfg.image_width, model.cfg.image_height))
+        model.set_camera(input_camera(camera, model.cfg))
     slim = {k: ckpt[k] for k in ("format", "network_config", "train_config", "state", "metrics", "data") if k in ckpt}
     slim["camera"] = camera_to_dict(model.camera)
     slim["model"] = model.state_dict()

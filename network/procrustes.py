@@ -119,6 +119,40 @@ def weighted_procrustes(
     return ProcrustesResult(R=R, t=t, ok=ok, n_eff=n_eff)
 
 
+def pitch_aware_translation(
+    p: torch.Tensor, q: torch.Tensor, w: torch.Tensor, R: torch.Tensor, height: float, ridge: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Translation of ``q ≈ R p + t + δ [g(q_x), 0]`` with the rotation R held: t and the relative pitch δ.
+
+    A ground point ``x`` ahead of a camera ``height`` up is seen at the depression angle
+    ``atan(h / x)``; a pitch change δ of frame j moves it to ``h / tan(atan(h / x) + δ) ≈ x − g(x) δ``,
+    ``g(x) = (x² + h²) / h`` (small angles): a forward shift that grows with the distance, where a
+    translation shifts every point alike — so a spread of keypoint distances separates the two.
+    Minimises ``Σ w r² + ridge · δ²`` (weights normalised to sum one; ``ridge`` in m² per rad²,
+    > 0 keeps the 2x2 system regular); the sideways component is Procrustes' own.
+
+    Args:
+        p, q: (B, N, 2) points of frames i and j, metres. w: (B, N) non-negative weights.
+        R: (B, 2, 2) the rotation of T_ji (from :func:`weighted_procrustes`).
+    Returns:
+        t: (B, 2) translation of T_ji; delta: (B,) the fitted relative pitch, radians (its sign
+        is that of the shift ``g(x) δ``).
+    """
+    if ridge <= 0:
+        raise ValueError(f"ridge must be > 0, got {ridge}")
+    wn, _ = _normalised_weights(w)  # (B, N)
+    Rp = p @ R.transpose(1, 2)  # (B, N, 2)
+    r = q - Rp
+    g = (q[..., 0] ** 2 + height**2) / height  # (B, N)
+    s_g, s_gg = (wn * g).sum(1), (wn * g * g).sum(1) + ridge
+    s_r, s_rg = (wn * r[..., 0]).sum(1), (wn * r[..., 0] * g).sum(1)
+    det = s_gg - s_g**2  # weights sum to one; > 0 by Cauchy-Schwarz and the ridge
+    tx = (s_gg * s_r - s_g * s_rg) / det
+    delta = (s_rg - s_g * s_r) / det
+    ty = (wn * r[..., 1]).sum(1)
+    return torch.stack([tx, ty], dim=-1), delta
+
+
 def se2_matrix(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """(B, 3, 3) SE(2) matrices from rotations (B, 2, 2) and translations (B, 2)."""
     B = R.shape[0]

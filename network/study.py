@@ -34,6 +34,8 @@ class Variant:
     # pitch and roll), "gyro" (integrated from a simulated 3-axis gyro), "imu" (integrated from the
     # sequence's own three-axis imu.csv, as bevfg run does), "nominal"
     attitude: str = "auto"
+    # network config changes the test frames are encoded with (a test-time variant of another's weights)
+    net_overrides: tuple[str, ...] = ()
 
 
 def variant_checkpoint(v: Variant, out: Path) -> Path:
@@ -186,6 +188,33 @@ VARIANTS = (
         checkpoint_of="cpu_v3_full",
         attitude="imu",
     ),
+    Variant(
+        "cpu_v3_ft_pitch",
+        "",
+        note="the shipped cpu_v3_ft with the pitch-aware translation solve (pitch_ridge 1000, chosen on validation)",
+        checkpoint_of="cpu_v3_ft",
+        net_overrides=("pitch_ridge=1000",),
+    ),
+    Variant(
+        "cpu_v3_crop_init",
+        "",
+        note="cpu_v3_full, untrained further, fed only the bottom half of each image (crop_top 0.5, 640x96)",
+        checkpoint_of="cpu_v3_full",
+        net_overrides=("image_height=96", "crop_top=0.5"),
+    ),
+    Variant(
+        "cpu_v3_crop",
+        "level_crop",
+        ("init_from=runs/study/cpu_v3_full/final.ckpt",),
+        "cpu_v3_full trained on the bottom half of each image at native resolution (640x96), 90 min, true attitude",
+    ),
+    Variant(
+        "cpu_v3_crop_imu",
+        "",
+        note="cpu_v3_crop lifted at the pitch and roll from the test sequences' imu.csv",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+    ),
 )
 
 
@@ -245,22 +274,32 @@ def _mean_eval(evals: list) -> dict:
     return out
 
 
-def _cache_key(ckpt: Path, test_seqs, stride: int, lengths, attitude: str = "auto") -> dict:
+def _cache_key(ckpt: Path, test_seqs, stride: int, lengths, attitude: str = "auto", net_overrides=()) -> dict:
     """What a variant's cached row depends on: the checkpoint file and the evaluation settings."""
     st = ckpt.stat()
     key = {"ckpt": str(ckpt.resolve()), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "stride": stride,
            "lengths": list(lengths or ()), "test": [str(s.root) for s in test_seqs]}  # fmt: skip
+    if net_overrides:
+        key["net_overrides"] = list(net_overrides)
     return key if attitude == "auto" else {**key, "attitude": attitude}
 
 
 def evaluate_study(
-    finals: dict[str, Path], train_seqs, test_seqs, stride: int, lengths, attitude: dict | None = None
+    finals: dict[str, Path],
+    train_seqs,
+    test_seqs,
+    stride: int,
+    lengths,
+    attitude: dict | None = None,
+    net_overrides: dict | None = None,
 ) -> list[dict]:
     """One row per variant and per baseline, pooled over the test sequences.
 
     ``attitude``: variant name -> what its test frames are lifted at (default "auto"; see
-    :func:`network.heldout.predict_steps`). A variant's row is cached beside its checkpoint
-    (``study_row.json``, or ``study_row_<attitude>.json``) and reused while the checkpoint
+    :func:`network.heldout.predict_steps`). ``net_overrides``: variant name -> network config
+    changes its test frames are encoded with (the weights unchanged). A variant's row is cached
+    beside its checkpoint (``study_row.json``, ``study_row_<attitude>.json``, or with network
+    changes ``study_row_<variant>.json``) and reused while the checkpoint
     file and the evaluation settings are unchanged, so adding a variant re-evaluates only
     the new one.
     """
@@ -289,14 +328,17 @@ def evaluate_study(
     for name, ckpt_path in finals.items():
         ckpt_path = Path(ckpt_path)
         source = (attitude or {}).get(name, "auto")
-        key = _cache_key(ckpt_path, test_seqs, stride, lengths, source)
+        changes = tuple((net_overrides or {}).get(name, ()))
+        key = _cache_key(ckpt_path, test_seqs, stride, lengths, source, changes)
         cache = ckpt_path.with_name("study_row.json" if source == "auto" else f"study_row_{source}.json")
+        if changes:
+            cache = ckpt_path.with_name(f"study_row_{name}.json")
         if cache.is_file():
             cached = json.loads(cache.read_text())
             if cached.get("key") == key:
                 rows.append({**cached["row"], "variant": name})
                 continue
-        model, _ = model_from_checkpoint(ckpt_path)
+        model, _ = model_from_checkpoint(ckpt_path, test_seqs[0].camera, net_overrides=changes)
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         st = load_checkpoint(ckpt_path)["state"]
         add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from bevfg.config import from_dict, load_config, save_config, to_dict
+from bevfg.config import apply_overrides, from_dict, load_config, save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
@@ -122,7 +122,7 @@ def _atomic_torch_save(obj, path: Path) -> None:
 #: lift stride (a finer stride adds FPN lateral layers, which start at zero: see :func:`load_grown`),
 #: the attitude source (a learned head starts at its init) and the input size (every weight is
 #: convolutional; the lift's tables are rebuilt for the new camera).
-INIT_MAY_DIFFER = ("cov_scale", "lift_stride", "attitude", "image_width", "image_height")
+INIT_MAY_DIFFER = ("cov_scale", "lift_stride", "attitude", "image_width", "image_height", "crop_top", "pitch_ridge")
 
 
 def load_grown(model: BEVOdometryNet, state: dict) -> list[str]:
@@ -179,15 +179,30 @@ def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
     return ckpt
 
 
-def model_from_checkpoint(path: str | Path, camera=None, map_location="cpu") -> tuple[BEVOdometryNet, dict]:
-    """Rebuild the network of a checkpoint (optionally for another camera) in eval mode."""
+def model_from_checkpoint(
+    path: str | Path, camera=None, map_location="cpu", net_overrides=()
+) -> tuple[BEVOdometryNet, dict]:
+    """Rebuild the network of a checkpoint in eval mode.
+
+    ``camera``: the camera of the images the model will see (a source camera: cropped and resized
+    to the network's input, :func:`network.dataset.input_camera`); default the checkpoint's own.
+    ``net_overrides``: ``key=value`` changes to its network config that keep the weights' shapes
+    (the input size or crop, the pitch-aware solve: test-time study rows); a change of the input
+    needs ``camera``.
+    """
+    from network.dataset import input_camera
+
     ckpt = load_checkpoint(path, map_location)
-    net_cfg = from_dict(NetworkConfig, ckpt["network_config"], f"{path}:network_config")
-    model = build_model(net_cfg, camera_from_dict(ckpt["camera"]))
+    where = f"{path}:network_config"
+    net_cfg = from_dict(NetworkConfig, apply_overrides(ckpt["network_config"], net_overrides), where)
+    stored = from_dict(NetworkConfig, ckpt["network_config"], where)
+    same_input = all(getattr(net_cfg, k) == getattr(stored, k) for k in ("image_width", "image_height", "crop_top"))
+    if camera is None and not same_input:
+        raise ValueError("net_overrides change the network's input: give the camera of its images")
+    cam = camera_from_dict(ckpt["camera"]) if camera is None else input_camera(camera, net_cfg)
+    model = build_model(net_cfg, cam)
     model.load_state_dict(ckpt["model"])
     model.use_valid = bool((ckpt.get("train_config") or {}).get("use_valid", True))  # UKVW models match without
-    if camera is not None:
-        model.set_camera(camera)
     model.eval()
     return model, ckpt
 

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, step_errors
-from network.dataset import frame_attitude, gyro_attitude
+from network.dataset import frame_attitude, gyro_attitude, input_camera
 from network.heldout import consecutive_steps, encode_frames
 from network.study import _pool
 from network.train import model_from_checkpoint
@@ -53,7 +53,7 @@ def main(argv=None) -> None:
     with torch.no_grad():
         for s in args.sequences:
             seq = open_sequence(s)
-            model.set_camera(seq.camera.resized(model.cfg.image_width, model.cfg.image_height))
+            model.set_camera(input_camera(seq.camera, model.cfg))
             frames = np.arange(0, len(seq), args.stride)
             true = frame_attitude(seq, frames)
             T_gt = gt_steps(seq.gt_se2, frames)

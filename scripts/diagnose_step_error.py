@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, se2_xyt
-from network.dataset import FrameStore, frame_attitude, to_tensor
+from network.dataset import FrameStore, frame_attitude, input_camera, to_tensor
 from network.heldout import encode_frames
 from network.keypoints import block_soft_argmax, sample_bilinear
 from network.model import BEVMaps
@@ -145,7 +145,7 @@ def depth_table(model, seq_dir: Path, frames: int = 10) -> list[str]:
     """Predicted (argmax) vs rendered depth per band of feature rows, over ``frames`` frames."""
     seq = open_sequence(seq_dir)
     cfg = model.cfg
-    model.set_camera(seq.camera.resized(cfg.image_width, cfg.image_height))
+    model.set_camera(input_camera(seq.camera, cfg))
     store = FrameStore([seq], cfg, camera=model.camera)
     store.require_depth()
     dv = cfg.depth_values()
@@ -191,7 +191,6 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     model, _ = model_from_checkpoint(args.model)
-    size = (model.cfg.image_width, model.cfg.image_height)
     extra = ["mean with the backward estimate", "mean with the mirrored images"]
     if model.cfg.attitude == "none":
         extra.append("lifted at the true pitch and roll (oracle)")
@@ -200,7 +199,7 @@ def main(argv=None) -> None:
     with torch.no_grad():
         for s in args.sequences:
             seq = open_sequence(s)
-            model.set_camera(seq.camera.resized(*size))
+            model.set_camera(input_camera(seq.camera, model.cfg))
             frames = np.arange(0, len(seq), args.stride)
             given = model.cfg.attitude == "given"
             mi, mj = pair(encode_all(model, seq, frames, true_attitude=given))

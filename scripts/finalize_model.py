@@ -104,13 +104,20 @@ def main() -> int:
     ap.add_argument("--gaps", type=int, default=3, help="calibrate frame gaps stride x 1..GAPS (0: none)")
     ap.add_argument("--checkpoint", default="final.ckpt", help="checkpoint of the run to ship (e.g. last.ckpt)")
     ap.add_argument("--study", default="runs/study/study.json")
+    ap.add_argument(
+        "--net-override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="network config change kept by the shipped model (weights unchanged), e.g. pitch_ridge=1000",
+    )
     ap.add_argument("--curves", nargs="*", default=["runs/study/cpu", "runs/study/cpu_ukvw", "runs/study/cpu_noprior"])
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     run = Path(args.run)
     ckpt_path = run / args.checkpoint
     ckpt = load_checkpoint(ckpt_path)
-    model, _ = model_from_checkpoint(ckpt_path)
+    model, _ = model_from_checkpoint(ckpt_path, net_overrides=args.net_override)
     tcfg = load_train_config(run / "config.yaml")
 
     # 1. Fit the covariance scale on validation pairs (the training run's held-out pairs).

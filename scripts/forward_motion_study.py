@@ -39,9 +39,13 @@ def main() -> int:
     train_seqs = [open_sequence(p) for p in sorted(glob.glob(args.train))]
     test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
     lifted = {v.name: v.attitude for v in chosen}
-    rows = evaluate_study(finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted)
+    changes = {v.name: v.net_overrides for v in chosen if v.net_overrides}
+    rows = evaluate_study(
+        finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted, net_overrides=changes
+    )
     variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note, "attitude": v.attitude,
-                         "checkpoint_of": v.checkpoint_of} for v in chosen}  # fmt: skip
+                         "checkpoint_of": v.checkpoint_of, "net_overrides": v.net_overrides}
+                for v in chosen}  # fmt: skip
     meta = {"stride": args.stride, "test": [str(s.root) for s in test_seqs], "budget_min": args.budget_min}
     meta["variants"] = variants
     path = write_results(rows, out, meta)

@@ -2,8 +2,8 @@
 
 A model is a directory written by ``bevfg export`` (``model.pt``, ``encoder.onnx``,
 ``matcher.onnx``, ``model_card.json``) or, for the torch backend, any training
-checkpoint. Images are resized to the network's input size and the intrinsics scaled
-with them; the sequence's camera must then match the camera the ONNX graphs were
+checkpoint. Images are cropped (the network's ``crop_top``) and resized to its input size,
+and the intrinsics changed with them; the sequence's camera must then match the camera the ONNX graphs were
 exported for (their voxel indices are baked in), otherwise the error says how to fix it.
 """
 
@@ -57,6 +57,7 @@ class NetworkFrontEnd:
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
         import torch
 
+        from network.dataset import input_camera
         from network.train import model_from_checkpoint
 
         model = Path(model)
@@ -80,7 +81,7 @@ class NetworkFrontEnd:
         #: network ``attitude: given``; the pipeline integrates them from a three-axis gyro).
         self.needs_attitude = cfg.attitude == "given"
         self.input_size = (cfg.image_width, cfg.image_height)
-        self.input_camera = camera.resized(*self.input_size)
+        self.input_camera = input_camera(camera, cfg)
         self.model_path = model
         self.card = {}
         if model.is_dir() and (model / "model_card.json").is_file():
@@ -137,12 +138,11 @@ class NetworkFrontEnd:
         }
 
     def _prepare(self, image: np.ndarray) -> np.ndarray:
-        import cv2
-
         if image.ndim != 3 or image.shape[2] != 3:
             raise BevfgError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
-        if (image.shape[1], image.shape[0]) != self.input_size:
-            image = cv2.resize(image, self.input_size, interpolation=cv2.INTER_AREA)
+        from network.dataset import preprocess
+
+        image = preprocess(image, self.input_size, self.cfg.crop_top)
         return (image.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]  # (1, 3, H, W)
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:

@@ -18,7 +18,7 @@ from network.onnx_runner import OnnxMaps, OnnxOdometry
 # bench/bench_network.py exports and times it at the full 1216x384.
 CASES = {
     "cpu": ("cpu", "sim", []),
-    "cpu_levers": ("cpu", "sim", ["bev_norm=mass", "desc_center=true", "input_highpass=true"]),
+    "cpu_levers": ("cpu", "sim", ["bev_norm=mass", "desc_center=true", "input_highpass=true", "pitch_ridge=1000"]),
     "paper": ("paper", "kitti", ["image_width=608", "image_height=192"]),
 }
 

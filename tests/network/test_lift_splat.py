@@ -163,7 +163,7 @@ def test_lift_module_shapes_and_prior_makes_ground_depth_likely():
 
 def test_camera_of_wrong_size_is_rejected():
     cam = load_camera("sim")  # 640x192, config expects 64x32
-    with pytest.raises(ConfigError, match="resized"):
+    with pytest.raises(ConfigError, match="input_camera"):
         voxel_indices(cam, TINY)
 
 

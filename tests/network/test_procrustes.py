@@ -11,6 +11,7 @@ from bevfg.geometry import se2, se2_inverse, se2_log, se2_xyt
 from network.procrustes import (
     DEGENERATE_STD,
     inverse_3x3,
+    pitch_aware_translation,
     procrustes_covariance,
     se2_matrix,
     weighted_procrustes,
@@ -200,3 +201,54 @@ def test_covariance_nees_is_consistent(w_low, sigma):
     assert 2.75 < nees.mean() < 3.25, f"mean NEES {nees.mean():.3f} (w in [{w_low}, 1], sigma {sigma})"
     coverage = (nees < 7.815).mean()  # chi2(3) 95 % quantile
     assert 0.93 < coverage < 0.97, f"95 % ellipse coverage {coverage:.3f}"
+
+
+def _pitched_pair(rng, n=40, xyt=(1.4, 0.1, 0.03), delta=0.006, h=1.65):
+    """Ground keypoints q of frame j 5-25 m ahead, and p in frame i such that q = R p + t + δ [g(q_x), 0]."""
+    q = np.c_[rng.uniform(5, 25, n), rng.uniform(-8, 8, n)]
+    T = se2(*xyt)
+    g = (q[:, 0] ** 2 + h**2) / h
+    p = (q - T[:2, 2] - np.c_[delta * g, np.zeros(n)]) @ T[:2, :2]  # R^T (q - t - shift)
+    return p, q, rng.uniform(0.2, 1.0, n), T
+
+
+def test_pitch_aware_translation_recovers_a_known_pitch_change():
+    t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)[None]  # noqa: E731
+    p, q, w, T = _pitched_pair(np.random.default_rng(3))
+    R = t(T[:2, :2])
+    tt, delta = pitch_aware_translation(t(p), t(q), t(w), R, 1.65, 1e-12)
+    np.testing.assert_allclose(tt[0].numpy(), T[:2, 2], atol=1e-7)
+    assert delta.item() == pytest.approx(0.006, abs=1e-9)
+    # plain Procrustes, blind to the pitch, is off by a tenth of the step forward
+    plain = weighted_procrustes(t(p), t(q), t(w), R_fixed=R)
+    assert abs(plain.t[0, 0].item() - T[0, 2]) > 0.1
+    # the ridge shrinks the pitch toward zero and, at its limit, gives Procrustes' translation back
+    _, d_mid = pitch_aware_translation(t(p), t(q), t(w), R, 1.65, 1e3)
+    assert 0 < d_mid.item() < 0.006
+    t_inf, d_inf = pitch_aware_translation(t(p), t(q), t(w), R, 1.65, 1e12)
+    assert abs(d_inf.item()) < 1e-9
+    np.testing.assert_allclose(t_inf.numpy(), plain.t.numpy(), atol=1e-6)
+
+
+def test_pitch_aware_translation_degenerate_and_bad_input():
+    t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)[None]  # noqa: E731
+    p, q, w, T = _pitched_pair(np.random.default_rng(4))
+    R = t(T[:2, :2])
+    q_same = np.c_[np.full(len(q), 10.0), q[:, 1]]  # every keypoint at one distance: pitch = translation
+    for qq, ww in ((q, np.zeros_like(w)), (q_same, w)):
+        tt, d = pitch_aware_translation(t(p), t(qq), t(ww), R, 1.65, 1e3)
+        assert torch.isfinite(tt).all() and torch.isfinite(d).all()
+    with pytest.raises(ValueError, match="ridge"):
+        pitch_aware_translation(t(p), t(q), t(w), R, 1.65, 0.0)
+
+
+def test_pitch_aware_translation_gradcheck():
+    rng = np.random.default_rng(5)
+    p, q, w, T = _pitched_pair(rng, n=8)
+    args = [torch.tensor(a[None], requires_grad=True) for a in (p, q, w)]
+    R = torch.tensor(T[:2, :2][None], requires_grad=True)
+
+    def f(p, q, w, R):
+        return pitch_aware_translation(p, q, w, R, 1.65, 10.0)
+
+    assert torch.autograd.gradcheck(f, (*args, R), eps=1e-6, atol=1e-5)

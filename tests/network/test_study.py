@@ -51,6 +51,26 @@ def test_a_true_attitude_row_of_a_checkpoint_is_its_own_row_and_cache(tiny_sim_r
     assert (final.parent / "study_row.json").is_file() and (final.parent / "study_row_true.json").is_file()
 
 
+@pytest.mark.slow
+def test_a_cropped_row_of_a_checkpoint_encodes_the_crop(tiny_sim_root, tmp_path):
+    from network import study
+    from network.train import model_from_checkpoint, train
+    from tests.network.test_train import _cfg
+
+    final = train(_cfg(tiny_sim_root, tmp_path / "v", max_steps=2), progress=False)
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    crop = ("image_height=32", "crop_top=0.5")
+    finals = {"v": final, "v_crop": final}
+    rows = study.evaluate_study(finals, [seq], [seq], stride=3, lengths=[10], net_overrides={"v_crop": crop})
+    assert [r["variant"] for r in rows[:2]] == ["v", "v_crop"]
+    assert rows[0]["step_trans_err_pct"] != rows[1]["step_trans_err_pct"]
+    assert (final.parent / "study_row_v_crop.json").is_file()
+    model, _ = model_from_checkpoint(final, seq.camera, net_overrides=crop)
+    assert model.cfg.crop_top == 0.5 and model.camera.height == 32
+    with pytest.raises(ValueError, match="camera"):
+        model_from_checkpoint(final, net_overrides=crop)
+
+
 def test_test_time_variants_train_nothing_and_use_their_bases_checkpoint(tmp_path):
     from network.study import Variant, train_variants
 
