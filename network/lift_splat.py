@@ -392,8 +392,10 @@ class LiftSplat(nn.Module):
         cand = np.nonzero(((pts >= lo) & (pts < hi)).all(-1).reshape(-1))[0]
         self.register_buffer("rays_body", torch.from_numpy(rays).to(dev), persistent=False)  # (Hf, Wf, 3)
         self.register_buffer("cam_centre", torch.from_numpy(centre.copy()).to(dev), persistent=False)  # (3,)
-        self.register_buffer("cand_point", torch.from_numpy(cand).to(dev), persistent=False)  # (Pc,) into (D, Hf, Wf)
-        self.register_buffer("cand_pixel", torch.from_numpy(cand % (Hf * Wf)).to(dev), persistent=False)  # (Pc,)
+        # int32: the exported encoder stores them (half the bytes of int64; gathers take either)
+        cand_point = torch.from_numpy(cand.astype(np.int32)).to(dev)  # (Pc,) into (D, Hf, Wf)
+        self.register_buffer("cand_point", cand_point, persistent=False)
+        self.register_buffer("cand_pixel", cand_point % (Hf * Wf), persistent=False)  # (Pc,)
         self.register_buffer(
             "bin_depth", torch.from_numpy(np.asarray(d, dtype=np.float64).copy()).to(dev), persistent=False
         )  # (D,)
