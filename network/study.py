@@ -196,6 +196,13 @@ VARIANTS = (
         net_overrides=("pitch_ridge=1000",),
     ),
     Variant(
+        "cpu_v3_ft_crop",
+        "",
+        note="the shipped cpu_v3_ft fed only the bottom half of each image at its own scale (crop_top 0.5, 320x48)",
+        checkpoint_of="cpu_v3_ft",
+        net_overrides=("image_height=48", "crop_top=0.5"),
+    ),
+    Variant(
         "cpu_v3_crop_init",
         "",
         note="cpu_v3_full, untrained further, fed only the bottom half of each image (crop_top 0.5, 640x96)",
