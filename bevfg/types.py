@@ -76,14 +76,6 @@ class Camera:
         K[1, 2] = (self.K[1, 2] + 0.5) * sy - 0.5
         return Camera(K, np.array(self.T_body_cam, dtype=np.float64), int(width), int(height))
 
-    def cropped_top(self, rows: int) -> Camera:
-        """The same camera for images with their top ``rows`` pixel rows cut away."""
-        if not 0 <= rows < self.height:
-            raise ValueError(f"cannot crop {rows} rows off a {self.height}-row image")
-        K = np.array(self.K, dtype=np.float64)
-        K[1, 2] -= rows
-        return Camera(K, np.array(self.T_body_cam, dtype=np.float64), self.width, self.height - int(rows))
-
 
 @dataclass(frozen=True)
 class RelativePose:

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import torch
 
-from bevfg.data.base import euler_zyx, zyx_angles
+from bevfg.data.base import crop_camera, euler_zyx, zyx_angles
 from bevfg.errors import BevfgError, ConfigError
 from bevfg.types import Camera
 
@@ -31,7 +31,8 @@ def crop_rows(crop_top: float, height: int) -> int:
 
 def input_camera(camera: Camera, net_cfg) -> Camera:
     """The camera of the network's input images: the source camera cropped (``crop_top``), then resized."""
-    return camera.cropped_top(crop_rows(net_cfg.crop_top, camera.height)).resized(*input_size(net_cfg))
+    top = crop_rows(net_cfg.crop_top, camera.height)
+    return crop_camera(camera, 0, top, camera.width, camera.height - top).resized(*input_size(net_cfg))
 
 
 def open_training_sequences(specs, where: str) -> list:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,6 +29,13 @@ def kitti06_snippet(shared_data) -> Path:
 
 
 #: A tiny simulated sequence (160x48, 40 frames) shared by training and pipeline tests.
+def project_body_point(cam, p_body) -> np.ndarray:
+    """Pixel (u, v) where a camera (``bevfg.types.Camera``) sees a body-frame point (3,) or (4,)."""
+    T = np.linalg.inv(cam.T_body_cam)
+    p = T[:3, :3] @ np.asarray(p_body, dtype=np.float64)[:3] + T[:3, 3]
+    return (cam.K @ (p / p[2]))[:2]
+
+
 TINY_SIM = ["frames=40", "camera.width=160", "camera.height=48"]
 TINY_SIM_SEED = 4343
 

@@ -57,7 +57,7 @@ class NetworkFrontEnd:
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
         import torch
 
-        from network.dataset import input_camera
+        from network.dataset import input_camera, preprocess
         from network.train import model_from_checkpoint
 
         model = Path(model)
@@ -82,6 +82,7 @@ class NetworkFrontEnd:
         self.needs_attitude = cfg.attitude == "given"
         self.input_size = (cfg.image_width, cfg.image_height)
         self.input_camera = input_camera(camera, cfg)
+        self._preprocess = preprocess  # crop + resize, as the network's training store did
         self.model_path = model
         self.card = {}
         if model.is_dir() and (model / "model_card.json").is_file():
@@ -140,9 +141,7 @@ class NetworkFrontEnd:
     def _prepare(self, image: np.ndarray) -> np.ndarray:
         if image.ndim != 3 or image.shape[2] != 3:
             raise BevfgError(f"expected an (H, W, 3) RGB image, got shape {image.shape}")
-        from network.dataset import preprocess
-
-        image = preprocess(image, self.input_size, self.cfg.crop_top)
+        image = self._preprocess(image, self.input_size, self.cfg.crop_top)
         return (image.astype(np.float32) / 255.0).transpose(2, 0, 1)[None]  # (1, 3, H, W)
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:

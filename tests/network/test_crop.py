@@ -9,24 +9,15 @@ import torch
 from bevfg.config import to_dict
 from bevfg.data import open_sequence
 from bevfg.frontends import make_frontend
-from bevfg.types import Camera
 from network.config import load_camera, load_network_config
 from network.dataset import FrameStore, crop_rows, input_camera, preprocess
 from network.lift_splat import ground_depth
 from network.model import BEVOdometryNet
 from network.package import package_model
 from network.train import CHECKPOINT_FORMAT, camera_to_dict
-from tests.conftest import TINY_NET
+from tests.conftest import TINY_NET, project_body_point
 
 CROP_NET = [*TINY_NET, "image_height=32", "crop_top=0.5"]
-
-
-def _project(cam: Camera, p_body: np.ndarray) -> np.ndarray:
-    """Pixel (u, v) of a body-frame point."""
-    T_cam_body = np.linalg.inv(cam.T_body_cam)
-    pc = T_cam_body[:3, :3] @ p_body + T_cam_body[:3, 3]
-    uvw = cam.K @ pc
-    return uvw[:2] / uvw[2]
 
 
 def test_the_input_camera_sees_a_point_where_the_cropped_resized_image_shows_it():
@@ -37,10 +28,10 @@ def test_the_input_camera_sees_a_point_where_the_cropped_resized_image_shows_it(
     top = crop_rows(0.5, 192)
     assert top == 96
     for p in ([8.0, 1.5, 0.0], [15.0, -3.0, 0.2], [6.0, 0.0, 0.0]):
-        u, v = _project(cam, np.array(p))
+        u, v = project_body_point(cam, np.array(p))
         # the source pixel (u, v): row v - top of the crop, then halved about pixel centres
         expected = ((u + 0.5) * 0.5 - 0.5, (v - top + 0.5) * 0.5 - 0.5)
-        np.testing.assert_allclose(_project(net_cam, np.array(p)), expected, atol=1e-9)
+        np.testing.assert_allclose(project_body_point(net_cam, np.array(p)), expected, atol=1e-9)
 
 
 def test_cropping_keeps_the_ground_depth_of_the_rows_kept():

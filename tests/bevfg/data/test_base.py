@@ -9,6 +9,7 @@ from bevfg import geometry as g
 from bevfg.data import Preprocess, associate_nearest, crop_camera, rotate_camera_90
 from bevfg.data.base import euler_zyx, frd_to_flu, xyzrpy_to_se3
 from bevfg.types import Camera
+from tests.conftest import project_body_point
 
 
 def test_associate_nearest_with_tolerance():
@@ -72,10 +73,6 @@ def test_rotate_camera_projection(clockwise):
     assert (rot.width, rot.height) == (96, 128)
     p_body = np.array([8.0, 1.3, 0.4, 1.0])
 
-    def project(c):
-        p = g.se3_inverse(c.T_body_cam) @ p_body
-        return (c.K @ (p[:3] / p[2]))[:2]
-
-    u, v = project(cam)
+    u, v = project_body_point(cam, p_body)
     expect = [cam.height - 1 - v, u] if clockwise else [v, cam.width - 1 - u]
-    np.testing.assert_allclose(project(rot), expect, atol=1e-9, err_msg=f"clockwise={clockwise}")
+    np.testing.assert_allclose(project_body_point(rot, p_body), expect, atol=1e-9, err_msg=f"clockwise={clockwise}")

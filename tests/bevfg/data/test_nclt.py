@@ -9,6 +9,7 @@ import pytest
 from bevfg import geometry as g
 from bevfg.data import list_sequences, open_sequence
 from bevfg.errors import InputFileError, MissingFileError
+from tests.conftest import project_body_point
 
 DATE = "2012-01-08"
 T0 = 1326030975000000  # utime of the first frame (microseconds)
@@ -128,13 +129,8 @@ def test_nclt_projection_consistent_with_rotation(tmp_path):
     rot, raw = open_sequence(seq_dir), open_sequence(seq_dir, rotate="none")
     p_body = np.array([3.0, 0.2, 1.2, 1.0])
 
-    def project(cam):
-        p = g.se3_inverse(cam.T_body_cam) @ p_body
-        uv = cam.K @ (p[:3] / p[2])
-        return uv[:2]
-
-    u, v = project(raw.camera)
-    u2, v2 = project(rot.camera)
+    u, v = project_body_point(raw.camera, p_body)
+    u2, v2 = project_body_point(rot.camera, p_body)
     np.testing.assert_allclose([u2, v2], [raw.camera.height - 1 - v, u], atol=1e-9)
 
 
