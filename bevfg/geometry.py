@@ -31,6 +31,7 @@ __all__ = [
     "T_BODY_CAM_FORWARD",
     "body_from_camera_trajectory",
     "camera_to_body",
+    "ground_plane_frame",
     "path_length",
     "se2",
     "se2_compose",
@@ -319,6 +320,39 @@ def se3_to_se2(T: np.ndarray) -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
     yaw = np.arctan2(T[..., 1, 0], T[..., 0, 0])
     return se2(T[..., 0, 3], T[..., 1, 3], yaw)
+
+
+def ground_plane_frame(T: np.ndarray, height_std: float = 0.01, tilt_prior: float = 0.005) -> np.ndarray:
+    """The levelled ground frame of a trajectory on flat ground: T_G0 (4, 4).
+
+    ``T`` (N, 4, 4) are body poses in some world frame whose origin and axes need not be
+    level (the simulator's world is the first body pose, tilted by that frame's pitch and
+    roll and raised by its height jitter). When the body origin rides on a flat ground, its
+    positions lie on a plane ``z = a + b x + c y`` up to the height jitter: the frame returned
+    has that plane as ``z = 0``, its z axis along the plane's normal (the smallest rotation
+    that takes the normal there) and the same heading for the world x axis, so ``T_G0 @ T``
+    gives poses whose pitch, roll and height are relative to the ground.
+
+    The slopes are a ridge fit: heights of std ``height_std`` (m) per pose and a zero-mean
+    prior of std ``tilt_prior`` (rad) on the tilt, so a straight path, which leaves the tilt
+    across it unknown, keeps that part of the world's own tilt. Raises ValueError without at
+    least 3 finite poses.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    p = T[:, :3, 3]
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) < 3:
+        raise ValueError(f"need at least 3 finite poses to fit the ground plane, got {len(p)}")
+    A = np.column_stack([np.ones(len(p)), p[:, 0], p[:, 1]])
+    ridge = np.diag([0.0, 1.0, 1.0]) * (height_std / tilt_prior) ** 2
+    a, b, c = np.linalg.solve(A.T @ A + ridge, A.T @ p[:, 2])
+    n = np.array([-b, -c, 1.0]) / np.sqrt(1.0 + b * b + c * c)
+    axis = np.cross(n, [0.0, 0.0, 1.0])  # |axis| = sin of the tilt
+    s = np.linalg.norm(axis)
+    R = so3_exp(axis * (np.arctan2(s, n[2]) / s)) if s > 0 else np.eye(3)
+    yaw = np.arctan2(R[1, 0], R[0, 0])  # heading of the world x axis after the tilt
+    R = so3_exp(np.array([0.0, 0.0, -yaw])) @ R
+    return se3(R, np.array([0.0, 0.0, -(R @ [0.0, 0.0, a])[2]]))
 
 
 def path_length(T: np.ndarray) -> np.ndarray:

@@ -105,8 +105,10 @@ def frame_attitude(seq, frames) -> np.ndarray:
     """Body pitch and roll (M, 2), radians, of frames (M,) from the ground-truth SE(3) poses.
 
     ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order), so the bottom row gives
-    them without the yaw. They are relative to the ground-truth world's horizontal: the
-    ground plane when the ground is flat, as the network's levelled lift assumes.
+    them without the yaw. They are relative to the ground-truth world's horizontal: for the
+    simulator's flat worlds the ground plane (the reader levels the poses on it:
+    ``bevfg.geometry.ground_plane_frame``), as the network's levelled lift assumes; for
+    other datasets, whatever their world frame is (KITTI's: the first camera pose).
     """
     if seq.gt_poses is None:
         raise ConfigError(f"{seq.root}: no ground-truth poses, so no per-frame attitude (network attitude: given)")

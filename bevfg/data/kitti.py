@@ -23,7 +23,11 @@ Camera and frames:
   above the ground); camera 2 sits at ``-K^-1 P2[:, 3]`` in camera 0's frame.
 - Ground truth: camera-0 poses ``T_wc`` -> body poses with
   :func:`bevfg.geometry.camera_to_body` using camera 0's ``T_body_cam``, re-based so the
-  first frame's pose is the identity.
+  first frame's pose is the identity. For the simulator's flat worlds (``slope: 0``) the
+  re-based poses are then levelled on the ground plane the body rides on
+  (:func:`bevfg.geometry.ground_plane_frame`): the first pose is the identity up to its own
+  pitch, roll and height jitter, and every pose's attitude is the body's over the ground
+  (the first frame's jitter, up to 0.2 deg, would otherwise tilt the whole world).
 
 Preprocessing: optional ``crop=(left, top, width, height)`` and ``resize=(width, height)``
 (e.g. KITTI 1226x370 -> crop/resize to 1216x384 for the network), intrinsics adjusted.
@@ -39,7 +43,7 @@ import yaml
 
 from bevfg.data.base import Preprocess, Sequence, note, require_images
 from bevfg.errors import InputFileError, MissingFileError, require_file
-from bevfg.geometry import T_BODY_CAM_FORWARD, camera_to_body, se3
+from bevfg.geometry import T_BODY_CAM_FORWARD, camera_to_body, ground_plane_frame, se3
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.io.calib import KittiCalib
 from bevfg.types import Camera, ImuLog, WheelLog
@@ -74,6 +78,12 @@ def _camera_offset(calib: KittiCalib, row: str) -> np.ndarray:
     P = calib.P[row]
     t = np.linalg.solve(P[:, :3], P[:, 3])  # x_camN = x_cam0 + t  ->  camN origin at -t
     return se3(np.eye(3), -t)
+
+
+def _flat_world(meta: dict) -> bool:
+    """Whether a simulator sequence's world has flat ground (``config.world.slope`` 0)."""
+    world = (meta.get("config") or {}).get("world") or {}
+    return float(world.get("slope", 0.0)) == 0.0
 
 
 def _read_meta(path: Path) -> tuple[Camera, dict]:
@@ -188,6 +198,11 @@ def open_kitti(
         T_wb = camera_to_body(T_wc, T_body_cam0)
         gt = np.linalg.inv(T_wb[0]) @ T_wb  # world = body at frame 0 (exact when T_wc[0] = I)
         gt[0] = np.eye(4)
+        if sim and _flat_world(meta):
+            # The simulator's world is its first body pose, pitched and rolled by that frame's
+            # jitter: level it on the ground the body rides on, so the poses' pitch, roll and
+            # height are the body's own (the levelled lift's "true" attitude).
+            gt = ground_plane_frame(gt) @ gt
     else:
         note(
             notes,

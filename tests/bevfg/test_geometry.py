@@ -140,3 +140,58 @@ def test_transform_points_and_batch_shapes():
     assert g.path_length(Ts)[-1] == pytest.approx(4.0)
     with pytest.raises(ValueError, match="coordinates"):
         g.transform_points(T, np.zeros((2, 3)))
+
+
+def _ground_trajectory(n: int = 300, lateral: float = 10.0) -> np.ndarray:
+    """Body poses (n, 4, 4) on the flat ground z = 0 of a level world: a curve with pitch, roll and height
+    jitter, the first pose pitched 0.34 deg and rolled -0.23 deg."""
+    s = np.linspace(0.0, 1.0, n)
+    x, y = 60.0 * s, lateral * np.sin(3.0 * s)
+    yaw = np.arctan2(np.gradient(y), np.gradient(x))
+    k = np.arange(n)
+    pitch = 0.003 + 0.003 * np.cos(0.3 * k)
+    roll = -0.002 - 0.002 * np.cos(0.2 * k)
+    z = 0.01 * np.sin(0.7 * k)
+    rot = zip(yaw, pitch, roll, strict=True)
+    R = [g.so3_exp([0, 0, a]) @ g.so3_exp([0, b, 0]) @ g.so3_exp([c, 0, 0]) for a, b, c in rot]
+    return g.se3(np.array(R), np.c_[x, y, z])
+
+
+def _level(T: np.ndarray) -> np.ndarray:
+    """The pose's ground footprint (x, y, yaw; z = 0) as (4, 4)."""
+    return g.se3(g.so3_exp([0.0, 0.0, np.arctan2(T[1, 0], T[0, 0])]), [T[0, 3], T[1, 3], 0.0])
+
+
+def test_ground_plane_frame_levels_a_trajectory_rebased_on_its_tilted_first_pose():
+    T_w = _ground_trajectory()
+    rebased = g.se3_inverse(T_w[0]) @ T_w  # the simulator's world: the first body pose, pitched and rolled
+    want = g.se3_inverse(_level(T_w[0])) @ T_w  # the same poses over the ground below the first one
+    assert np.abs(rebased[:, :3, :3] - want[:, :3, :3]).max() > 4e-3  # the tilt to remove (about 0.3 deg)
+    got = g.ground_plane_frame(rebased) @ rebased
+    np.testing.assert_allclose(got[:, :3, :3], want[:, :3, :3], atol=1e-4)  # 0.006 deg
+    np.testing.assert_allclose(got[:, :3, 3], want[:, :3, 3], atol=2e-3)  # the jitter's own mean
+    # the heading of the world's x axis and the SE(2) path are kept
+    np.testing.assert_allclose(g.se3_to_se2(got), g.se3_to_se2(rebased), atol=2e-3)
+
+
+def test_ground_plane_frame_of_a_level_trajectory_is_the_identity():
+    T_w = _ground_trajectory()
+    T0 = g.se3_inverse(_level(T_w[0])) @ T_w
+    np.testing.assert_allclose(g.ground_plane_frame(T0), np.eye(4), atol=2e-3)
+
+
+def test_ground_plane_frame_of_a_straight_path_keeps_the_tilt_across_it():
+    """A straight path tells the pitch along it, not the roll across it: the prior keeps that."""
+    T_w = _ground_trajectory(lateral=0.0)
+    tilt = g.se3(g.so3_exp([0.004, -0.003, 0.0]), np.zeros(3))  # roll, pitch of the world frame
+    T = tilt @ T_w
+    got = g.ground_plane_frame(T) @ T
+    err = got[:, :3, :3] @ np.swapaxes(T_w[:, :3, :3], 1, 2)  # residual tilt of each pose
+    residual = np.array([g.so3_log(e) for e in err])
+    np.testing.assert_allclose(residual[:, 1], 0.0, atol=1e-4)  # pitch removed
+    np.testing.assert_allclose(residual[:, 0], 0.004, atol=2e-4)  # roll left as it was
+
+
+def test_ground_plane_frame_needs_three_poses():
+    with pytest.raises(ValueError, match="3 finite poses"):
+        g.ground_plane_frame(np.tile(np.eye(4), (2, 1, 1)))

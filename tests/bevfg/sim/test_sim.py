@@ -12,7 +12,7 @@ import yaml
 from bevfg.attitude import body_rates
 from bevfg.config import to_dict
 from bevfg.data.base import euler_zyx, zyx_angles
-from bevfg.geometry import camera_to_body, se3_inverse
+from bevfg.geometry import camera_to_body, ground_plane_frame, se3, se3_inverse
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.sim import GT_COLUMNS, SIM_VERSION, is_complete, load_sim_config, prepare, simulate
 
@@ -89,8 +89,29 @@ def test_project_kitti_reader_reads_it(seq, small_cfg):
     assert s.kind == "sim" and len(s.image_paths) == small_cfg.frames
     assert s.camera.width == 160
     assert s.wheel is not None and s.imu is not None and s.depth_paths is not None
+    # the reader levels the files' poses (world = first body pose) on the ground plane
     gt = np.loadtxt(seq / "gt_motion.csv", delimiter=",", skiprows=1)
-    np.testing.assert_allclose(s.gt_poses[:, :3, 3], gt[::10, 1:4], atol=1e-9)
+    T_0b = se3(euler_zyx(gt[::10, 4], gt[::10, 5], gt[::10, 6]), gt[::10, 1:4])
+    np.testing.assert_allclose(s.gt_poses, ground_plane_frame(T_0b) @ T_0b, atol=1e-9)
+
+
+def test_levelled_poses_carry_the_bodys_attitude_over_the_ground():
+    """Levelled as the reader levels the files' poses, a 30 s drive's pitch, roll and height are the
+    simulator's own over its flat city ground (not relative to the first frame's jitter, 0.12 deg
+    here): what the levelled lift's "true" attitude is. (A short drive keeps the first frame's
+    tilt across its path: the fit's prior.)"""
+    cfg = load_sim_config(None, [*SMALL, "frames=300"])
+    sim = prepare(cfg, SEED)
+    sim.renderer.close()
+    T_true = sim.T_Wb[sim.frame_log_idx]
+    T_0b = se3_inverse(T_true[0]) @ T_true  # as the files hold them
+    T = ground_plane_frame(T_0b) @ T_0b
+    for got in (T, T_0b):
+        roll, pitch, _ = zyx_angles(got[:, :3, :3])
+        roll_t, pitch_t, _ = zyx_angles(T_true[:, :3, :3])
+        err = np.degrees(max(np.abs(pitch - pitch_t).max(), np.abs(roll - roll_t).max()))
+        assert (err < 0.005) if got is T else (err > 0.05)
+    np.testing.assert_allclose(T[:, 2, 3], T_true[:, 2, 3], atol=0.002)
 
 
 def test_camera_poses_give_body_motion(seq):
