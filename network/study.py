@@ -291,6 +291,15 @@ def _cache_key(ckpt: Path, test_seqs, stride: int, lengths, attitude: str = "aut
     return key if attitude == "auto" else {**key, "attitude": attitude}
 
 
+def _lifts_at_true_attitude(ckpt: Path, attitude: str) -> bool:
+    """Whether a variant's test frames are lifted at their ground-truth attitude."""
+    if attitude != "auto":
+        return attitude == "true"
+    from network.train import load_checkpoint
+
+    return (load_checkpoint(ckpt)["network_config"] or {}).get("attitude") == "given"
+
+
 def evaluate_study(
     finals: dict[str, Path],
     train_seqs,
@@ -337,6 +346,8 @@ def evaluate_study(
         source = (attitude or {}).get(name, "auto")
         changes = tuple((net_overrides or {}).get(name, ()))
         key = _cache_key(ckpt_path, test_seqs, stride, lengths, source, changes)
+        if _lifts_at_true_attitude(ckpt_path, source):
+            key["true_attitude"] = "ground"  # over the ground plane (rows before it: over the first frame)
         cache = ckpt_path.with_name("study_row.json" if source == "auto" else f"study_row_{source}.json")
         if changes:
             cache = ckpt_path.with_name(f"study_row_{name}.json")

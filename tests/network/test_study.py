@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 
 import pytest
@@ -49,6 +50,9 @@ def test_a_true_attitude_row_of_a_checkpoint_is_its_own_row_and_cache(tiny_sim_r
     assert [r["variant"] for r in rows[:2]] == ["v", "v_true"]
     assert rows[0]["step_trans_err_pct"] != rows[1]["step_trans_err_pct"]  # lifted differently
     assert (final.parent / "study_row.json").is_file() and (final.parent / "study_row_true.json").is_file()
+    # rows lifted at the true attitude are keyed by its frame (the ground-levelled poses), the others not
+    keys = [json.loads((final.parent / f).read_text())["key"] for f in ("study_row.json", "study_row_true.json")]
+    assert "true_attitude" not in keys[0] and keys[1]["true_attitude"] == "ground"
 
 
 @pytest.mark.slow
