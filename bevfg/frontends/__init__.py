@@ -4,7 +4,7 @@ A front end turns each frame into a :class:`FrameCode` once (``encode``) and any
 into a :class:`bevfg.types.RelativePose` (``match``), so the pipeline can pair a frame
 with several others without recomputing it. Each declares ``metric_scale`` (are its
 translations in metres?) and ``has_covariance`` (does ``match`` fill ``cov``?). A front end
-with ``needs_attitude`` true (a levelled network) takes ``encode(..., attitude=(pitch, roll))``.
+with ``needs_attitude`` true (a levelled network, ``ipm-level``) takes ``encode(..., attitude=(pitch, roll))``.
 
 Implementations are registered by name in :data:`FRONTENDS` and built with
 :func:`make_frontend`; modules are imported only when used (torch is not imported by a
@@ -52,6 +52,7 @@ FRONTENDS: dict[str, tuple[str, str]] = {
     "bev-dwpvo": ("bevfg.frontends.network", "NetworkFrontEnd"),
     "bev-regress": ("bevfg.frontends.network", "RegressFrontEnd"),
     "ipm": ("bevfg.frontends.ipm", "IpmFrontEnd"),
+    "ipm-level": ("bevfg.frontends.ipm", "LevelledIpmFrontEnd"),
     "classic": ("bevfg.frontends.classic", "ClassicFrontEnd"),
 }
 

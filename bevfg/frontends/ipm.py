@@ -31,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bevfg.data.base import euler_zyx
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode
 from bevfg.geometry import se2, se2_exp, se3_inverse
@@ -40,6 +41,7 @@ __all__ = [
     "BevGrid",
     "IpmFrame",
     "IpmFrontEnd",
+    "LevelledIpmFrontEnd",
     "Procrustes2D",
     "RansacResult",
     "bev_homography",
@@ -510,11 +512,12 @@ class IpmFrontEnd:
         inside = (z > 0) & (px >= 1) & (px <= W - 2) & (py >= 1) & (py <= Hh - 2)
         return inside.reshape(rows, cols).astype(np.uint8) * 255
 
-    def warp(self, image: np.ndarray) -> np.ndarray:
+    def warp(self, image: np.ndarray, H_img_bev: np.ndarray | None = None) -> np.ndarray:
         """(H, W, 3) uint8 RGB or (H, W) gray image -> (rows, cols) uint8 BEV image.
 
         Pixels the camera does not see are filled with the mean of the visible ones, so
         that the border of the visible region is not an edge that moves with the camera.
+        ``H_img_bev``: the frame's own BEV-to-image homography (default: the mounted camera's).
         """
         if image.ndim == 3 and image.shape[2] == 3:
             gray = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
@@ -528,14 +531,19 @@ class IpmFrontEnd:
             )
         rows, cols = self.grid.shape
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        bev = cv2.warpPerspective(gray, self.H_img_bev, (cols, rows), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+        H = self.H_img_bev if H_img_bev is None else H_img_bev
+        bev = cv2.warpPerspective(gray, H, (cols, rows), flags=flags, borderMode=cv2.BORDER_REPLICATE)
         seen = self._visible > 0
         if seen.any():
             bev[~seen] = np.uint8(np.mean(bev[seen]))
         return bev
 
-    def encode(self, image: np.ndarray, k: int, t: float) -> FrameCode:
-        bev = self.warp(np.asarray(image))
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        if attitude is not None:
+            raise BevfgError(f"{self.name}: warps at the mounted camera's pitch; use ipm-level to give an attitude")
+        return self._encode(self.warp(np.asarray(image)), k, t)
+
+    def _encode(self, bev: np.ndarray, k: int, t: float) -> FrameCode:
         desc = None
         if self.features == "orb":
             kps, desc = self._orb.detectAndCompute(bev, self._mask)
@@ -798,6 +806,47 @@ class IpmFrontEnd:
         if not cv2.imwrite(str(path), canvas):
             raise BevfgError(f"{path}: cannot write the match figure")
         return path
+
+
+class LevelledIpmFrontEnd(IpmFrontEnd):
+    """``ipm`` with each frame warped at the body's own pitch and roll (``ipm-level``).
+
+    ``encode(image, k, t, attitude=(pitch, roll))`` (radians; the pipeline integrates them
+    from a three-axis gyro, as for the levelled network) warps the image onto the ground of
+    the levelled body frame: the camera mounted as ``T_body_cam`` (plus ``pitch_offset_deg``)
+    and rotated by ``R = Ry(pitch) Rx(roll)``, the body-to-levelled rotation about the body
+    origin on the ground. The body's pitch between two frames — what breaks ``ipm`` on a
+    vibrating vehicle (the simulator pitches its body by 0.25 deg of vibration and 0.35 deg per
+    m/s² of acceleration) — then no longer distorts one BEV against the other, so no pitch is
+    refined (``refine_pitch`` must stay False). Other options as :class:`IpmFrontEnd`.
+    """
+
+    name = "ipm-level"
+    needs_attitude = True
+
+    def __init__(self, camera: Camera, refine_pitch: bool = False, **options):
+        if refine_pitch:
+            raise BevfgError("ipm-level: the attitude replaces the pitch refinement (refine_pitch must be false)")
+        super().__init__(camera, refine_pitch=False, **options)
+
+    def levelled_homography(self, attitude) -> np.ndarray:
+        """BEV-to-image homography (3, 3) of a frame at body (pitch, roll), radians."""
+        pitch, roll = (float(a) for a in np.asarray(attitude, dtype=np.float64).reshape(2))
+        if not (np.isfinite(pitch) and np.isfinite(roll)):
+            raise BevfgError(f"ipm-level: attitude must be finite (pitch, roll), got {attitude!r}")
+        cam = self._camera_at(self.pitch0)
+        R = euler_zyx(roll, pitch, 0.0)
+        T = np.asarray(cam.T_body_cam, dtype=np.float64).copy()
+        T[:3, :3], T[:3, 3] = R @ T[:3, :3], R @ T[:3, 3]
+        return ground_homography(Camera(cam.K, T, cam.width, cam.height)) @ self.grid.A_body_px
+
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        if attitude is None:
+            raise BevfgError("ipm-level: encode needs attitude=(pitch, roll), radians (the body's, from a gyro)")
+        return self._encode(self.warp(np.asarray(image), self.levelled_homography(attitude)), k, t)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "attitude": "per frame (pitch, roll)"}
 
 
 def transform_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from bevfg.frontends.ipm import (
 )
 from bevfg.geometry import path_length, se2, se2_relative, se2_xyt, transform_points
 from tests.bevfg.frontends import synth
+from tests.bevfg.frontends.conftest import MOTIONS
 
 # ------------------------------------------------------------------ geometry
 
@@ -241,3 +242,54 @@ def test_ipm_kitti_snippet_path_length(kitti06_snippet):
     assert gt == pytest.approx(59.8, abs=0.5)
     assert abs(est / gt - 1) < 0.10, f"path {est:.2f} m vs ground truth {gt:.2f} m"
     assert np.sqrt(np.mean(np.array(step_err)[:, 0] ** 2)) < 0.2  # per-step forward RMS, m
+
+
+def _body_pose(T_se2: np.ndarray, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
+    """SE(3) body pose (4, 4): the SE(2) footprint, pitched and rolled about the body origin on the ground."""
+    from bevfg.data.base import euler_zyx
+    from bevfg.geometry import se2_to_se3
+
+    T = se2_to_se3(T_se2)
+    T[:3, :3] = T[:3, :3] @ euler_zyx(np.radians(roll_deg), np.radians(pitch_deg), 0.0)
+    return T
+
+
+def test_ipm_level_recovers_motion_between_frames_pitched_differently(tex, camera):
+    """Body pitch changing between the frames (vibration, braking) distorts one BEV against the other:
+    ipm's shared pitch offset cannot absorb it; warping each frame at its own attitude can."""
+    from bevfg.frontends.ipm import LevelledIpmFrontEnd
+
+    T01 = se2(*MOTIONS["right"])
+    att0, att1 = (np.radians(0.6), np.radians(0.2)), (np.radians(-0.4), np.radians(-0.3))
+    im0 = synth.render(camera, _body_pose(np.eye(3), 0.6, 0.2), tex)
+    im1 = synth.render(camera, _body_pose(T01, -0.4, -0.3), tex)
+    level, plain = LevelledIpmFrontEnd(camera), IpmFrontEnd(camera)
+    r = level.match(level.encode(im0, 0, 0.0, attitude=att0), level.encode(im1, 1, 0.1, attitude=att1))
+    p = plain.match(plain.encode(im0, 0, 0.0), plain.encode(im1, 1, 0.1))
+    err_level = se2_xyt(np.linalg.inv(T01) @ r.T_ij)
+    err_plain = se2_xyt(np.linalg.inv(T01) @ p.T_ij)
+    assert r.ok and np.all(np.abs(err_level[:2]) < 0.03) and abs(err_level[2]) < np.radians(0.2), err_level
+    assert abs(err_plain[0]) > 0.1, err_plain  # 1 deg of pitch change: ~0.2 m on a 2.5 m step
+    # at zero attitude it is ipm without the pitch refinement
+    fixed = IpmFrontEnd(camera, refine_pitch=False)
+    a = level.match(level.encode(im0, 0, 0.0, attitude=(0.0, 0.0)), level.encode(im1, 1, 0.1, attitude=(0.0, 0.0)))
+    b = fixed.match(fixed.encode(im0, 0, 0.0), fixed.encode(im1, 1, 0.1))
+    np.testing.assert_allclose(a.T_ij, b.T_ij, atol=1e-9)
+
+
+def test_ipm_level_interface_and_errors(camera, pairs):
+    from bevfg.errors import BevfgError
+    from bevfg.frontends import make_frontend
+
+    fe = make_frontend("ipm-level", camera)
+    assert fe.name == "ipm-level" and fe.needs_attitude and fe.metric_scale and isinstance(fe, FrontEnd)
+    assert not getattr(IpmFrontEnd(camera), "needs_attitude", False)
+    im0 = pairs["left"][0]
+    with pytest.raises(BevfgError, match="needs attitude"):
+        fe.encode(im0, 0, 0.0)
+    with pytest.raises(BevfgError, match="finite"):
+        fe.encode(im0, 0, 0.0, attitude=(np.nan, 0.0))
+    with pytest.raises(BevfgError, match="ipm-level"):
+        IpmFrontEnd(camera).encode(im0, 0, 0.0, attitude=(0.0, 0.0))
+    with pytest.raises(BevfgError, match="refine_pitch"):
+        make_frontend("ipm-level", camera, refine_pitch=True)
