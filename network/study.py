@@ -9,6 +9,7 @@ runs and skips finished ones).
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -222,6 +223,32 @@ VARIANTS = (
         checkpoint_of="cpu_v3_crop",
         attitude="imu",
     ),
+    Variant(
+        "cpu_v3_crop_ft",
+        "crop_ft",
+        ("init_from=runs/study/cpu_v3_crop/final.ckpt",),
+        "cpu_v3_crop trained on 100 min at lr 1e-4 with its own pairs (0.5-6 m), beside cpu_v3_crop_short",
+    ),
+    Variant(
+        "cpu_v3_crop_ft_imu",
+        "",
+        note="cpu_v3_crop_ft lifted at the pitch and roll from the test sequences' imu.csv",
+        checkpoint_of="cpu_v3_crop_ft",
+        attitude="imu",
+    ),
+    Variant(
+        "cpu_v3_crop_short",
+        "crop_short",
+        ("init_from=runs/study/cpu_v3_crop/final.ckpt",),
+        "cpu_v3_crop_ft's stage on pairs drawn as the test steps are: 0.3-3.5 m, rotation pool up to 3.5 m",
+    ),
+    Variant(
+        "cpu_v3_crop_short_imu",
+        "",
+        note="cpu_v3_crop_short lifted at the pitch and roll from the test sequences' imu.csv",
+        checkpoint_of="cpu_v3_crop_short",
+        attitude="imu",
+    ),
 )
 
 
@@ -308,8 +335,12 @@ def evaluate_study(
     lengths,
     attitude: dict | None = None,
     net_overrides: dict | None = None,
+    classical: bool = False,
 ) -> list[dict]:
     """One row per variant and per baseline, pooled over the test sequences.
+
+    ``classical``: also a row of the training-free ``ipm-level`` front end at the test worlds' own
+    gyro attitude (:func:`classical_steps`; needs three-axis ``imu.csv`` logs), the reference.
 
     ``attitude``: variant name -> what its test frames are lifted at (default "auto"; see
     :func:`network.heldout.predict_steps`). ``net_overrides``: variant name -> network config
@@ -371,7 +402,29 @@ def evaluate_study(
             frames = np.arange(0, len(seq), stride)
             per.append((frames, baseline_steps(kind, gt_steps(seq.gt_se2, frames), mean)))
         add(label, per)
+    if classical:
+        add("reference: ipm-level, gyro attitude", [classical_steps(seq, stride) for seq in test_seqs])
     return rows
+
+
+def classical_steps(seq, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (M,) and steps (M-1, 3, 3) of the training-free ``ipm-level`` front end on a sequence.
+
+    Each frame is warped at the pitch and roll integrated from the sequence's own three-axis
+    gyro (``imu.csv``, as ``bevfg run`` does; ``network.dataset.imu_attitude``): the classical
+    reference for what a metric BEV front end gets from the same images and attitude. A failed
+    match (``ok`` false) counts as its identity step, as the pipeline's raw chain would take it.
+    """
+    from bevfg.frontends import make_frontend
+    from network.dataset import imu_attitude
+
+    frames = np.arange(0, len(seq), stride)
+    att = imu_attitude(seq, frames)
+    fe = make_frontend("ipm-level", seq.camera)
+    codes = [
+        fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
+    ]
+    return frames, np.stack([fe.match(a, b).T_ij for a, b in itertools.pairwise(codes)])
 
 
 COLUMNS = (

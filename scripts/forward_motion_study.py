@@ -29,6 +29,11 @@ def main() -> int:
     ap.add_argument("--stride", type=int, default=3, help="frames between the frames of a step")
     ap.add_argument("--lengths", type=float, nargs="*", default=[25, 50, 75, 100, 150, 200])
     ap.add_argument("--eval-only", action="store_true", help="skip training (use existing final.ckpt files)")
+    ap.add_argument(
+        "--no-classical",
+        action="store_true",
+        help="skip the training-free ipm-level reference row (it needs the test worlds' three-axis imu.csv)",
+    )
     args = ap.parse_args()
     out = Path(args.out)
     chosen = [v for v in VARIANTS if v.name in args.variants.split(",")]
@@ -41,8 +46,9 @@ def main() -> int:
     lifted = {v.name: v.attitude for v in chosen}
     changes = {v.name: v.net_overrides for v in chosen if v.net_overrides}
     rows = evaluate_study(
-        finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted, net_overrides=changes
-    )
+        finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted, net_overrides=changes,
+        classical=not args.no_classical,
+    )  # fmt: skip
     variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note, "attitude": v.attitude,
                          "checkpoint_of": v.checkpoint_of, "net_overrides": v.net_overrides}
                 for v in chosen}  # fmt: skip

@@ -14,4 +14,5 @@ variants:
   bev-dwpvo-level: {frontend: bev-dwpvo, model: models/bevdwpvo-cpu-level, stride: 3, plots: false}  # + gyro attitude
   bev-regress: {frontend: bev-regress, backend: torch, stride: 3, plots: false}  # shipped without ONNX (size)
   ipm: {frontend: ipm, stride: 3, plots: false}
+  ipm-level: {frontend: ipm-level, stride: 3, plots: false}  # + gyro attitude, as bev-dwpvo-level
   classic: {frontend: classic, stride: 3, plots: false}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import pytest
 
 from bevfg.data import open_sequence
@@ -80,3 +81,24 @@ def test_test_time_variants_train_nothing_and_use_their_bases_checkpoint(tmp_pat
 
     v = Variant("base_true", "", checkpoint_of="base", attitude="true")
     assert train_variants([v], tmp_path, budget_min=1, parallel=1) == {"base_true": tmp_path / "base" / "final.ckpt"}
+
+
+def test_the_classical_reference_row_runs_ipm_level_at_the_gyro_attitude(tiny_sim_root, monkeypatch):
+    from bevfg.frontends.ipm import LevelledIpmFrontEnd
+    from network import study
+    from network.dataset import imu_attitude
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    seen = []
+    encode = LevelledIpmFrontEnd.encode
+    monkeypatch.setattr(
+        LevelledIpmFrontEnd, "encode", lambda self, *a, **kw: seen.append(kw["attitude"]) or encode(self, *a, **kw)
+    )
+    frames, steps = study.classical_steps(seq, 3)
+    np.testing.assert_array_equal(frames, np.arange(0, len(seq), 3))
+    assert steps.shape == (len(frames) - 1, 3, 3) and np.isfinite(steps).all()
+    np.testing.assert_allclose(np.array(seen), imu_attitude(seq, frames))  # each frame at its gyro attitude
+    rows = study.evaluate_study({}, [seq], [seq], stride=3, lengths=[10], classical=True)
+    assert rows[-1]["variant"] == "reference: ipm-level, gyro attitude"
+    assert np.isfinite(rows[-1]["step_trans_err_pct"])
+    assert all(not r["variant"].startswith("reference") for r in study.evaluate_study({}, [seq], [seq], 3, [10]))
