@@ -21,6 +21,7 @@ import numpy as np
 
 from bevfg.eval import evaluate
 from bevfg.eval.steps import baseline_steps, chain_steps, gt_steps, mean_step, step_errors
+from bevfg.geometry import se2, se2_xyt
 from bevfg.io import atomic_write_text
 
 
@@ -37,6 +38,9 @@ class Variant:
     attitude: str = "auto"
     # network config changes the test frames are encoded with (a test-time variant of another's weights)
     net_overrides: tuple[str, ...] = ()
+    # > 0: each network step refined by ipm-level seeded with it, kept when within this many
+    # metres of the network's step (refined_steps: a hybrid test-time variant)
+    refine_gate_m: float = 0.0
 
 
 def variant_checkpoint(v: Variant, out: Path) -> Path:
@@ -224,6 +228,14 @@ VARIANTS = (
         attitude="imu",
     ),
     Variant(
+        "cpu_v3_crop_imu_refined",
+        "",
+        note="cpu_v3_crop_imu, each step's forward motion refined by ipm-level seeded with it (gate 0.8 m)",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+    ),
+    Variant(
         "cpu_v3_crop_ft",
         "crop_ft",
         ("init_from=runs/study/cpu_v3_crop/final.ckpt",),
@@ -336,11 +348,14 @@ def evaluate_study(
     attitude: dict | None = None,
     net_overrides: dict | None = None,
     classical: bool = False,
+    refine_gate_m: dict | None = None,
 ) -> list[dict]:
     """One row per variant and per baseline, pooled over the test sequences.
 
-    ``classical``: also a row of the training-free ``ipm-level`` front end at the test worlds' own
-    gyro attitude (:func:`classical_steps`; needs three-axis ``imu.csv`` logs), the reference.
+    ``refine_gate_m``: variant name -> gate of the ground-resolution refinement of its steps
+    (:func:`refined_steps`; own cache file). ``classical``: also a row of the training-free
+    ``ipm-level`` front end at the test worlds' own gyro attitude (:func:`classical_steps`; needs
+    three-axis ``imu.csv`` logs), the reference.
 
     ``attitude``: variant name -> what its test frames are lifted at (default "auto"; see
     :func:`network.heldout.predict_steps`). ``net_overrides``: variant name -> network config
@@ -376,11 +391,14 @@ def evaluate_study(
         ckpt_path = Path(ckpt_path)
         source = (attitude or {}).get(name, "auto")
         changes = tuple((net_overrides or {}).get(name, ()))
+        gate = float((refine_gate_m or {}).get(name, 0.0))
         key = _cache_key(ckpt_path, test_seqs, stride, lengths, source, changes)
         if _lifts_at_true_attitude(ckpt_path, source):
             key["true_attitude"] = "ground"  # over the ground plane (rows before it: over the first frame)
+        if gate:
+            key["refine_gate_m"] = gate
         cache = ckpt_path.with_name("study_row.json" if source == "auto" else f"study_row_{source}.json")
-        if changes:
+        if changes or gate:
             cache = ckpt_path.with_name(f"study_row_{name}.json")
         if cache.is_file():
             cached = json.loads(cache.read_text())
@@ -389,9 +407,14 @@ def evaluate_study(
                 continue
         model, _ = model_from_checkpoint(ckpt_path, test_seqs[0].camera, net_overrides=changes)
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
+        extra = {}
+        if gate:
+            refined = [refined_steps(seq, fr, st, gate) for seq, (fr, st) in zip(test_seqs, preds, strict=True)]
+            preds = [(fr, r[0]) for (fr, _), r in zip(preds, refined, strict=True)]
+            extra["refined_fraction"] = float(np.mean([r[1]["refined_fraction"] for r in refined]))
         st = load_checkpoint(ckpt_path)["state"]
         add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],
-                          "pairs": st["pairs_seen"]})  # fmt: skip
+                          "pairs": st["pairs_seen"], **extra})  # fmt: skip
         atomic_write_text(cache, json.dumps({"key": key, "row": rows[-1]}, indent=2, default=str) + "\n")
     train_steps = [gt_steps(s.gt_se2, np.arange(0, len(s), stride)) for s in train_seqs]
     mean = mean_step(train_steps)
@@ -405,6 +428,37 @@ def evaluate_study(
     if classical:
         add("reference: ipm-level, gyro attitude", [classical_steps(seq, stride) for seq in test_seqs])
     return rows
+
+
+def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> tuple[np.ndarray, dict]:
+    """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
+
+    ``ipm-level`` (frames warped at the sequence's gyro attitude, ``network.dataset.imu_attitude``)
+    tracks its corners from where the network's step puts them and fits its own step; its forward
+    translation replaces the network's when the match is ok and its translation lies within
+    ``gate_m`` metres of the network's (the network keeps the step where the tracker fails or
+    disagrees). The lateral translation and the yaw stay the network's: the tracker's forward
+    errors are a third of the network's, its yaw errors twice (docs/training.md, conclusion 19;
+    replacing the whole step was worse on the validation worlds). Returns the steps and
+    ``{"refined_fraction": ...}``.
+    """
+    from bevfg.frontends import make_frontend
+    from network.dataset import imu_attitude
+
+    if not gate_m > 0:
+        raise ValueError(f"gate_m must be > 0, got {gate_m}")
+    att = imu_attitude(seq, frames)
+    fe = make_frontend("ipm-level", seq.camera)
+    codes = [
+        fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
+    ]
+    out, used = np.array(steps, dtype=np.float64), 0
+    for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
+        r = fe.match(ci, cj, prior=steps[n])
+        if r.ok and np.linalg.norm(r.T_ij[:2, 2] - steps[n][:2, 2]) < gate_m:
+            _, y, theta = se2_xyt(steps[n])
+            out[n], used = se2(r.T_ij[0, 2], y, theta), used + 1
+    return out, {"refined_fraction": used / max(len(steps), 1)}
 
 
 def classical_steps(seq, stride: int) -> tuple[np.ndarray, np.ndarray]:

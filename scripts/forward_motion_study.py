@@ -45,12 +45,14 @@ def main() -> int:
     test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
     lifted = {v.name: v.attitude for v in chosen}
     changes = {v.name: v.net_overrides for v in chosen if v.net_overrides}
+    gates = {v.name: v.refine_gate_m for v in chosen if v.refine_gate_m}
     rows = evaluate_study(
         finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted, net_overrides=changes,
-        classical=not args.no_classical,
+        classical=not args.no_classical, refine_gate_m=gates,
     )  # fmt: skip
     variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note, "attitude": v.attitude,
-                         "checkpoint_of": v.checkpoint_of, "net_overrides": v.net_overrides}
+                         "checkpoint_of": v.checkpoint_of, "net_overrides": v.net_overrides,
+                         "refine_gate_m": v.refine_gate_m}
                 for v in chosen}  # fmt: skip
     meta = {"stride": args.stride, "test": [str(s.root) for s in test_seqs], "budget_min": args.budget_min}
     meta["variants"] = variants

@@ -34,7 +34,7 @@ import numpy as np
 from bevfg.data.base import euler_zyx
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode
-from bevfg.geometry import se2, se2_exp, se3_inverse
+from bevfg.geometry import se2, se2_exp, se2_inverse, se3_inverse
 from bevfg.types import Camera, RelativePose
 
 __all__ = [
@@ -557,11 +557,17 @@ class IpmFrontEnd:
 
     # ------------------------------------------------------------------ correspondences
 
-    def correspondences(self, fi: IpmFrame, fj: IpmFrame) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
-        """Matched BEV pixels (M, 2) as (u, v) in frame i and in frame j, with diagnostics."""
+    def correspondences(
+        self, fi: IpmFrame, fj: IpmFrame, prior: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """Matched BEV pixels (M, 2) as (u, v) in frame i and in frame j, with diagnostics.
+
+        ``prior``: a guess of T_ij (3, 3) that seeds the KLT tracker (each corner starts where
+        that motion puts it) instead of the template search; ORB matching ignores it.
+        """
         if self.features == "orb":
             return self._match_orb(fi, fj)
-        return self._track_klt(fi, fj)
+        return self._track_klt(fi, fj, prior)
 
     def _match_orb(self, fi: IpmFrame, fj: IpmFrame):
         diag = {"n_kpts_i": float(len(fi.kpts)), "n_kpts_j": float(len(fj.kpts))}
@@ -619,14 +625,21 @@ class IpmFrontEnd:
         dv = 2.0 * (loc[1] + sr0 - r0)
         return np.array([du, dv]), float(score)
 
-    def _track_klt(self, fi: IpmFrame, fj: IpmFrame):
+    def _track_klt(self, fi: IpmFrame, fj: IpmFrame, prior: np.ndarray | None = None):
         diag = {"n_kpts_i": float(len(fi.kpts))}
         if len(fi.kpts) < 2:
             return np.zeros((0, 2)), np.zeros((0, 2)), diag
-        shift, score = self._seed_shift(fi, fj)
-        diag["seed_du"], diag["seed_dv"], diag["seed_ncc"] = float(shift[0]), float(shift[1]), score
         p0 = fi.kpts.reshape(-1, 1, 2)
-        guess = (fi.kpts + shift.astype(np.float32)).reshape(-1, 1, 2)
+        if prior is None:
+            shift, score = self._seed_shift(fi, fj)
+            diag["seed_du"], diag["seed_dv"], diag["seed_ncc"] = float(shift[0]), float(shift[1]), score
+            guess = (fi.kpts + shift.astype(np.float32)).reshape(-1, 1, 2)
+        else:  # frame-i ground points seen from frame j: T_ij⁻¹ p
+            p = (
+                np.c_[self.grid.to_body(fi.kpts), np.ones(len(fi.kpts))]
+                @ se2_inverse(np.asarray(prior, dtype=np.float64)).T
+            )
+            guess = self.grid.to_px(p[:, :2]).astype(np.float32).reshape(-1, 1, 2)
         term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
         lk = {"winSize": (21, 21), "maxLevel": 2, "criteria": term}
         use = cv2.OPTFLOW_USE_INITIAL_FLOW
@@ -756,10 +769,12 @@ class IpmFrontEnd:
             return None, {**diag, "degenerate": 1.0}
         return _Fit(fit.T, fit.delta, fit.inliers, fit.cost), {**diag, "_cov": cov}
 
-    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
         """T_ij (pose of frame j seen from frame i) with covariance; never raises on image content.
 
-        Steps: (1) features of frame i found in frame j (KLT or ORB), in BEV pixels;
+        Steps: (1) features of frame i found in frame j (KLT or ORB), in BEV pixels; the KLT
+        tracker starts each corner where ``prior`` (a guess of T_ij, e.g. another front end's)
+        puts it, or, without one, at the template search's shift;
         (2) weighted Procrustes in RANSAC (minimal sample 2) on the ground points of the
         prior geometry, a match's weight 1/σ² from its BEV and image localisation noise;
         (3) with ``refine_pitch``: a camera pitch offset δ shared by both frames is found by
@@ -769,7 +784,7 @@ class IpmFrontEnd:
         (x, y, θ) with δ marginalised, plus ``cov_floor``.
         """
         fi, fj = code_i.data, code_j.data
-        uv_i, uv_j, diag = self.correspondences(fi, fj)
+        uv_i, uv_j, diag = self.correspondences(fi, fj, prior)
         diag["n_matches"] = float(len(uv_i))
         if len(uv_i) < self.min_inliers:
             return self._failed(code_i, code_j, "too_few_matches", diag)

@@ -102,3 +102,28 @@ def test_the_classical_reference_row_runs_ipm_level_at_the_gyro_attitude(tiny_si
     assert rows[-1]["variant"] == "reference: ipm-level, gyro attitude"
     assert np.isfinite(rows[-1]["step_trans_err_pct"])
     assert all(not r["variant"].startswith("reference") for r in study.evaluate_study({}, [seq], [seq], 3, [10]))
+
+
+def test_refined_steps_take_the_trackers_forward_motion_within_the_gate(tiny_sim_root):
+    from bevfg.eval.steps import gt_steps
+    from bevfg.geometry import se2_xyt
+    from network import study
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    frames = np.arange(0, len(seq), 3)
+    truth = gt_steps(seq.gt_se2, frames)
+    rough = truth.copy()
+    rough[:, 0, 2] += 0.2  # a network 0.2 m long on every step
+    none, info0 = study.refined_steps(seq, frames, rough, gate_m=1e-9)
+    np.testing.assert_array_equal(none, rough)
+    assert info0["refined_fraction"] == 0.0
+    out, info = study.refined_steps(seq, frames, rough, gate_m=1.0)
+    a, b = se2_xyt(out), se2_xyt(rough)
+    np.testing.assert_allclose(a[:, 1:], b[:, 1:], atol=1e-12)  # lateral and yaw stay the network's
+    changed = np.abs(a[:, 0] - b[:, 0]) > 1e-12
+    assert changed.mean() == pytest.approx(info["refined_fraction"]) and changed.any()
+    # where it refines, the tracker pulls the 0.2 m error in
+    err = np.abs(a[changed, 0] - se2_xyt(truth)[changed, 0])
+    assert np.median(err) < 0.1, err
+    with pytest.raises(ValueError, match="gate_m"):
+        study.refined_steps(seq, frames, rough, gate_m=0.0)

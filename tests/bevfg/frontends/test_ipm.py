@@ -293,3 +293,16 @@ def test_ipm_level_interface_and_errors(camera, pairs):
         IpmFrontEnd(camera).encode(im0, 0, 0.0, attitude=(0.0, 0.0))
     with pytest.raises(BevfgError, match="refine_pitch"):
         make_frontend("ipm-level", camera, refine_pitch=True)
+
+
+def test_ipm_klt_seeded_by_a_prior_motion(camera, pairs):
+    """A prior T_ij (another front end's step) seeds the tracker instead of the template search."""
+    im0, im1, T01 = pairs["right"]
+    fe = IpmFrontEnd(camera)
+    c0, c1 = fe.encode(im0, 0, 0.0), fe.encode(im1, 1, 0.1)
+    rough = T01 @ se2(0.3, -0.1, np.radians(1.0))  # 0.3 m and 1 deg off
+    r = fe.match(c0, c1, prior=rough)
+    assert r.ok and "seed_ncc" not in r.diagnostics  # the template search was not run
+    err = se2_xyt(np.linalg.inv(T01) @ r.T_ij)
+    assert np.all(np.abs(err[:2]) < 0.03) and abs(err[2]) < np.radians(0.2), err
+    assert "seed_ncc" in fe.match(c0, c1).diagnostics
