@@ -21,7 +21,6 @@ import numpy as np
 
 from bevfg.eval import evaluate
 from bevfg.eval.steps import baseline_steps, chain_steps, gt_steps, mean_step, step_errors
-from bevfg.geometry import se2, se2_xyt
 from bevfg.io import atomic_write_text
 
 
@@ -443,6 +442,7 @@ def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> 
     ``{"refined_fraction": ...}``.
     """
     from bevfg.frontends import make_frontend
+    from bevfg.frontends.ipm import refine_forward
     from network.dataset import imu_attitude
 
     if not gate_m > 0:
@@ -454,10 +454,8 @@ def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> 
     ]
     out, used = np.array(steps, dtype=np.float64), 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
-        r = fe.match(ci, cj, prior=steps[n])
-        if r.ok and np.linalg.norm(r.T_ij[:2, 2] - steps[n][:2, 2]) < gate_m:
-            _, y, theta = se2_xyt(steps[n])
-            out[n], used = se2(r.T_ij[0, 2], y, theta), used + 1
+        out[n], refined = refine_forward(steps[n], fe.match(ci, cj, prior=steps[n]), gate_m)
+        used += refined
     return out, {"refined_fraction": used / max(len(steps), 1)}
 
 

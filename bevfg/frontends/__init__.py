@@ -51,13 +51,14 @@ class FrontEnd(Protocol):
 FRONTENDS: dict[str, tuple[str, str]] = {
     "bev-dwpvo": ("bevfg.frontends.network", "NetworkFrontEnd"),
     "bev-regress": ("bevfg.frontends.network", "RegressFrontEnd"),
+    "bev-dwpvo-ground": ("bevfg.frontends.network", "GroundRefinedFrontEnd"),
     "ipm": ("bevfg.frontends.ipm", "IpmFrontEnd"),
     "ipm-level": ("bevfg.frontends.ipm", "LevelledIpmFrontEnd"),
     "classic": ("bevfg.frontends.classic", "ClassicFrontEnd"),
 }
 
 #: Front ends that load a trained model (they take ``model=`` and ``backend=`` options).
-LEARNED = frozenset({"bev-dwpvo", "bev-regress"})
+LEARNED = frozenset({"bev-dwpvo", "bev-regress", "bev-dwpvo-ground"})
 
 
 def make_frontend(name: str, camera: Camera, **options) -> FrontEnd:

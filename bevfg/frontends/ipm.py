@@ -51,6 +51,7 @@ __all__ = [
     "pitched",
     "procrustes_covariance",
     "ransac_procrustes_2d",
+    "refine_forward",
     "weighted_procrustes_2d",
 ]
 
@@ -862,6 +863,22 @@ class LevelledIpmFrontEnd(IpmFrontEnd):
 
     def describe(self) -> dict:
         return {**super().describe(), "attitude": "per frame (pitch, roll)"}
+
+
+def refine_forward(T_net: np.ndarray, ground: RelativePose, gate_m: float) -> tuple[np.ndarray, bool]:
+    """A step T_ij (3, 3) with its forward translation taken from a ground-resolution match.
+
+    ``ground`` (an ``ipm-level`` match seeded with ``T_net``) replaces the forward (x)
+    translation of ``T_net`` when it is ok and its translation lies within ``gate_m`` metres
+    of ``T_net``'s; the lateral translation and the yaw stay ``T_net``'s. Returns the step
+    and whether it was refined.
+    """
+    T_net = np.asarray(T_net, dtype=np.float64)
+    if not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - T_net[:2, 2]) < gate_m):
+        return T_net.copy(), False
+    T = T_net.copy()
+    T[0, 2] = ground.T_ij[0, 2]
+    return T, True
 
 
 def transform_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:

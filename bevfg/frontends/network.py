@@ -224,3 +224,63 @@ class RegressFrontEnd(NetworkFrontEnd):
 
     name = "bev-regress"
     pose_head = "regress"
+
+
+class GroundRefinedFrontEnd(NetworkFrontEnd):
+    """``bev-dwpvo-ground``: a levelled BEV-DWPVO model, each step's forward motion refined at ground resolution.
+
+    Every frame is also warped onto its levelled ground at the same attitude
+    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel); ``match`` runs the
+    network, then tracks the ground corners from where the network's step puts them and takes
+    the tracker's forward translation when its step lies within ``gate_m`` metres of the
+    network's (:func:`bevfg.frontends.ipm.refine_forward`); the lateral translation, the yaw and
+    the covariance stay the network's (so the graph weighs a refined step as conservatively as
+    the network's own). On the simulator's test worlds this takes the shipped levelled model's
+    per-step error from 9.8 to 6.7 % (docs/training.md, conclusion 20). Needs a levelled model
+    (``attitude: given``): the attitude is what makes the ground warp usable.
+
+    ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_ok`` and
+    ``ground_dx`` (the tracker's forward translation minus the network's, metres).
+    """
+
+    name = "bev-dwpvo-ground"
+
+    def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu", gate_m=0.8):
+        from bevfg.frontends.ipm import LevelledIpmFrontEnd
+
+        super().__init__(camera, model, backend, device)
+        if not self.needs_attitude:
+            raise BevfgError(
+                f"{self.model_path}: bev-dwpvo-ground refines a levelled model's steps (network attitude: given, "
+                f"e.g. models/bevdwpvo-cpu-level); this model takes images only (attitude {self.cfg.attitude!r})"
+            )
+        if not float(gate_m) > 0:
+            raise BevfgError(f"bev-dwpvo-ground: gate_m must be > 0, got {gate_m}")
+        self.gate_m = float(gate_m)
+        self.ground = LevelledIpmFrontEnd(camera)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m}
+
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        net = super().encode(image, k, t, attitude)
+        return FrameCode(k, t, (net.data, self.ground.encode(image, k, t, attitude=attitude).data))
+
+    @staticmethod
+    def _part(code: FrameCode, n: int) -> FrameCode:
+        return FrameCode(code.k, code.t, code.data[n])
+
+    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+        from dataclasses import replace
+
+        from bevfg.frontends.ipm import refine_forward
+
+        rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
+        ground = self.ground.match(self._part(code_i, 1), self._part(code_j, 1), prior=rel.T_ij)
+        T, refined = refine_forward(rel.T_ij, ground, self.gate_m) if rel.ok else (rel.T_ij, False)
+        diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_ok": float(ground.ok),
+                "ground_dx": float(ground.T_ij[0, 2] - rel.T_ij[0, 2])}  # fmt: skip
+        return replace(rel, T_ij=T, diagnostics=diag)
+
+    def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
+        return super().plot_matches(self._part(code_i, 0), self._part(code_j, 0), path)

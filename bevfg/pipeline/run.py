@@ -32,6 +32,7 @@ DEFAULT_MODELS = {"bev-dwpvo": DEFAULT_MODEL, "bev-regress": REPO / "models" / "
 #: The shipped levelled bev-dwpvo model (each frame lifted at the gyro's pitch and roll): the
 #: default when the run has a three-axis gyro log.
 LEVELLED_MODEL = REPO / "models" / "bevdwpvo-cpu-level"
+DEFAULT_MODELS["bev-dwpvo-ground"] = LEVELLED_MODEL  # refines a levelled model's steps
 
 
 @dataclass(frozen=True)

@@ -157,3 +157,47 @@ def test_an_encoder_exported_without_the_attitude_input_is_refused(levelled, pac
     shutil.copy(packaged[1] / "encoder.onnx", mixed / "encoder.onnx")  # an image-only graph beside model.pt
     with pytest.raises(BevfgError, match="re-export"):
         make_frontend("bev-dwpvo", camera=seq.camera, model=mixed, backend="onnx")
+
+
+def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, packaged):
+    """bev-dwpvo-ground: the network's step, its x from the ground tracker seeded with it (within the gate)."""
+    from bevfg.errors import BevfgError
+    from bevfg.frontends import make_frontend
+    from network.dataset import frame_attitude
+
+    seq, model = levelled
+    fe = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0)
+    plain = make_frontend("bev-dwpvo", seq.camera, model=model, backend="onnx")
+    assert fe.name == "bev-dwpvo-ground" and fe.needs_attitude and fe.describe()["ground_refine_gate_m"] == 5.0
+    att = frame_attitude(seq, [0, 3])
+    codes = [fe.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)]
+    net = plain.match(*[plain.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)])
+    rel = fe.match(*codes)
+    np.testing.assert_allclose(rel.cov, net.cov, atol=1e-9)  # the network's covariance
+    np.testing.assert_allclose(rel.T_ij[:, :2], net.T_ij[:, :2], atol=1e-9)  # its rotation
+    assert rel.T_ij[1, 2] == pytest.approx(net.T_ij[1, 2], abs=1e-9)  # and lateral motion
+    ground = fe.ground.match(*[type(c)(c.k, c.t, c.data[1]) for c in codes], prior=net.T_ij)
+    want_x = ground.T_ij[0, 2] if rel.diagnostics["ground_refined"] else net.T_ij[0, 2]
+    assert rel.T_ij[0, 2] == pytest.approx(want_x, abs=1e-9)
+    assert rel.diagnostics["ground_dx"] == pytest.approx(ground.T_ij[0, 2] - net.T_ij[0, 2], abs=1e-9)
+    with pytest.raises(BevfgError, match="levelled"):
+        make_frontend("bev-dwpvo-ground", packaged[0].camera, model=packaged[1])
+    with pytest.raises(BevfgError, match="gate_m"):
+        make_frontend("bev-dwpvo-ground", seq.camera, model=model, gate_m=0.0)
+
+
+def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
+    from bevfg.frontends.ipm import refine_forward
+    from bevfg.geometry import se2
+    from bevfg.types import RelativePose
+
+    net = se2(1.5, 0.1, 0.02)
+    near = RelativePose(0, 1, se2(1.6, 0.3, -0.05), np.eye(3), 1.0, True, {})
+    T, refined = refine_forward(net, near, gate_m=0.5)
+    assert refined and T[0, 2] == 1.6
+    np.testing.assert_array_equal(T[:2, :2], net[:2, :2])
+    assert T[1, 2] == 0.1
+    for ground, gate in ((near, 0.1), (RelativePose(0, 1, near.T_ij, np.eye(3), 1.0, False, {}), 0.5)):
+        T, refined = refine_forward(net, ground, gate_m=gate)
+        assert not refined
+        np.testing.assert_array_equal(T, net)
