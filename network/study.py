@@ -260,6 +260,14 @@ VARIANTS = (
         checkpoint_of="cpu_v3_crop_short",
         attitude="imu",
     ),
+    Variant(
+        "cpu_v3_crop_short_imu_refined",
+        "",
+        note="cpu_v3_crop_short_imu, each step's forward motion refined by ipm-level seeded with it (gate 0.8 m)",
+        checkpoint_of="cpu_v3_crop_short",
+        attitude="imu",
+        refine_gate_m=0.8,
+    ),
 )
 
 
