@@ -12,6 +12,7 @@ sequences:
 variants:
   bev-dwpvo: {frontend: bev-dwpvo, model: models/bevdwpvo-cpu, stride: 3, plots: false}  # images only
   bev-dwpvo-level: {frontend: bev-dwpvo, model: models/bevdwpvo-cpu-level, stride: 3, plots: false}  # + gyro attitude
+  bev-dwpvo-ground: {frontend: bev-dwpvo-ground, stride: 3, plots: false}  # levelled + ground tracker
   bev-regress: {frontend: bev-regress, backend: torch, stride: 3, plots: false}  # shipped without ONNX (size)
   ipm: {frontend: ipm, stride: 3, plots: false}
   ipm-level: {frontend: ipm-level, stride: 3, plots: false}  # + gyro attitude, as bev-dwpvo-level
