@@ -196,7 +196,8 @@ def main(argv=None) -> int:
     lines = [
         "# Ground alignment with known geometry (issue 11 reference)",
         "",
-        f"`scripts/ground_alignment_oracle.py {' '.join(args.sequences)} --stride {args.stride}`",
+        f"`scripts/ground_alignment_oracle.py {' '.join(args.sequences)} --stride {args.stride}"
+        + (f" --model {args.model}`" if args.model else "`"),
         "",
         f"BEV window x {GRID.x_min:g}–{GRID.x_max:g} m, |y| ≤ {GRID.y_max:g} m, {GRID.res:g} m/px; "
         f"steps {args.stride} frames apart; errors pooled over {len(seqs)} sequences.",
