@@ -437,6 +437,18 @@ def evaluate_study(
     return rows
 
 
+def _ground_codes(seq, frames: np.ndarray) -> tuple:
+    """An ``ipm-level`` front end and its codes of ``frames``, each warped at the sequence's gyro attitude."""
+    from bevfg.frontends import make_frontend
+    from network.dataset import imu_attitude
+
+    fe = make_frontend("ipm-level", seq.camera)
+    att = imu_attitude(seq, frames)
+    return fe, [
+        fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
+    ]
+
+
 def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
@@ -449,17 +461,11 @@ def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> 
     replacing the whole step was worse on the validation worlds). Returns the steps and
     ``{"refined_fraction": ...}``.
     """
-    from bevfg.frontends import make_frontend
     from bevfg.frontends.ipm import refine_forward
-    from network.dataset import imu_attitude
 
     if not gate_m > 0:
         raise ValueError(f"gate_m must be > 0, got {gate_m}")
-    att = imu_attitude(seq, frames)
-    fe = make_frontend("ipm-level", seq.camera)
-    codes = [
-        fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
-    ]
+    fe, codes = _ground_codes(seq, frames)
     out, used = np.array(steps, dtype=np.float64), 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
         out[n], refined = refine_forward(steps[n], fe.match(ci, cj, prior=steps[n]), gate_m)
@@ -475,15 +481,8 @@ def classical_steps(seq, stride: int) -> tuple[np.ndarray, np.ndarray]:
     reference for what a metric BEV front end gets from the same images and attitude. A failed
     match (``ok`` false) counts as its identity step, as the pipeline's raw chain would take it.
     """
-    from bevfg.frontends import make_frontend
-    from network.dataset import imu_attitude
-
     frames = np.arange(0, len(seq), stride)
-    att = imu_attitude(seq, frames)
-    fe = make_frontend("ipm-level", seq.camera)
-    codes = [
-        fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
-    ]
+    fe, codes = _ground_codes(seq, frames)
     return frames, np.stack([fe.match(a, b).T_ij for a, b in itertools.pairwise(codes)])
 
 

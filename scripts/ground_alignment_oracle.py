@@ -63,14 +63,6 @@ def levelled_camera(camera, T_wb: np.ndarray | None, gt_se2: np.ndarray | None):
     return replace(camera, T_body_cam=se3_inverse(T_wl) @ T_wb @ np.asarray(camera.T_body_cam))
 
 
-def scaled_camera(camera, factor: float):
-    """The camera of images resized by ``factor`` (pixel centres kept)."""
-    K = np.asarray(camera.K, dtype=np.float64).copy()
-    K[:2, :2] *= factor
-    K[:2, 2] = (K[:2, 2] + 0.5) * factor - 0.5
-    return replace(camera, K=K, width=round(camera.width * factor), height=round(camera.height * factor))
-
-
 def warp_bev(gray: np.ndarray, camera) -> tuple[np.ndarray, np.ndarray]:
     """Grey image -> (BEV float32 (rows, cols), visible mask uint8) on GRID."""
     H = bev_homography(camera, GRID)
@@ -126,7 +118,7 @@ def ecc_step(bev_i, bev_j, vis_j, T_ij: np.ndarray) -> tuple[np.ndarray, bool]:
 
 def run_sequence(seq, stride: int, factor: float, attitude: str, seed: int = 0) -> dict[str, np.ndarray]:
     frames = np.arange(0, len(seq), stride)
-    cam = scaled_camera(seq.camera, factor) if factor != 1.0 else seq.camera
+    cam = seq.camera.resized(round(seq.camera.width * factor), round(seq.camera.height * factor))
     bevs = []
     for k in frames:
         img = cv2.cvtColor(seq.image(int(k)), cv2.COLOR_RGB2GRAY)

@@ -34,7 +34,7 @@ import numpy as np
 from bevfg.data.base import euler_zyx
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode
-from bevfg.geometry import se2, se2_exp, se2_inverse, se3_inverse
+from bevfg.geometry import se2, se2_exp, se2_inverse, se3, se3_inverse
 from bevfg.types import Camera, RelativePose
 
 __all__ = [
@@ -851,9 +851,7 @@ class LevelledIpmFrontEnd(IpmFrontEnd):
         if not (np.isfinite(pitch) and np.isfinite(roll)):
             raise BevfgError(f"ipm-level: attitude must be finite (pitch, roll), got {attitude!r}")
         cam = self._camera_at(self.pitch0)
-        R = euler_zyx(roll, pitch, 0.0)
-        T = np.asarray(cam.T_body_cam, dtype=np.float64).copy()
-        T[:3, :3], T[:3, 3] = R @ T[:3, :3], R @ T[:3, 3]
+        T = se3(euler_zyx(roll, pitch, 0.0), np.zeros(3)) @ cam.T_body_cam  # body -> levelled, about the origin
         return ground_homography(Camera(cam.K, T, cam.width, cam.height)) @ self.grid.A_body_px
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:

@@ -28,11 +28,14 @@ from bevfg.types import Trajectory
 #: The models shipped in the repository, used when no --model is given (per learned front end).
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_MODEL = REPO / "models" / "bevdwpvo-cpu"
-DEFAULT_MODELS = {"bev-dwpvo": DEFAULT_MODEL, "bev-regress": REPO / "models" / "bevregress-cpu"}
 #: The shipped levelled bev-dwpvo model (each frame lifted at the gyro's pitch and roll): the
-#: default when the run has a three-axis gyro log.
+#: default when the run has a three-axis gyro log, and bev-dwpvo-ground's (it refines its steps).
 LEVELLED_MODEL = REPO / "models" / "bevdwpvo-cpu-level"
-DEFAULT_MODELS["bev-dwpvo-ground"] = LEVELLED_MODEL  # refines a levelled model's steps
+DEFAULT_MODELS = {
+    "bev-dwpvo": DEFAULT_MODEL,
+    "bev-regress": REPO / "models" / "bevregress-cpu",
+    "bev-dwpvo-ground": LEVELLED_MODEL,
+}
 
 
 @dataclass(frozen=True)
