@@ -155,6 +155,31 @@ def se2_log(T: np.ndarray) -> np.ndarray:
     return np.stack([rho_x, rho_y, theta], axis=-1)
 
 
+def nonholonomic_step(T: np.ndarray, rear_axle_m: float = 0.0) -> np.ndarray:
+    """Steps (..., 3, 3) with the lateral translation a wheeled vehicle's motion implies.
+
+    A vehicle that rolls without side slip on an arc of constant curvature moves its
+    rear-axle centre along the chord at half the heading change: over a step of yaw theta
+    the rear axle travels ``c (cos theta/2, sin theta/2)``. A body origin ``rear_axle_m``
+    metres ahead of the rear axle adds ``l (cos theta - 1, sin theta)``. Each step keeps its
+    forward translation x and yaw theta; the chord c comes from x and the lateral
+    translation is ``y = c sin(theta/2) + l sin theta``. For l = 0, ``y = x tan(theta/2)``.
+    Steps with |theta| near pi (no chord) are returned unchanged.
+
+    Args:
+        T: (..., 3, 3) SE(2) steps T_ij in the body frame (x forward, y left).
+        rear_axle_m: distance of the body origin ahead of the rear-axle centre, metres
+            (0 for the simulator, whose body origin is the rear-axle centre).
+    """
+    T = np.array(T, dtype=np.float64)
+    x, theta = T[..., 0, 2], np.arctan2(T[..., 1, 0], T[..., 0, 0])
+    half = np.cos(theta / 2)
+    ok = np.abs(half) > 1e-6
+    chord = (x + rear_axle_m * (1 - np.cos(theta))) / np.where(ok, half, 1.0)
+    T[..., 1, 2] = np.where(ok, chord * np.sin(theta / 2) + rear_axle_m * np.sin(theta), T[..., 1, 2])
+    return T
+
+
 def se2_to_se3(T: np.ndarray) -> np.ndarray:
     """Lift SE(2) matrices (..., 3, 3) to SE(3) (..., 4, 4) in the z = 0 plane."""
     T = np.asarray(T, dtype=np.float64)

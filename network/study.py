@@ -21,6 +21,7 @@ import numpy as np
 
 from bevfg.eval import evaluate
 from bevfg.eval.steps import baseline_steps, chain_steps, gt_steps, mean_step, step_errors
+from bevfg.geometry import nonholonomic_step
 from bevfg.io import atomic_write_text
 
 
@@ -40,6 +41,21 @@ class Variant:
     # > 0: each network step refined by ipm-level seeded with it, kept when within this many
     # metres of the network's step (refined_steps: a hybrid test-time variant)
     refine_gate_m: float = 0.0
+    # forward reach of the refining tracker's BEV, metres (ipm-level's x_range is (3, this))
+    refine_x_max_m: float = 25.0
+    # each step's lateral translation replaced by the one its forward motion and yaw imply for a
+    # vehicle rolling without side slip (bevfg.geometry.nonholonomic_step; the simulator's body
+    # origin is the rear-axle centre)
+    nonholonomic: bool = False
+
+    def test_time(self) -> dict:
+        """The step post-processing of this variant that differs from none (evaluate_study's ``post``)."""
+        out = {"refine_gate_m": self.refine_gate_m} if self.refine_gate_m else {}
+        if self.refine_gate_m and self.refine_x_max_m != 25.0:
+            out["refine_x_max_m"] = self.refine_x_max_m
+        if self.nonholonomic:
+            out["nonholonomic"] = True
+        return out
 
 
 def variant_checkpoint(v: Variant, out: Path) -> Path:
@@ -268,6 +284,42 @@ VARIANTS = (
         attitude="imu",
         refine_gate_m=0.8,
     ),
+    Variant(
+        "cpu_v3_crop_imu_nh",
+        "",
+        note="cpu_v3_crop_imu, each step's lateral motion from its forward motion and yaw (no side slip)",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        nonholonomic=True,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_refined_nh",
+        "",
+        note="cpu_v3_crop_imu_refined, then each step's lateral motion from its forward motion and yaw",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+        nonholonomic=True,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_refined13",
+        "",
+        note="cpu_v3_crop_imu_refined with the tracker's BEV 3-13 m ahead instead of 3-25 m",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+        refine_x_max_m=13.0,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_refined13_nh",
+        "",
+        note="cpu_v3_crop_imu_refined13, then each step's lateral motion from its forward motion and yaw",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+        refine_x_max_m=13.0,
+        nonholonomic=True,
+    ),
 )
 
 
@@ -355,12 +407,16 @@ def evaluate_study(
     attitude: dict | None = None,
     net_overrides: dict | None = None,
     classical: bool = False,
-    refine_gate_m: dict | None = None,
+    post: dict | None = None,
+    cache_tag: str = "",
 ) -> list[dict]:
     """One row per variant and per baseline, pooled over the test sequences.
 
-    ``refine_gate_m``: variant name -> gate of the ground-resolution refinement of its steps
-    (:func:`refined_steps`; own cache file). ``classical``: also a row of the training-free
+    ``post``: variant name -> how its steps are post-processed (:meth:`Variant.test_time`; own
+    cache file): ``refine_gate_m`` (> 0: the gate of the ground-resolution refinement,
+    :func:`refined_steps`) with ``refine_x_max_m`` (the tracker's forward reach), and
+    ``nonholonomic`` (lateral translation from forward motion and yaw,
+    :func:`bevfg.geometry.nonholonomic_step`, after any refinement). ``classical``: also a row of the training-free
     ``ipm-level`` front end at the test worlds' own gyro attitude (:func:`classical_steps`; needs
     three-axis ``imu.csv`` logs), the reference.
 
@@ -370,7 +426,8 @@ def evaluate_study(
     beside its checkpoint (``study_row.json``, ``study_row_<attitude>.json``, or with network
     changes ``study_row_<variant>.json``) and reused while the checkpoint
     file and the evaluation settings are unchanged, so adding a variant re-evaluates only
-    the new one.
+    the new one. ``cache_tag`` (e.g. "val") names cache files of an evaluation on other than
+    the study's test worlds, so that it does not replace the test rows' caches.
     """
     import torch
 
@@ -398,15 +455,17 @@ def evaluate_study(
         ckpt_path = Path(ckpt_path)
         source = (attitude or {}).get(name, "auto")
         changes = tuple((net_overrides or {}).get(name, ()))
-        gate = float((refine_gate_m or {}).get(name, 0.0))
+        how = dict((post or {}).get(name, {}))
+        gate = float(how.get("refine_gate_m", 0.0))
         key = _cache_key(ckpt_path, test_seqs, stride, lengths, source, changes)
         if _lifts_at_true_attitude(ckpt_path, source):
             key["true_attitude"] = "ground"  # over the ground plane (rows before it: over the first frame)
-        if gate:
-            key["refine_gate_m"] = gate
+        key.update(how)
         cache = ckpt_path.with_name("study_row.json" if source == "auto" else f"study_row_{source}.json")
-        if changes or gate:
+        if changes or how:
             cache = ckpt_path.with_name(f"study_row_{name}.json")
+        if cache_tag:
+            cache = cache.with_name(f"{cache.stem}.{cache_tag}.json")
         if cache.is_file():
             cached = json.loads(cache.read_text())
             if cached.get("key") == key:
@@ -416,9 +475,12 @@ def evaluate_study(
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         extra = {}
         if gate:
-            refined = [refined_steps(seq, fr, st, gate) for seq, (fr, st) in zip(test_seqs, preds, strict=True)]
+            x_max = float(how.get("refine_x_max_m", 25.0))
+            refined = [refined_steps(seq, fr, st, gate, x_max) for seq, (fr, st) in zip(test_seqs, preds, strict=True)]
             preds = [(fr, r[0]) for (fr, _), r in zip(preds, refined, strict=True)]
             extra["refined_fraction"] = float(np.mean([r[1]["refined_fraction"] for r in refined]))
+        if how.get("nonholonomic"):
+            preds = [(fr, nonholonomic_step(st)) for fr, st in preds]
         st = load_checkpoint(ckpt_path)["state"]
         add(name, preds, {"train_min": round(st["train_seconds"] / 60, 1), "steps": st["step"],
                           "pairs": st["pairs_seen"], **extra})  # fmt: skip
@@ -437,19 +499,22 @@ def evaluate_study(
     return rows
 
 
-def _ground_codes(seq, frames: np.ndarray) -> tuple:
-    """An ``ipm-level`` front end and its codes of ``frames``, each warped at the sequence's gyro attitude."""
+def _ground_codes(seq, frames: np.ndarray, x_max_m: float = 25.0) -> tuple:
+    """An ``ipm-level`` front end (BEV 3 to ``x_max_m`` metres ahead) and its codes of ``frames``,
+    each warped at the sequence's gyro attitude."""
     from bevfg.frontends import make_frontend
     from network.dataset import imu_attitude
 
-    fe = make_frontend("ipm-level", seq.camera)
+    fe = make_frontend("ipm-level", seq.camera, x_range=(3.0, float(x_max_m)))
     att = imu_attitude(seq, frames)
     return fe, [
         fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
     ]
 
 
-def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> tuple[np.ndarray, dict]:
+def refined_steps(
+    seq, frames: np.ndarray, steps: np.ndarray, gate_m: float, x_max_m: float = 25.0
+) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
     ``ipm-level`` (frames warped at the sequence's gyro attitude, ``network.dataset.imu_attitude``)
@@ -458,14 +523,15 @@ def refined_steps(seq, frames: np.ndarray, steps: np.ndarray, gate_m: float) -> 
     ``gate_m`` metres of the network's (the network keeps the step where the tracker fails or
     disagrees). The lateral translation and the yaw stay the network's: the tracker's forward
     errors are a third of the network's, its yaw errors twice (docs/training.md, conclusion 19;
-    replacing the whole step was worse on the validation worlds). Returns the steps and
+    replacing the whole step was worse on the validation worlds). ``x_max_m``: the tracker's
+    BEV reaches from 3 m to this far ahead. Returns the steps and
     ``{"refined_fraction": ...}``.
     """
     from bevfg.frontends.ipm import refine_forward
 
     if not gate_m > 0:
         raise ValueError(f"gate_m must be > 0, got {gate_m}")
-    fe, codes = _ground_codes(seq, frames)
+    fe, codes = _ground_codes(seq, frames, x_max_m)
     out, used = np.array(steps, dtype=np.float64), 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
         out[n], refined = refine_forward(steps[n], fe.match(ci, cj, prior=steps[n]), gate_m)

@@ -26,6 +26,11 @@ def main() -> int:
     ap.add_argument("--variants", default=",".join(v.name for v in VARIANTS))
     ap.add_argument("--train", default="data/sim/sequences/[01]?", help="glob of training sequences (mean step)")
     ap.add_argument("--test", default="data/sim/sequences/3?", help="glob of held-out test sequences")
+    ap.add_argument(
+        "--cache-tag",
+        default="",
+        help="tag of the row caches when --test is not the study's test worlds (e.g. val: choices made on 20-23)",
+    )
     ap.add_argument("--stride", type=int, default=3, help="frames between the frames of a step")
     ap.add_argument("--lengths", type=float, nargs="*", default=[25, 50, 75, 100, 150, 200])
     ap.add_argument("--eval-only", action="store_true", help="skip training (use existing final.ckpt files)")
@@ -45,14 +50,14 @@ def main() -> int:
     test_seqs = [open_sequence(p) for p in sorted(glob.glob(args.test))]
     lifted = {v.name: v.attitude for v in chosen}
     changes = {v.name: v.net_overrides for v in chosen if v.net_overrides}
-    gates = {v.name: v.refine_gate_m for v in chosen if v.refine_gate_m}
+    post = {v.name: v.test_time() for v in chosen if v.test_time()}
     rows = evaluate_study(
         finals, train_seqs, test_seqs, args.stride, args.lengths, attitude=lifted, net_overrides=changes,
-        classical=not args.no_classical, refine_gate_m=gates,
+        classical=not args.no_classical, post=post, cache_tag=args.cache_tag,
     )  # fmt: skip
     variants = {v.name: {"config": v.config, "overrides": v.overrides, "note": v.note, "attitude": v.attitude,
                          "checkpoint_of": v.checkpoint_of, "net_overrides": v.net_overrides,
-                         "refine_gate_m": v.refine_gate_m}
+                         **v.test_time()}
                 for v in chosen}  # fmt: skip
     meta = {"stride": args.stride, "test": [str(s.root) for s in test_seqs], "budget_min": args.budget_min}
     meta["variants"] = variants

@@ -16,6 +16,7 @@ import numpy as np
 
 from bevfg.errors import BevfgError, MissingFileError
 from bevfg.frontends import FrameCode
+from bevfg.geometry import nonholonomic_step
 from bevfg.types import Camera, RelativePose
 
 MODEL_FILES = ("model.pt", "encoder.onnx", "matcher.onnx", "model_card.json")
@@ -230,14 +231,18 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     """``bev-dwpvo-ground``: a levelled BEV-DWPVO model, each step's forward motion refined at ground resolution.
 
     Every frame is also warped onto its levelled ground at the same attitude
-    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel); ``match`` runs the
-    network, then tracks the ground corners from where the network's step puts them and takes
-    the tracker's forward translation when its step lies within ``gate_m`` metres of the
-    network's (:func:`bevfg.frontends.ipm.refine_forward`); the lateral translation, the yaw and
-    the covariance stay the network's (so the graph weighs a refined step as conservatively as
-    the network's own). On the simulator's test worlds this takes the shipped levelled model's
-    per-step error from 9.8 to 6.7 % (docs/training.md, conclusion 20). Needs a levelled model
-    (``attitude: given``): the attitude is what makes the ground warp usable.
+    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel, ``ground_x_max_m``
+    ahead); ``match`` runs the network, then tracks the ground corners from where the network's
+    step puts them and takes the tracker's forward translation when its step lies within
+    ``gate_m`` metres of the network's (:func:`bevfg.frontends.ipm.refine_forward`). With
+    ``nonholonomic`` the lateral translation is then the one the forward motion and the yaw
+    imply for a vehicle rolling without side slip, its body origin ``rear_axle_m`` ahead of the
+    rear axle (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear
+    axle, so 0), else the network's. The yaw and the covariance stay the network's (so the graph
+    weighs a refined step as conservatively as the network's own). On the simulator's test
+    worlds this takes the shipped levelled model's per-step error from 9.8 % to the figure in
+    docs/training.md (conclusion 22). Needs a levelled model (``attitude: given``): the attitude
+    is what makes the ground warp usable.
 
     ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_ok`` and
     ``ground_dx`` (the tracker's forward translation minus the network's, metres).
@@ -245,7 +250,17 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
 
     name = "bev-dwpvo-ground"
 
-    def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu", gate_m=0.8):
+    def __init__(
+        self,
+        camera: Camera,
+        model: str | Path,
+        backend: str = "onnx",
+        device: str = "cpu",
+        gate_m: float = 0.8,
+        ground_x_max_m: float = 13.0,
+        nonholonomic: bool = True,
+        rear_axle_m: float = 0.0,
+    ):
         from bevfg.frontends.ipm import LevelledIpmFrontEnd
 
         super().__init__(camera, model, backend, device)
@@ -257,10 +272,13 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         if not float(gate_m) > 0:
             raise BevfgError(f"bev-dwpvo-ground: gate_m must be > 0, got {gate_m}")
         self.gate_m = float(gate_m)
-        self.ground = LevelledIpmFrontEnd(camera)
+        self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
+        self.ground = LevelledIpmFrontEnd(camera, x_range=(3.0, float(ground_x_max_m)))
 
     def describe(self) -> dict:
-        return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m}
+        return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m,
+                "ground_x_range_m": [self.ground.grid.x_min, self.ground.grid.x_max], "nonholonomic": self.nonholonomic,
+                "rear_axle_m": self.rear_axle_m}  # fmt: skip
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
         net = super().encode(image, k, t, attitude)
@@ -278,6 +296,8 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
         ground = self.ground.match(self._part(code_i, 1), self._part(code_j, 1), prior=rel.T_ij)
         T, refined = refine_forward(rel.T_ij, ground, self.gate_m) if rel.ok else (rel.T_ij, False)
+        if rel.ok and self.nonholonomic:
+            T = nonholonomic_step(T, self.rear_axle_m)
         diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_ok": float(ground.ok),
                 "ground_dx": float(ground.T_ij[0, 2] - rel.T_ij[0, 2])}  # fmt: skip
         return replace(rel, T_ij=T, diagnostics=diag)

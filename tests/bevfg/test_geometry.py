@@ -195,3 +195,33 @@ def test_ground_plane_frame_of_a_straight_path_keeps_the_tilt_across_it():
 def test_ground_plane_frame_needs_three_poses():
     with pytest.raises(ValueError, match="3 finite poses"):
         g.ground_plane_frame(np.tile(np.eye(4), (2, 1, 1)))
+
+
+def _arc_poses(radius: float, lever: float, arc_m: np.ndarray) -> np.ndarray:
+    """Body poses (N, 3, 3) whose rear axle rolls along a circle (left turn for radius > 0),
+    the body origin ``lever`` metres ahead of it."""
+    psi = arc_m / radius
+    rear = np.stack([radius * np.sin(psi), radius * (1 - np.cos(psi))], axis=-1)
+    origin = rear + lever * np.stack([np.cos(psi), np.sin(psi)], axis=-1)
+    return g.se2(origin[:, 0], origin[:, 1], psi)
+
+
+@pytest.mark.parametrize("radius", [12.0, -30.0, 400.0])
+@pytest.mark.parametrize("lever", [0.0, 1.4])
+def test_nonholonomic_step_recovers_the_lateral_motion_of_a_rolling_vehicle(radius, lever):
+    poses = _arc_poses(radius, lever, np.array([0.0, 1.5, 4.0, 4.3, -2.0]))
+    T = g.se2_relative(poses[:-1], poses[1:])  # forward, long, short and reverse steps
+    blanked = T.copy()
+    blanked[:, 1, 2] = 0.37  # a wrong lateral estimate
+    got = g.nonholonomic_step(blanked, rear_axle_m=lever)
+    np.testing.assert_allclose(got, T, atol=1e-12)
+    if lever:  # the lever matters: the rear-axle model alone is off by l sin(theta)
+        assert np.abs(g.nonholonomic_step(blanked)[:, 1, 2] - T[:, 1, 2]).max() > 0.005
+
+
+def test_nonholonomic_step_of_straight_motion_has_no_lateral_and_keeps_x_and_yaw():
+    T = g.se2(np.array([2.0, -1.0]), np.array([0.3, -0.2]), np.array([0.0, 0.0]))
+    got = g.nonholonomic_step(T)
+    np.testing.assert_allclose(got[:, 1, 2], 0.0, atol=1e-15)
+    np.testing.assert_allclose(g.se2_xyt(got)[:, [0, 2]], g.se2_xyt(T)[:, [0, 2]])
+    assert g.nonholonomic_step(g.se2(1.0, 0.5, np.pi))[1, 2] == 0.5  # no chord: unchanged

@@ -127,3 +127,46 @@ def test_refined_steps_take_the_trackers_forward_motion_within_the_gate(tiny_sim
     assert np.median(err) < 0.1, err
     with pytest.raises(ValueError, match="gate_m"):
         study.refined_steps(seq, frames, rough, gate_m=0.0)
+
+
+def test_a_variants_test_time_processing_names_only_what_it_changes():
+    from network.study import VARIANTS, Variant
+
+    assert Variant("a", "").test_time() == {}
+    assert Variant("a", "", refine_x_max_m=13.0).test_time() == {}  # the reach of no refinement
+    assert Variant("a", "", refine_gate_m=0.8).test_time() == {"refine_gate_m": 0.8}
+    got = Variant("a", "", refine_gate_m=0.8, refine_x_max_m=13.0, nonholonomic=True).test_time()
+    assert got == {"refine_gate_m": 0.8, "refine_x_max_m": 13.0, "nonholonomic": True}
+    assert Variant("a", "", nonholonomic=True).test_time() == {"nonholonomic": True}
+    names = {v.name for v in VARIANTS}
+    assert {"cpu_v3_crop_imu_nh", "cpu_v3_crop_imu_refined13_nh"} <= names
+
+
+@pytest.mark.slow
+def test_a_nonholonomic_row_and_a_tagged_evaluation_have_their_own_caches(tiny_sim_root, tmp_path, monkeypatch):
+    import network.heldout
+    from bevfg.geometry import nonholonomic_step
+    from network import study
+    from network.train import train
+    from tests.network.test_train import _cfg
+
+    final = train(_cfg(tiny_sim_root, tmp_path / "v", max_steps=2), progress=False)
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    seen = []
+    real = network.heldout.predict_steps
+
+    def spy(*a, **k):
+        seen.append(real(*a, **k))
+        return seen[-1]
+
+    monkeypatch.setattr(network.heldout, "predict_steps", spy)
+    finals = {"v": final, "v_nh": final}
+    rows = study.evaluate_study(finals, [seq], [seq], 3, [10], post={"v_nh": {"nonholonomic": True}})
+    frames, steps = seen[1]
+    want = study.step_errors(study.gt_steps(seq.gt_se2, frames), nonholonomic_step(steps))
+    assert rows[1]["variant"] == "v_nh" and rows[1]["step_trans_err_pct"] == pytest.approx(want.trans_err_pct)
+    assert rows[0]["step_trans_err_pct"] != rows[1]["step_trans_err_pct"]
+    key = json.loads((final.parent / "study_row_v_nh.json").read_text())["key"]
+    assert key["nonholonomic"] is True
+    study.evaluate_study({"v": final}, [seq], [seq], 3, [10], cache_tag="val")
+    assert (final.parent / "study_row.val.json").is_file() and (final.parent / "study_row.json").is_file()

@@ -11,6 +11,7 @@ import torch
 from bevfg.config import to_dict
 from bevfg.data import open_sequence
 from bevfg.frontends import make_frontend
+from bevfg.geometry import nonholonomic_step
 from network.calibrate import gap_factor
 from network.config import load_network_config
 from network.model import BEVOdometryNet
@@ -160,13 +161,14 @@ def test_an_encoder_exported_without_the_attitude_input_is_refused(levelled, pac
 
 
 def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, packaged):
-    """bev-dwpvo-ground: the network's step, its x from the ground tracker seeded with it (within the gate)."""
+    """bev-dwpvo-ground: the network's step, its x from the ground tracker seeded with it (within the gate),
+    its lateral motion the network's or, by default, the one the x and yaw imply (no side slip)."""
     from bevfg.errors import BevfgError
     from bevfg.frontends import make_frontend
     from network.dataset import frame_attitude
 
     seq, model = levelled
-    fe = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0)
+    fe = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, nonholonomic=False)
     plain = make_frontend("bev-dwpvo", seq.camera, model=model, backend="onnx")
     assert fe.name == "bev-dwpvo-ground" and fe.needs_attitude and fe.describe()["ground_refine_gate_m"] == 5.0
     att = frame_attitude(seq, [0, 3])
@@ -180,6 +182,12 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     want_x = ground.T_ij[0, 2] if rel.diagnostics["ground_refined"] else net.T_ij[0, 2]
     assert rel.T_ij[0, 2] == pytest.approx(want_x, abs=1e-9)
     assert rel.diagnostics["ground_dx"] == pytest.approx(ground.T_ij[0, 2] - net.T_ij[0, 2], abs=1e-9)
+    rolling = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, rear_axle_m=1.2)
+    assert rolling.describe()["nonholonomic"] and rolling.ground.grid.x_max == 13.0
+    codes = [rolling.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)]
+    got = rolling.match(*codes).T_ij
+    np.testing.assert_allclose(got, nonholonomic_step(got, 1.2), atol=1e-12)  # its lateral is the implied one
+    np.testing.assert_allclose(got[:, :2], net.T_ij[:, :2], atol=1e-9)  # the rotation still the network's
     with pytest.raises(BevfgError, match="levelled"):
         make_frontend("bev-dwpvo-ground", packaged[0].camera, model=packaged[1])
     with pytest.raises(BevfgError, match="gate_m"):
