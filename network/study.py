@@ -43,6 +43,9 @@ class Variant:
     refine_gate_m: float = 0.0
     # forward reach of the refining tracker's BEV, metres (ipm-level's x_range is (3, this))
     refine_x_max_m: float = 25.0
+    # > 0: the tracker fits only the matches within this many metres ahead in a step's later frame
+    # (ipm-level's fit_x_max)
+    refine_fit_x_max_m: float = 0.0
     # each step's lateral translation replaced by the one its forward motion and yaw imply for a
     # vehicle rolling without side slip (bevfg.geometry.nonholonomic_step; the simulator's body
     # origin is the rear-axle centre)
@@ -53,6 +56,8 @@ class Variant:
         out = {"refine_gate_m": self.refine_gate_m} if self.refine_gate_m else {}
         if self.refine_gate_m and self.refine_x_max_m != 25.0:
             out["refine_x_max_m"] = self.refine_x_max_m
+        if self.refine_gate_m and self.refine_fit_x_max_m:
+            out["refine_fit_x_max_m"] = self.refine_fit_x_max_m
         if self.nonholonomic:
             out["nonholonomic"] = True
         return out
@@ -311,6 +316,26 @@ VARIANTS = (
         refine_x_max_m=13.0,
     ),
     Variant(
+        "cpu_v3_crop_imu_refined_fit10",
+        "",
+        note="cpu_v3_crop_imu_refined, the tracker fitting the matches within 10 m ahead in a step's later frame",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+        refine_fit_x_max_m=10.0,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_refined_fit10_nh",
+        "",
+        note="cpu_v3_crop_imu_refined_fit10, then each step's lateral motion from its forward motion and yaw "
+        "(bev-dwpvo-ground)",
+        checkpoint_of="cpu_v3_crop",
+        attitude="imu",
+        refine_gate_m=0.8,
+        refine_fit_x_max_m=10.0,
+        nonholonomic=True,
+    ),
+    Variant(
         "cpu_v3_crop_imu_refined13_nh",
         "",
         note="cpu_v3_crop_imu_refined13, then each step's lateral motion from its forward motion and yaw",
@@ -414,7 +439,8 @@ def evaluate_study(
 
     ``post``: variant name -> how its steps are post-processed (:meth:`Variant.test_time`; own
     cache file): ``refine_gate_m`` (> 0: the gate of the ground-resolution refinement,
-    :func:`refined_steps`) with ``refine_x_max_m`` (the tracker's forward reach), and
+    :func:`refined_steps`) with ``refine_x_max_m`` (the tracker's forward reach) and
+    ``refine_fit_x_max_m`` (the reach of the matches it fits, in the later frame), and
     ``nonholonomic`` (lateral translation from forward motion and yaw,
     :func:`bevfg.geometry.nonholonomic_step`, after any refinement). ``classical``: also a row of the training-free
     ``ipm-level`` front end at the test worlds' own gyro attitude (:func:`classical_steps`; needs
@@ -475,8 +501,10 @@ def evaluate_study(
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         extra = {}
         if gate:
-            x_max = float(how.get("refine_x_max_m", 25.0))
-            refined = [refined_steps(seq, fr, st, gate, x_max) for seq, (fr, st) in zip(test_seqs, preds, strict=True)]
+            reach = {"x_max_m": float(how.get("refine_x_max_m", 25.0)), "fit_x_max_m": how.get("refine_fit_x_max_m")}
+            refined = [
+                refined_steps(seq, fr, st, gate, **reach) for seq, (fr, st) in zip(test_seqs, preds, strict=True)
+            ]
             preds = [(fr, r[0]) for (fr, _), r in zip(preds, refined, strict=True)]
             extra["refined_fraction"] = float(np.mean([r[1]["refined_fraction"] for r in refined]))
         if how.get("nonholonomic"):
@@ -499,13 +527,14 @@ def evaluate_study(
     return rows
 
 
-def _ground_codes(seq, frames: np.ndarray, x_max_m: float = 25.0) -> tuple:
-    """An ``ipm-level`` front end (BEV 3 to ``x_max_m`` metres ahead) and its codes of ``frames``,
-    each warped at the sequence's gyro attitude."""
+def _ground_codes(seq, frames: np.ndarray, x_max_m: float = 25.0, fit_x_max_m: float | None = None) -> tuple:
+    """An ``ipm-level`` front end (BEV 3 to ``x_max_m`` metres ahead, fitting the matches within
+    ``fit_x_max_m`` in the later frame) and its codes of ``frames``, each warped at the sequence's
+    gyro attitude."""
     from bevfg.frontends import make_frontend
     from network.dataset import imu_attitude
 
-    fe = make_frontend("ipm-level", seq.camera, x_range=(3.0, float(x_max_m)))
+    fe = make_frontend("ipm-level", seq.camera, x_range=(3.0, float(x_max_m)), fit_x_max=fit_x_max_m)
     att = imu_attitude(seq, frames)
     return fe, [
         fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
@@ -513,7 +542,12 @@ def _ground_codes(seq, frames: np.ndarray, x_max_m: float = 25.0) -> tuple:
 
 
 def refined_steps(
-    seq, frames: np.ndarray, steps: np.ndarray, gate_m: float, x_max_m: float = 25.0
+    seq,
+    frames: np.ndarray,
+    steps: np.ndarray,
+    gate_m: float,
+    x_max_m: float = 25.0,
+    fit_x_max_m: float | None = None,
 ) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
@@ -524,14 +558,15 @@ def refined_steps(
     disagrees). The lateral translation and the yaw stay the network's: the tracker's forward
     errors are a third of the network's, its yaw errors twice (docs/training.md, conclusion 19;
     replacing the whole step was worse on the validation worlds). ``x_max_m``: the tracker's
-    BEV reaches from 3 m to this far ahead. Returns the steps and
+    BEV reaches from 3 m to this far ahead; ``fit_x_max_m``: it fits only the matches within this
+    far ahead in the later frame (``ipm``'s ``fit_x_max``). Returns the steps and
     ``{"refined_fraction": ...}``.
     """
     from bevfg.frontends.ipm import refine_forward
 
     if not gate_m > 0:
         raise ValueError(f"gate_m must be > 0, got {gate_m}")
-    fe, codes = _ground_codes(seq, frames, x_max_m)
+    fe, codes = _ground_codes(seq, frames, x_max_m, fit_x_max_m)
     out, used = np.array(steps, dtype=np.float64), 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
         out[n], refined = refine_forward(steps[n], fe.match(ci, cj, prior=steps[n]), gate_m)

@@ -422,6 +422,11 @@ class IpmFrontEnd:
         sigma_bev_px: BEV-space localisation noise of a feature, BEV pixels (weights).
         thresh_sigma: RANSAC inlier threshold in standard deviations of each match.
         min_inliers: fewer inliers than this gives ok=False.
+        fit_x_max: matches whose ground point lies further ahead than this in frame j (the
+            later frame, where it is nearer), metres, are dropped before the fit (None: all).
+            Far ground resolves forward motion poorly (its image footprint grows as x²) and its
+            matches err beyond their noise model; bounding frame j's distance rather than the BEV's
+            reach keeps long steps' matches (their frame-i points lie further out).
         refine_pitch: estimate, per pair, a camera pitch offset shared by both frames
             jointly with T_ij (see :meth:`match`); False uses T_body_cam as given.
         pitch_offset_deg: pitch offset added to T_body_cam (positive = looking further
@@ -451,6 +456,7 @@ class IpmFrontEnd:
         sigma_bev_px: float = 0.7,
         thresh_sigma: float = 3.0,
         min_inliers: int = 12,
+        fit_x_max: float | None = None,
         refine_pitch: bool = True,
         pitch_offset_deg: float = 0.0,
         pitch_sigma_deg: float = 2.0,
@@ -470,6 +476,7 @@ class IpmFrontEnd:
         self.sigma_bev_px = float(sigma_bev_px)
         self.thresh_sigma = float(thresh_sigma)
         self.min_inliers = int(min_inliers)
+        self.fit_x_max = None if fit_x_max is None else float(fit_x_max)
         self.refine_pitch = bool(refine_pitch)
         self.pitch0 = np.radians(float(pitch_offset_deg))
         self.pitch_sigma = np.radians(float(pitch_sigma_deg))
@@ -496,6 +503,7 @@ class IpmFrontEnd:
             "bev": f"{g.shape[1]}x{g.shape[0]} px at {g.res:g} m, x {g.x_min:g}..{g.x_max:g} m, "
             f"y {g.y_min:g}..{g.y_max:g} m",
             "refine_pitch": self.refine_pitch,
+            "fit_x_max_m": self.fit_x_max,
             "visible_fraction": float(np.mean(self._visible > 0)),
         }
 
@@ -786,6 +794,9 @@ class IpmFrontEnd:
         """
         fi, fj = code_i.data, code_j.data
         uv_i, uv_j, diag = self.correspondences(fi, fj, prior)
+        if self.fit_x_max is not None:
+            near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
+            uv_i, uv_j = uv_i[near], uv_j[near]
         diag["n_matches"] = float(len(uv_i))
         if len(uv_i) < self.min_inliers:
             return self._failed(code_i, code_j, "too_few_matches", diag)

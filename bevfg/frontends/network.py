@@ -231,10 +231,11 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     """``bev-dwpvo-ground``: a levelled BEV-DWPVO model, each step's forward motion refined at ground resolution.
 
     Every frame is also warped onto its levelled ground at the same attitude
-    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel, ``ground_x_max_m``
-    ahead); ``match`` runs the network, then tracks the ground corners from where the network's
-    step puts them and takes the tracker's forward translation when its step lies within
-    ``gate_m`` metres of the network's (:func:`bevfg.frontends.ipm.refine_forward`). With
+    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel, 3-25 m ahead); ``match``
+    runs the network, then tracks the ground corners from where the network's step puts them,
+    fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later frame, and takes
+    the tracker's forward translation when its step lies within ``gate_m`` metres of the
+    network's (:func:`bevfg.frontends.ipm.refine_forward`). With
     ``nonholonomic`` the lateral translation is then the one the forward motion and the yaw
     imply for a vehicle rolling without side slip, its body origin ``rear_axle_m`` ahead of the
     rear axle (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear
@@ -257,7 +258,7 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         backend: str = "onnx",
         device: str = "cpu",
         gate_m: float = 0.8,
-        ground_x_max_m: float = 13.0,
+        ground_fit_x_max_m: float = 10.0,
         nonholonomic: bool = True,
         rear_axle_m: float = 0.0,
     ):
@@ -273,11 +274,11 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
             raise BevfgError(f"bev-dwpvo-ground: gate_m must be > 0, got {gate_m}")
         self.gate_m = float(gate_m)
         self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
-        self.ground = LevelledIpmFrontEnd(camera, x_range=(3.0, float(ground_x_max_m)))
+        self.ground = LevelledIpmFrontEnd(camera, fit_x_max=float(ground_fit_x_max_m))
 
     def describe(self) -> dict:
         return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m,
-                "ground_x_range_m": [self.ground.grid.x_min, self.ground.grid.x_max], "nonholonomic": self.nonholonomic,
+                "ground_fit_x_max_m": self.ground.fit_x_max, "nonholonomic": self.nonholonomic,
                 "rear_axle_m": self.rear_axle_m}  # fmt: skip
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:

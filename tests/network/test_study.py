@@ -138,8 +138,10 @@ def test_a_variants_test_time_processing_names_only_what_it_changes():
     got = Variant("a", "", refine_gate_m=0.8, refine_x_max_m=13.0, nonholonomic=True).test_time()
     assert got == {"refine_gate_m": 0.8, "refine_x_max_m": 13.0, "nonholonomic": True}
     assert Variant("a", "", nonholonomic=True).test_time() == {"nonholonomic": True}
+    fit = Variant("a", "", refine_gate_m=0.8, refine_fit_x_max_m=10.0).test_time()
+    assert fit == {"refine_gate_m": 0.8, "refine_fit_x_max_m": 10.0}
     names = {v.name for v in VARIANTS}
-    assert {"cpu_v3_crop_imu_nh", "cpu_v3_crop_imu_refined13_nh"} <= names
+    assert {"cpu_v3_crop_imu_nh", "cpu_v3_crop_imu_refined13_nh", "cpu_v3_crop_imu_refined_fit10_nh"} <= names
 
 
 @pytest.mark.slow

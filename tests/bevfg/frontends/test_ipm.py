@@ -306,3 +306,19 @@ def test_ipm_klt_seeded_by_a_prior_motion(camera, pairs):
     err = se2_xyt(np.linalg.inv(T01) @ r.T_ij)
     assert np.all(np.abs(err[:2]) < 0.03) and abs(err[2]) < np.radians(0.2), err
     assert "seed_ncc" in fe.match(c0, c1).diagnostics
+
+
+def test_ipm_fit_x_max_fits_only_the_matches_near_in_the_later_frame(camera, pairs):
+    """fit_x_max drops the matches further ahead than it in frame j before the fit; the step stays right."""
+    im0, im1, T01 = pairs["left"]
+    full, near = IpmFrontEnd(camera), IpmFrontEnd(camera, fit_x_max=10.0)
+    assert near.describe()["fit_x_max_m"] == 10.0 and full.describe()["fit_x_max_m"] is None
+    a = full.match(full.encode(im0, 0, 0.0), full.encode(im1, 1, 0.1))
+    b = near.match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1))
+    uv_i, uv_j, _ = full.correspondences(full.encode(im0, 0, 0.0).data, full.encode(im1, 1, 0.1).data)
+    want = int((full.grid.to_body(uv_j)[:, 0] < 10.0).sum())
+    assert a.diagnostics["n_matches"] == len(uv_i) > b.diagnostics["n_matches"] == want > 0
+    assert b.ok
+    err = se2_xyt(np.linalg.inv(T01) @ b.T_ij)
+    assert np.all(np.abs(err[:2]) < 0.03) and abs(err[2]) < np.radians(0.3), err
+    assert not IpmFrontEnd(camera, fit_x_max=3.0).match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1)).ok

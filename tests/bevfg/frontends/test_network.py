@@ -183,7 +183,7 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     assert rel.T_ij[0, 2] == pytest.approx(want_x, abs=1e-9)
     assert rel.diagnostics["ground_dx"] == pytest.approx(ground.T_ij[0, 2] - net.T_ij[0, 2], abs=1e-9)
     rolling = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, rear_axle_m=1.2)
-    assert rolling.describe()["nonholonomic"] and rolling.ground.grid.x_max == 13.0
+    assert rolling.describe()["nonholonomic"] and rolling.ground.fit_x_max == 10.0
     codes = [rolling.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)]
     got = rolling.match(*codes).T_ij
     np.testing.assert_allclose(got, nonholonomic_step(got, 1.2), atol=1e-12)  # its lateral is the implied one
