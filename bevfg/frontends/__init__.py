@@ -4,7 +4,9 @@ A front end turns each frame into a :class:`FrameCode` once (``encode``) and any
 into a :class:`bevfg.types.RelativePose` (``match``), so the pipeline can pair a frame
 with several others without recomputing it. Each declares ``metric_scale`` (are its
 translations in metres?) and ``has_covariance`` (does ``match`` fill ``cov``?). A front end
-with ``needs_attitude`` true (a levelled network, ``ipm-level``) takes ``encode(..., attitude=(pitch, roll))``.
+with ``needs_attitude`` true (a levelled network, ``ipm-level``) takes ``encode(..., attitude=(pitch, roll))``;
+one with ``takes_prior`` true (``bev-dwpvo-ground``) takes ``match(..., prior=T_ij)``, the pipeline's
+prediction of the motion (from its online poses and the consecutive edge) for its skip edges.
 
 Implementations are registered by name in :data:`FRONTENDS` and built with
 :func:`make_frontend`; modules are imported only when used (torch is not imported by a

@@ -426,7 +426,8 @@ class IpmFrontEnd:
             later frame, where it is nearer), metres, are dropped before the fit (None: all).
             Far ground resolves forward motion poorly (its image footprint grows as x²) and its
             matches err beyond their noise model; bounding frame j's distance rather than the BEV's
-            reach keeps long steps' matches (their frame-i points lie further out).
+            reach keeps long steps' matches (their frame-i points lie further out). When the
+            near matches give no fit, all are fitted (``diagnostics["fit_near"]`` 0).
         refine_pitch: estimate, per pair, a camera pitch offset shared by both frames
             jointly with T_ij (see :meth:`match`); False uses T_body_cam as given.
         pitch_offset_deg: pitch offset added to T_body_cam (positive = looking further
@@ -796,7 +797,14 @@ class IpmFrontEnd:
         uv_i, uv_j, diag = self.correspondences(fi, fj, prior)
         if self.fit_x_max is not None:
             near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
-            uv_i, uv_j = uv_i[near], uv_j[near]
+            diag["fit_near"] = 1.0
+            rel = self._match_fit(code_i, code_j, uv_i[near], uv_j[near], dict(diag))
+            if rel.ok or near.all():
+                return rel
+            diag["fit_near"] = 0.0  # too few near matches, or no fit of them: all matches
+        return self._match_fit(code_i, code_j, uv_i, uv_j, diag)
+
+    def _match_fit(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose:
         diag["n_matches"] = float(len(uv_i))
         if len(uv_i) < self.min_inliers:
             return self._failed(code_i, code_j, "too_few_matches", diag)
@@ -874,16 +882,19 @@ class LevelledIpmFrontEnd(IpmFrontEnd):
         return {**super().describe(), "attitude": "per frame (pitch, roll)"}
 
 
-def refine_forward(T_net: np.ndarray, ground: RelativePose, gate_m: float) -> tuple[np.ndarray, bool]:
+def refine_forward(
+    T_net: np.ndarray, ground: RelativePose, gate_m: float, reference: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
     """A step T_ij (3, 3) with its forward translation taken from a ground-resolution match.
 
-    ``ground`` (an ``ipm-level`` match seeded with ``T_net``) replaces the forward (x)
-    translation of ``T_net`` when it is ok and its translation lies within ``gate_m`` metres
-    of ``T_net``'s; the lateral translation and the yaw stay ``T_net``'s. Returns the step
-    and whether it was refined.
+    ``ground`` (an ``ipm-level`` match seeded with ``T_net``, or with ``reference``) replaces
+    the forward (x) translation of ``T_net`` when it is ok and its translation lies within
+    ``gate_m`` metres of ``reference``'s (default ``T_net``'s); the lateral translation and the
+    yaw stay ``T_net``'s. Returns the step and whether it was refined.
     """
     T_net = np.asarray(T_net, dtype=np.float64)
-    if not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - T_net[:2, 2]) < gate_m):
+    ref = T_net if reference is None else np.asarray(reference, dtype=np.float64)
+    if not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - ref[:2, 2]) < gate_m):
         return T_net.copy(), False
     T = T_net.copy()
     T[0, 2] = ground.T_ij[0, 2]

@@ -250,6 +250,7 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     """
 
     name = "bev-dwpvo-ground"
+    takes_prior = True
 
     def __init__(
         self,
@@ -289,14 +290,17 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     def _part(code: FrameCode, n: int) -> FrameCode:
         return FrameCode(code.k, code.t, code.data[n])
 
-    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
+        """The network's step refined as above. ``prior`` (3, 3), a guess of T_ij (the pipeline's
+        prediction for a skip edge), seeds and gates the tracker instead of the network's step."""
         from dataclasses import replace
 
         from bevfg.frontends.ipm import refine_forward
 
         rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
-        ground = self.ground.match(self._part(code_i, 1), self._part(code_j, 1), prior=rel.T_ij)
-        T, refined = refine_forward(rel.T_ij, ground, self.gate_m) if rel.ok else (rel.T_ij, False)
+        seed = rel.T_ij if prior is None else np.asarray(prior, dtype=np.float64)
+        ground = self.ground.match(self._part(code_i, 1), self._part(code_j, 1), prior=seed)
+        T, refined = refine_forward(rel.T_ij, ground, self.gate_m, reference=seed) if rel.ok else (rel.T_ij, False)
         if rel.ok and self.nonholonomic:
             T = nonholonomic_step(T, self.rear_axle_m)
         diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_ok": float(ground.ok),

@@ -13,6 +13,7 @@ import numpy as np
 
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.geometry import se2_inverse
 from bevfg.types import ImuLog, RelativePose, Trajectory, WheelLog
 
 
@@ -48,6 +49,11 @@ class Odometry:
     distance: a learned matcher asked for a motion beyond its training range (and its
     search window) returns confident nonsense. Frames not matched for this reason are
     counted in ``log.beyond_baseline``.
+
+    A front end with ``takes_prior`` (``bev-dwpvo-ground``) gets, for each skip edge, the motion
+    predicted the same way as ``match(..., prior=T_ij)``: its ground tracker then starts from the
+    chained consecutive steps rather than from the network's own skip-edge guess, which is poor
+    for long edges.
     """
 
     def __init__(
@@ -77,6 +83,7 @@ class Odometry:
         self._frame_of_key: dict[int, int] = {}
         self._online: dict[int, np.ndarray] = {}  # key -> online pose, for the baseline check
         self.max_baseline_m = getattr(frontend, "max_baseline_m", None)
+        self._takes_prior = bool(getattr(frontend, "takes_prior", False))
         self._use_wheel = wheel is not None and (graph_cfg.sensors.wheel or graph_cfg.sensors.wheel_bridges_gaps)
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
 
@@ -117,10 +124,12 @@ class Odometry:
             if n > 0 and predicted is not None and self._too_far(prev_key, predicted):
                 self.log.beyond_baseline += 1
                 continue
-            rel = self.frontend.match(prev, code)
+            prior = self._predicted_motion(prev_key, predicted) if n > 0 and self._takes_prior else None
+            rel = self.frontend.match(prev, code) if prior is None else self.frontend.match(prev, code, prior=prior)
             self.log.edges.append(rel)
             visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
-            if n == 0 and rel.ok and self.max_baseline_m and prev_key in self._online:
+            tracked = self.max_baseline_m or self._takes_prior
+            if n == 0 and rel.ok and tracked and prev_key in self._online:
                 predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
         wheel = gyro = None
         if self.window:
@@ -130,18 +139,25 @@ class Odometry:
             bridge = wheel if self.cfg.sensors.wheel_bridges_gaps else None
             self.visual_only.add_frame(key, float(t), visual=visual, wheel=bridge if not visual else None)
         self.window.append((key, code))
-        if self.max_baseline_m:
+        if self.max_baseline_m or self._takes_prior:
             self._online[key] = np.asarray(pose, dtype=np.float64)
             for old in [q for q in self._online if q < key - self.cfg.max_visual_edges]:
                 del self._online[old]
         return pose
 
+    def _predicted_motion(self, prev_key: int, predicted: np.ndarray | None) -> np.ndarray | None:
+        """T_ij (3, 3) from frame ``prev_key`` to the new frame, predicted from the online poses and
+        the new consecutive edge (None when either is missing)."""
+        if predicted is None or prev_key not in self._online:
+            return None
+        return se2_inverse(self._online[prev_key]) @ predicted
+
     def _too_far(self, prev_key: int, predicted: np.ndarray) -> bool:
         """Is the predicted motion from frame ``prev_key`` to the new frame beyond max_baseline_m?"""
-        if prev_key not in self._online:
+        if not self.max_baseline_m:
             return False
-        T = np.linalg.solve(self._online[prev_key], predicted)
-        return float(np.hypot(T[0, 2], T[1, 2])) > self.max_baseline_m
+        T = self._predicted_motion(prev_key, predicted)
+        return T is not None and float(np.hypot(T[0, 2], T[1, 2])) > self.max_baseline_m
 
     def skip(self, k: int, reason: str) -> None:
         """Record that frame k could not be used (e.g. a corrupt image); the next frame links past it."""

@@ -309,7 +309,8 @@ def test_ipm_klt_seeded_by_a_prior_motion(camera, pairs):
 
 
 def test_ipm_fit_x_max_fits_only_the_matches_near_in_the_later_frame(camera, pairs):
-    """fit_x_max drops the matches further ahead than it in frame j before the fit; the step stays right."""
+    """fit_x_max drops the matches further ahead than it in frame j before the fit (the step stays
+    right); with no fit of the near ones, all are fitted."""
     im0, im1, T01 = pairs["left"]
     full, near = IpmFrontEnd(camera), IpmFrontEnd(camera, fit_x_max=10.0)
     assert near.describe()["fit_x_max_m"] == 10.0 and full.describe()["fit_x_max_m"] is None
@@ -318,7 +319,10 @@ def test_ipm_fit_x_max_fits_only_the_matches_near_in_the_later_frame(camera, pai
     uv_i, uv_j, _ = full.correspondences(full.encode(im0, 0, 0.0).data, full.encode(im1, 1, 0.1).data)
     want = int((full.grid.to_body(uv_j)[:, 0] < 10.0).sum())
     assert a.diagnostics["n_matches"] == len(uv_i) > b.diagnostics["n_matches"] == want > 0
-    assert b.ok
+    assert b.ok and b.diagnostics["fit_near"] == 1.0 and "fit_near" not in a.diagnostics
     err = se2_xyt(np.linalg.inv(T01) @ b.T_ij)
     assert np.all(np.abs(err[:2]) < 0.03) and abs(err[2]) < np.radians(0.3), err
-    assert not IpmFrontEnd(camera, fit_x_max=3.0).match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1)).ok
+    none_near = IpmFrontEnd(camera, fit_x_max=3.0).match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1))
+    assert none_near.ok and none_near.diagnostics["fit_near"] == 0.0
+    assert none_near.diagnostics["n_matches"] == len(uv_i)
+    np.testing.assert_allclose(none_near.T_ij, a.T_ij, atol=1e-9)  # the fit of all matches

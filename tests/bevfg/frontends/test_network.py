@@ -209,3 +209,15 @@ def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
         T, refined = refine_forward(net, ground, gate_m=gate)
         assert not refined
         np.testing.assert_array_equal(T, net)
+
+
+def test_refine_forward_gates_against_a_reference_when_given():
+    from bevfg.frontends.ipm import refine_forward
+    from bevfg.geometry import se2
+    from bevfg.types import RelativePose
+
+    net = se2(1.0, 0.0, 0.0)  # a skip edge the network got 3 m short
+    ground = RelativePose(0, 1, se2(4.1, 0.05, 0.0), np.eye(3), 1.0, True, {})
+    assert not refine_forward(net, ground, gate_m=0.8)[1]
+    T, refined = refine_forward(net, ground, gate_m=0.8, reference=se2(4.0, 0.0, 0.0))
+    assert refined and T[0, 2] == 4.1 and T[1, 2] == 0.0

@@ -267,3 +267,27 @@ def test_the_default_model_is_the_levelled_one_where_a_three_axis_gyro_is_logged
     assert resolve_model(RunOptions(), None) == str(DEFAULT_MODEL)
     assert resolve_model(RunOptions(model="mine"), xyz) == "mine"
     assert resolve_model(RunOptions(frontend="bev-regress"), xyz) == str(DEFAULT_MODELS["bev-regress"])
+
+
+def test_a_front_end_that_takes_a_prior_gets_the_predicted_motion_of_each_skip_edge(seq_dir):
+    """takes_prior: skip edges are matched with match(..., prior=T_ij), the motion that the online
+    poses and the new consecutive edge predict; consecutive edges without one."""
+    seq = open_sequence(seq_dir)
+    fe = OracleFrontEnd(seq, seed=3)
+    fe.takes_prior = True
+    priors = {}
+    match = fe.match
+
+    def spy(ci, cj, prior=None):
+        priors[(ci.k, cj.k)] = prior
+        return match(ci, cj)
+
+    fe.match = spy
+    odo = Odometry(fe, load_graph_config("default"))
+    online = [odo.step(seq.image(k), seq.stamps[k]) for k in range(len(seq))]
+    edges = {(e.i, e.j): e.T_ij for e in odo.log.edges}
+    skips = {ij: p for ij, p in priors.items() if ij[1] - ij[0] > 1}
+    assert skips and all(p is None for ij, p in priors.items() if ij[1] - ij[0] == 1)
+    for (i, j), p in skips.items():
+        want = np.linalg.inv(online[i]) @ online[j - 1] @ edges[(j - 1, j)]
+        np.testing.assert_allclose(p, want, atol=1e-9)
