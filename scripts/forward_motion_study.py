@@ -21,6 +21,11 @@ from network.study import VARIANTS, evaluate_study, format_rows, train_variants,
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/study")
+    ap.add_argument(
+        "--checkpoints",
+        default="",
+        help="with --eval-only: the study directory whose variants' checkpoints are evaluated (default: --out)",
+    )
     ap.add_argument("--budget-min", type=float, default=55.0, help="training wall-clock budget per variant")
     ap.add_argument("--parallel", type=int, default=3, help="variants trained at once (1 thread each)")
     ap.add_argument("--variants", default=",".join(v.name for v in VARIANTS))
@@ -43,7 +48,8 @@ def main() -> int:
     out = Path(args.out)
     chosen = [v for v in VARIANTS if v.name in args.variants.split(",")]
     if args.eval_only:
-        finals = {v.name: variant_checkpoint(v, out) for v in chosen if variant_checkpoint(v, out).exists()}
+        trained = Path(args.checkpoints or args.out)
+        finals = {v.name: variant_checkpoint(v, trained) for v in chosen if variant_checkpoint(v, trained).exists()}
     else:
         finals = train_variants(chosen, out, args.budget_min, args.parallel)
     train_seqs = [open_sequence(p) for p in sorted(glob.glob(args.train))]
