@@ -63,6 +63,11 @@ class Variant:
         return out
 
 
+#: A variant evaluated as the ``bev-dwpvo-ground`` front end runs it with its defaults (the gyro's
+#: attitude, the tracker's gate and fit reach, the no-slip lateral motion).
+BEV_DWPVO_GROUND = {"attitude": "imu", "refine_gate_m": 0.8, "refine_fit_x_max_m": 10.0, "nonholonomic": True}
+
+
 def variant_checkpoint(v: Variant, out: Path) -> Path:
     """Where variant ``v``'s final checkpoint lies under the study directory ``out``."""
     return out / (v.checkpoint_of or v.name) / "final.ckpt"
@@ -307,10 +312,7 @@ VARIANTS = (
         "",
         note="cpu_v3_crop_lvl_imu refined as cpu_v3_crop_imu_refined_fit10_nh (bev-dwpvo-ground)",
         checkpoint_of="cpu_v3_crop_lvl",
-        attitude="imu",
-        refine_gate_m=0.8,
-        refine_fit_x_max_m=10.0,
-        nonholonomic=True,
+        **BEV_DWPVO_GROUND,
     ),
     Variant(
         "cpu_v3_crop_imu_nh",
@@ -353,10 +355,7 @@ VARIANTS = (
         note="cpu_v3_crop_imu_refined_fit10, then each step's lateral motion from its forward motion and yaw "
         "(bev-dwpvo-ground)",
         checkpoint_of="cpu_v3_crop",
-        attitude="imu",
-        refine_gate_m=0.8,
-        refine_fit_x_max_m=10.0,
-        nonholonomic=True,
+        **BEV_DWPVO_GROUND,
     ),
     Variant(
         "cpu_v3_crop_imu_refined13_nh",

@@ -172,3 +172,15 @@ def test_a_nonholonomic_row_and_a_tagged_evaluation_have_their_own_caches(tiny_s
     assert key["nonholonomic"] is True
     study.evaluate_study({"v": final}, [seq], [seq], 3, [10], cache_tag="val")
     assert (final.parent / "study_row.val.json").is_file() and (final.parent / "study_row.json").is_file()
+
+
+def test_the_ground_rows_run_the_bev_dwpvo_ground_front_ends_defaults():
+    import inspect
+
+    from bevfg.frontends.network import GroundRefinedFrontEnd
+    from network.study import BEV_DWPVO_GROUND
+
+    defaults = {k: p.default for k, p in inspect.signature(GroundRefinedFrontEnd).parameters.items()}
+    assert BEV_DWPVO_GROUND["refine_gate_m"] == defaults["gate_m"]
+    assert BEV_DWPVO_GROUND["refine_fit_x_max_m"] == defaults["ground_fit_x_max_m"]
+    assert BEV_DWPVO_GROUND["nonholonomic"] == defaults["nonholonomic"] and defaults["rear_axle_m"] == 0.0
