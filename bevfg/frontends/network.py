@@ -232,10 +232,11 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
 
     Every frame is also warped onto its levelled ground at the same attitude
     (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel, 3-25 m ahead); ``match``
-    runs the network, then tracks the ground corners from where the network's step puts them,
-    fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later frame, and takes
-    the tracker's forward translation when its step lies within ``gate_m`` metres of the
-    network's (:func:`bevfg.frontends.ipm.refine_forward`). With
+    runs the network, then tracks the ground corners from where a guess of the step puts them
+    (the network's step, or ``match``'s ``prior``: the pipeline's prediction for a skip edge,
+    ``takes_prior``), fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later
+    frame, and takes the tracker's forward translation when its step lies within ``gate_m``
+    metres of the guess (:func:`bevfg.frontends.ipm.refine_forward`). With
     ``nonholonomic`` the lateral translation is then the one the forward motion and the yaw
     imply for a vehicle rolling without side slip, its body origin ``rear_axle_m`` ahead of the
     rear axle (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear
@@ -273,6 +274,11 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
             )
         if not float(gate_m) > 0:
             raise BevfgError(f"bev-dwpvo-ground: gate_m must be > 0, got {gate_m}")
+        if not float(ground_fit_x_max_m) > 3.0:
+            raise BevfgError(
+                f"bev-dwpvo-ground: ground_fit_x_max_m must lie beyond the ground BEV's near edge (3 m), "
+                f"got {ground_fit_x_max_m}"
+            )
         self.gate_m = float(gate_m)
         self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
         self.ground = LevelledIpmFrontEnd(camera, fit_x_max=float(ground_fit_x_max_m))

@@ -192,6 +192,8 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
         make_frontend("bev-dwpvo-ground", packaged[0].camera, model=packaged[1])
     with pytest.raises(BevfgError, match="gate_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, gate_m=0.0)
+    with pytest.raises(BevfgError, match="ground_fit_x_max_m"):
+        make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_fit_x_max_m=2.0)
 
 
 def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
