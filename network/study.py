@@ -523,7 +523,8 @@ def evaluate_study(
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         extra = {}
         if gate:
-            reach = {"x_max_m": float(how.get("refine_x_max_m", 25.0)), "fit_x_max_m": how.get("refine_fit_x_max_m")}
+            names = {"refine_x_max_m": "x_max_m", "refine_fit_x_max_m": "fit_x_max_m"}
+            reach = {arg: how[key] for key, arg in names.items() if key in how}  # else refined_steps' defaults
             refined = [
                 refined_steps(seq, fr, st, gate, **reach) for seq, (fr, st) in zip(test_seqs, preds, strict=True)
             ]

@@ -84,6 +84,7 @@ class Odometry:
         self._online: dict[int, np.ndarray] = {}  # key -> online pose, for the baseline check
         self.max_baseline_m = getattr(frontend, "max_baseline_m", None)
         self._takes_prior = bool(getattr(frontend, "takes_prior", False))
+        self._tracks_online = bool(self.max_baseline_m or self._takes_prior)  # keep online poses to predict from
         self._use_wheel = wheel is not None and (graph_cfg.sensors.wheel or graph_cfg.sensors.wheel_bridges_gaps)
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
 
@@ -121,15 +122,15 @@ class Odometry:
         visual = []
         predicted = None  # the new frame's pose predicted from the consecutive edge
         for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads
-            if n > 0 and predicted is not None and self._too_far(prev_key, predicted):
+            T_pred = self._predicted_motion(prev_key, predicted) if n > 0 else None
+            if T_pred is not None and self.max_baseline_m and np.hypot(*T_pred[:2, 2]) > self.max_baseline_m:
                 self.log.beyond_baseline += 1
                 continue
-            prior = self._predicted_motion(prev_key, predicted) if n > 0 and self._takes_prior else None
+            prior = T_pred if self._takes_prior else None
             rel = self.frontend.match(prev, code) if prior is None else self.frontend.match(prev, code, prior=prior)
             self.log.edges.append(rel)
             visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
-            tracked = self.max_baseline_m or self._takes_prior
-            if n == 0 and rel.ok and tracked and prev_key in self._online:
+            if n == 0 and rel.ok and self._tracks_online and prev_key in self._online:
                 predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
         wheel = gyro = None
         if self.window:
@@ -139,7 +140,7 @@ class Odometry:
             bridge = wheel if self.cfg.sensors.wheel_bridges_gaps else None
             self.visual_only.add_frame(key, float(t), visual=visual, wheel=bridge if not visual else None)
         self.window.append((key, code))
-        if self.max_baseline_m or self._takes_prior:
+        if self._tracks_online:
             self._online[key] = np.asarray(pose, dtype=np.float64)
             for old in [q for q in self._online if q < key - self.cfg.max_visual_edges]:
                 del self._online[old]
@@ -151,13 +152,6 @@ class Odometry:
         if predicted is None or prev_key not in self._online:
             return None
         return se2_inverse(self._online[prev_key]) @ predicted
-
-    def _too_far(self, prev_key: int, predicted: np.ndarray) -> bool:
-        """Is the predicted motion from frame ``prev_key`` to the new frame beyond max_baseline_m?"""
-        if not self.max_baseline_m:
-            return False
-        T = self._predicted_motion(prev_key, predicted)
-        return T is not None and float(np.hypot(T[0, 2], T[1, 2])) > self.max_baseline_m
 
     def skip(self, k: int, reason: str) -> None:
         """Record that frame k could not be used (e.g. a corrupt image); the next frame links past it."""
