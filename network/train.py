@@ -28,6 +28,7 @@ from bevfg.errors import BevfgError, ConfigError
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
 from network.losses import attitude_loss, depth_ce, pose_loss, se2_theta
+from network.mirror import check_mirror_symmetric, mirror_batch, mirror_flags
 from network.model import BEVOdometryNet
 from network.pairs import PairConfig, build_pools, pair_targets, sample_epoch
 from network.regress import regress_nll
@@ -44,6 +45,9 @@ class DataConfig:
     val_pairs: int = 128  # held-out pairs scored at each validation
     val_stride: int = 3  # frames between the frames of the chained validation trajectory
     augment: bool = True  # photometric jitter (brightness, contrast, gamma, noise)
+    # Share of training pairs shown mirrored left-right (network.mirror: both images flipped,
+    # the motion (x, -y, -θ), the roll negated); needs a camera that is its own mirror image.
+    mirror_prob: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -332,6 +336,8 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     store = FrameStore(train_seqs, net_cfg, augment=cfg.data.augment, seed=cfg.seed)
     if cfg.optim.depth_weight > 0:
         store.require_depth()
+    if cfg.data.mirror_prob > 0:
+        check_mirror_symmetric(store.camera, f"data.mirror_prob {cfg.data.mirror_prob} ({train_seqs[0].root})")
     pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in train_seqs]
     val_store = FrameStore(val_seqs, net_cfg, augment=False, seed=cfg.seed, camera=store.camera) if val_seqs else None
     if val_store is not None:
@@ -431,6 +437,10 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
             img_i, img_j = store.batch(rows, augment_seed=(state["epoch"], b), device=device)
             T_gt = torch.as_tensor(targets, dtype=torch.float32, device=device)
             att = store.attitude_batch(rows, device) if net_cfg.attitude != "none" else None
+            depth = store.depth_batch(rows, device) if cfg.optim.depth_weight > 0 else None
+            flip = mirror_flags(len(rows), cfg.data.mirror_prob, (cfg.seed, 1361, rank, state["epoch"], b))
+            if flip.any():
+                img_i, img_j, T_gt, att, depth = mirror_batch(flip, img_i, img_j, T_gt, att, depth)
             step = state["step"]
             gct = step < cfg.optim.gct_steps
             use_valid = cfg.use_valid and step >= cfg.optim.gkp_steps
@@ -451,7 +461,7 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
                 loss = loss + cfg.optim.match_ce_weight * ce
                 parts = {**parts, "match_ce": ce}
             if cfg.optim.depth_weight > 0:
-                d_loss = depth_ce(est.depth, store.depth_batch(rows, device))
+                d_loss = depth_ce(est.depth, depth)
                 loss = loss + cfg.optim.depth_weight * d_loss
                 parts = {**parts, "depth_ce": d_loss}
             if cfg.optim.attitude_weight > 0:

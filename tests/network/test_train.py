@@ -204,6 +204,18 @@ def test_init_from_grows_a_finer_lift_stride_with_zero_new_layers(tiny_sim_root,
         train(replace(coarse, out=str(tmp_path / "s8")), progress=False)
 
 
+def test_mirrored_pairs_train_on_the_flipped_images_and_labels(tiny_sim_root, tmp_path):
+    """A run with every pair mirrored sees other inputs and labels: its first loss differs from a
+    plain run's on the same pairs and weights (mirror_batch itself: tests/network/test_mirror.py)."""
+    plain = _cfg(tiny_sim_root, tmp_path / "plain", max_steps=1)
+    mirrored = replace(plain, out=str(tmp_path / "mirror"), data=replace(plain.data, mirror_prob=1.0))
+    train(plain, progress=False)
+    train(mirrored, progress=False)
+    a, b = _losses(tmp_path / "plain")[0], _losses(tmp_path / "mirror")[0]
+    assert a != pytest.approx(b, rel=1e-4), "mirroring changed nothing"
+    assert np.isfinite(b)
+
+
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "configs" / "train").glob("*.yaml")))
 def test_every_shipped_training_config_loads_strictly(path):
     from network.config import load_network_config
