@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bevfg.pipeline.run import DEFAULT_MODEL, RunOptions, resolve_model, run_sequence
+from bevfg.pipeline.run import DEFAULT_MODEL, RunOptions, resolve_frontend, resolve_model, run_sequence
 
 
 def _reexported(model: Path, out: Path) -> Path:
@@ -43,7 +43,7 @@ def _frontend(args, opts: RunOptions):
     from network.onnx_runner import OnnxOdometry
 
     model = resolve_model(opts)
-    fe = make_frontend(opts.frontend, camera=open_sequence(args.sequence).camera, model=model, backend="onnx")
+    fe = make_frontend(resolve_frontend(opts), camera=open_sequence(args.sequence).camera, model=model, backend="onnx")
     fe._onnx = OnnxOdometry.from_dir(model, threads=args.threads)  # the same runner, with N threads
     return fe
 

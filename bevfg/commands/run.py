@@ -7,8 +7,12 @@ feed the GTSAM sliding-window graph. OUT receives raw/online/smoothed/batch traj
 (KITTI and TUM), edges.csv, metrics.json and a printed table when ground truth exists,
 plots, the resolved config and report.md.
 
-Defaults: the shipped model (models/bevdwpvo-cpu) through ONNX Runtime, the default
-graph config, every frame.
+Defaults: with a three-axis gyro log (the sequence's own imu.csv, or --imu's) the front end
+bev-dwpvo-ground — the shipped levelled model (models/bevdwpvo-cpu-level, each frame lifted at
+the gyro's pitch and roll), its steps' forward motion refined by a ground tracker, their
+lateral motion that of a vehicle rolling without side slip; without one the image-only model
+(models/bevdwpvo-cpu) as bev-dwpvo. Both through ONNX Runtime, the default graph config, the
+model's recommended frame stride.
 """
 
 from __future__ import annotations
@@ -21,7 +25,12 @@ from bevfg.pipeline.run import RunOptions
 def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--backend") -> None:
     """Flags shared by `bevfg run` and `bevfg batch` (where --backend picks local/Ray workers)."""
     d = RunOptions()
-    parser.add_argument("--frontend", default=d.frontend, help=f"front end (default {d.frontend})")
+    parser.add_argument(
+        "--frontend",
+        default=d.frontend,
+        help="front end (default auto: bev-dwpvo-ground when the run has a three-axis gyro log and no "
+        "--model, else bev-dwpvo)",
+    )
     parser.add_argument(
         "--model",
         default=d.model,

@@ -42,7 +42,9 @@ DEFAULT_MODELS = {
 class RunOptions:
     """Options of one run (CLI flags of ``bevfg run``; YAML entries of ``bevfg batch``)."""
 
-    frontend: str = "bev-dwpvo"  # front end name (bevfg.frontends.FRONTENDS)
+    # front end name (bevfg.frontends.FRONTENDS), or "auto" (resolve_frontend): bev-dwpvo-ground
+    # where the run has a three-axis gyro log and no --model, else bev-dwpvo
+    frontend: str = "auto"
     model: str = ""  # model directory or checkpoint for learned front ends ("" = shipped model)
     backend: str = "onnx"  # onnx | torch (learned front ends)
     graph: str = "default"  # graph config name (configs/graph/) or YAML path
@@ -77,6 +79,22 @@ def _load_log(spec: str, own, reader, what: str):
     return reader(spec)
 
 
+def resolve_frontend(opts: RunOptions, imu=None) -> str:
+    """The front end of a run: ``opts.frontend``, or for "auto" the default for its sensors.
+
+    With ``imu`` (the log that gives a levelled front end its pitch and roll) of three axes and no
+    ``opts.model``: ``bev-dwpvo-ground`` (the shipped levelled model, its steps' forward motion
+    refined by the ground tracker and their lateral motion from the no-slip model; over 17
+    simulated worlds its chains and graphs drift less than the levelled network's alone,
+    docs/training.md, conclusion 24). Otherwise ``bev-dwpvo`` (with ``opts.model`` if given).
+    """
+    if opts.frontend != "auto":
+        return opts.frontend
+    if not opts.model and imu is not None and imu.three_axis and LEVELLED_MODEL.is_dir():
+        return "bev-dwpvo-ground"
+    return "bev-dwpvo"
+
+
 def resolve_model(opts: RunOptions, imu=None) -> str:
     """The model of a run: ``opts.model``, else the shipped model of its front end.
 
@@ -84,6 +102,7 @@ def resolve_model(opts: RunOptions, imu=None) -> str:
     """
     if opts.model:
         return opts.model
+    opts = replace(opts, frontend=resolve_frontend(opts, imu))
     if opts.frontend == "bev-dwpvo" and imu is not None and imu.three_axis and LEVELLED_MODEL.is_dir():
         return str(LEVELLED_MODEL)
     return str(DEFAULT_MODELS.get(opts.frontend, DEFAULT_MODEL))
@@ -165,6 +184,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     graph_cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *fused))
     # The gyro that gives a levelled front end its pitch and roll: --imu's, else the sequence's own.
     att_log, att_source = (imu, opts.imu) if opts.imu not in ("", "auto") else (seq.imu, f"{seq.root}: its IMU log")
+    opts = replace(opts, frontend=resolve_frontend(opts, att_log))
     model = resolve_model(opts, att_log)
     if frontend is None:
         frontend = make_frontend(opts.frontend, camera=seq.camera, model=model, backend=opts.backend)

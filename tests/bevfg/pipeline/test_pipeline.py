@@ -255,14 +255,20 @@ def test_a_levelled_front_end_without_a_three_axis_gyro_is_refused(seq_dir, tmp_
     assert len(fe.attitudes) == len(fe.gt)
 
 
-def test_the_default_model_is_the_levelled_one_where_a_three_axis_gyro_is_logged():
-    from bevfg.pipeline.run import DEFAULT_MODEL, DEFAULT_MODELS, LEVELLED_MODEL, resolve_model
+def test_the_default_is_the_ground_refined_levelled_model_where_a_three_axis_gyro_is_logged():
+    from bevfg.pipeline.run import DEFAULT_MODEL, DEFAULT_MODELS, LEVELLED_MODEL, resolve_frontend, resolve_model
     from bevfg.types import ImuLog
 
     t = np.arange(5) * 0.01
     z_only, xyz = ImuLog(t, t), ImuLog(t, t, t, t)
     assert LEVELLED_MODEL.is_dir()
+    assert RunOptions().frontend == "auto"
+    assert resolve_frontend(RunOptions(), xyz) == "bev-dwpvo-ground"
+    assert resolve_frontend(RunOptions(), z_only) == resolve_frontend(RunOptions(), None) == "bev-dwpvo"
+    assert resolve_frontend(RunOptions(model="mine"), xyz) == "bev-dwpvo"  # a model of one's own: the network
+    assert resolve_frontend(RunOptions(frontend="ipm"), xyz) == "ipm"  # a named one is kept
     assert resolve_model(RunOptions(), xyz) == str(LEVELLED_MODEL)
+    assert resolve_model(RunOptions(frontend="bev-dwpvo"), xyz) == str(LEVELLED_MODEL)
     assert resolve_model(RunOptions(), z_only) == str(DEFAULT_MODEL)
     assert resolve_model(RunOptions(), None) == str(DEFAULT_MODEL)
     assert resolve_model(RunOptions(model="mine"), xyz) == "mine"
