@@ -315,6 +315,26 @@ VARIANTS = (
         **BEV_DWPVO_GROUND,
     ),
     Variant(
+        "cpu_v3_crop_mirror",
+        "crop_mirror",
+        ("init_from=runs/study/cpu_v3_crop/final.ckpt",),
+        "cpu_v3_crop_lvl with half the training pairs mirrored left-right (its control: cpu_v3_crop_lvl)",
+    ),
+    Variant(
+        "cpu_v3_crop_mirror_imu",
+        "",
+        note="cpu_v3_crop_mirror lifted at the pitch and roll from the test sequences' imu.csv",
+        checkpoint_of="cpu_v3_crop_mirror",
+        attitude="imu",
+    ),
+    Variant(
+        "cpu_v3_crop_mirror_imu_refined_fit10_nh",
+        "",
+        note="cpu_v3_crop_mirror_imu refined as cpu_v3_crop_imu_refined_fit10_nh (bev-dwpvo-ground)",
+        checkpoint_of="cpu_v3_crop_mirror",
+        **BEV_DWPVO_GROUND,
+    ),
+    Variant(
         "cpu_v3_crop_imu_nh",
         "",
         note="cpu_v3_crop_imu, each step's lateral motion from its forward motion and yaw (no side slip)",
@@ -495,6 +515,9 @@ def evaluate_study(
         m = _mean_eval(evals)
         row = {"variant": name, **{f"step_{k}": v for k, v in _pool(errs).items()}}
         row.update(rte_pct=m["rte2d_pct"], rre_deg_per_100m=m["rre2d_deg_per_100m"], d_scale=m["d_scale"])
+        row["per_sequence_step_trans_err_pct"] = {
+            seq.name: e.trans_err_pct for seq, e in zip(test_seqs, errs, strict=True)
+        }
         row.update(extra or {})
         rows.append(row)
 
