@@ -50,6 +50,11 @@ class Variant:
     # vehicle rolling without side slip (bevfg.geometry.nonholonomic_step; the simulator's body
     # origin is the rear-axle centre)
     nonholonomic: bool = False
+    # the refining tracker's BEV reaches this far either side, metres (ipm-level's y_range)
+    refine_y_half_m: float = 6.0
+    # > 0: each refined step's yaw moves this share of the way to the tracker's fit of all its
+    # matches (bevfg.frontends.ipm.blend_yaw)
+    refine_yaw_weight: float = 0.0
 
     def test_time(self) -> dict:
         """The step post-processing of this variant that differs from none (evaluate_study's ``post``)."""
@@ -58,6 +63,10 @@ class Variant:
             out["refine_x_max_m"] = self.refine_x_max_m
         if self.refine_gate_m and self.refine_fit_x_max_m:
             out["refine_fit_x_max_m"] = self.refine_fit_x_max_m
+        if self.refine_gate_m and self.refine_y_half_m != 6.0:
+            out["refine_y_half_m"] = self.refine_y_half_m
+        if self.refine_gate_m and self.refine_yaw_weight:
+            out["refine_yaw_weight"] = self.refine_yaw_weight
         if self.nonholonomic:
             out["nonholonomic"] = True
         return out
@@ -65,7 +74,16 @@ class Variant:
 
 #: A variant evaluated as the ``bev-dwpvo-ground`` front end runs it with its defaults (the gyro's
 #: attitude, the tracker's gate and fit reach, the no-slip lateral motion).
-BEV_DWPVO_GROUND = {"attitude": "imu", "refine_gate_m": 0.8, "refine_fit_x_max_m": 10.0, "nonholonomic": True}
+BEV_DWPVO_GROUND = {
+    "attitude": "imu",
+    "refine_gate_m": 0.8,
+    "refine_fit_x_max_m": 10.0,
+    "refine_y_half_m": 1.5,
+    "refine_yaw_weight": 0.5,
+    "nonholonomic": True,
+}
+#: The eighth session's bev-dwpvo-ground (the tracker over the BEV's whole ±6 m, the network's yaw).
+BEV_DWPVO_GROUND_8 = {"attitude": "imu", "refine_gate_m": 0.8, "refine_fit_x_max_m": 10.0, "nonholonomic": True}
 
 
 def variant_checkpoint(v: Variant, out: Path) -> Path:
@@ -312,7 +330,7 @@ VARIANTS = (
         "",
         note="cpu_v3_crop_lvl_imu refined as cpu_v3_crop_imu_refined_fit10_nh (bev-dwpvo-ground)",
         checkpoint_of="cpu_v3_crop_lvl",
-        **BEV_DWPVO_GROUND,
+        **BEV_DWPVO_GROUND_8,
     ),
     Variant(
         "cpu_v3_crop_mirror",
@@ -328,11 +346,26 @@ VARIANTS = (
         attitude="imu",
     ),
     Variant(
-        "cpu_v3_crop_mirror_imu_refined_fit10_nh",
+        "cpu_v3_crop_mirror_imu_ground",
         "",
-        note="cpu_v3_crop_mirror_imu refined as cpu_v3_crop_imu_refined_fit10_nh (bev-dwpvo-ground)",
+        note="cpu_v3_crop_mirror_imu as bev-dwpvo-ground runs it (cpu_v3_crop_imu_ground)",
         checkpoint_of="cpu_v3_crop_mirror",
         **BEV_DWPVO_GROUND,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_ground",
+        "",
+        note="cpu_v3_crop_imu as bev-dwpvo-ground runs it (ninth session): the tracker within 1.5 m either "
+        "side, forward from its near fit, the yaw half way to its whole fit's, the no-slip lateral motion",
+        checkpoint_of="cpu_v3_crop",
+        **BEV_DWPVO_GROUND,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_refined_fit10_nh_band",
+        "",
+        note="cpu_v3_crop_imu_refined_fit10_nh with the tracker within 1.5 m either side (the network's yaw)",
+        checkpoint_of="cpu_v3_crop",
+        **{**BEV_DWPVO_GROUND_8, "refine_y_half_m": 1.5},
     ),
     Variant(
         "cpu_v3_crop_imu_nh",
@@ -375,7 +408,7 @@ VARIANTS = (
         note="cpu_v3_crop_imu_refined_fit10, then each step's lateral motion from its forward motion and yaw "
         "(bev-dwpvo-ground)",
         checkpoint_of="cpu_v3_crop",
-        **BEV_DWPVO_GROUND,
+        **BEV_DWPVO_GROUND_8,
     ),
     Variant(
         "cpu_v3_crop_imu_refined13_nh",
@@ -546,13 +579,16 @@ def evaluate_study(
         preds = [predict_steps(model, seq, stride, attitude=source) for seq in test_seqs]
         extra = {}
         if gate:
-            names = {"refine_x_max_m": "x_max_m", "refine_fit_x_max_m": "fit_x_max_m"}
+            names = {"refine_x_max_m": "x_max_m", "refine_fit_x_max_m": "fit_x_max_m",
+                     "refine_y_half_m": "y_half_m", "refine_yaw_weight": "yaw_weight"}  # fmt: skip
             reach = {arg: how[key] for key, arg in names.items() if key in how}  # else refined_steps' defaults
             refined = [
                 refined_steps(seq, fr, st, gate, **reach) for seq, (fr, st) in zip(test_seqs, preds, strict=True)
             ]
             preds = [(fr, r[0]) for (fr, _), r in zip(preds, refined, strict=True)]
-            extra["refined_fraction"] = float(np.mean([r[1]["refined_fraction"] for r in refined]))
+            extra = {
+                k: float(np.mean([r[1][k] for r in refined])) for k in ("refined_fraction", "yaw_blended_fraction")
+            }
         if how.get("nonholonomic"):
             preds = [(fr, nonholonomic_step(st)) for fr, st in preds]
         st = load_checkpoint(ckpt_path)["state"]
@@ -573,14 +609,22 @@ def evaluate_study(
     return rows
 
 
-def _ground_codes(seq, frames: np.ndarray, x_max_m: float = 25.0, fit_x_max_m: float | None = None) -> tuple:
-    """An ``ipm-level`` front end (BEV 3 to ``x_max_m`` metres ahead, fitting the matches within
-    ``fit_x_max_m`` in the later frame) and its codes of ``frames``, each warped at the sequence's
-    gyro attitude."""
+def _ground_codes(
+    seq, frames: np.ndarray, x_max_m: float = 25.0, fit_x_max_m: float | None = None, y_half_m: float = 6.0
+) -> tuple:
+    """An ``ipm-level`` front end (BEV 3 to ``x_max_m`` metres ahead and ``y_half_m`` either side,
+    fitting the matches within ``fit_x_max_m`` in the later frame) and its codes of ``frames``,
+    each warped at the sequence's gyro attitude."""
     from bevfg.frontends import make_frontend
     from network.dataset import imu_attitude
 
-    fe = make_frontend("ipm-level", seq.camera, x_range=(3.0, float(x_max_m)), fit_x_max=fit_x_max_m)
+    fe = make_frontend(
+        "ipm-level",
+        seq.camera,
+        x_range=(3.0, float(x_max_m)),
+        y_range=(-float(y_half_m), float(y_half_m)),
+        fit_x_max=fit_x_max_m,
+    )
     att = imu_attitude(seq, frames)
     return fe, [
         fe.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), attitude=a) for k, a in zip(frames, att, strict=True)
@@ -594,6 +638,8 @@ def refined_steps(
     gate_m: float,
     x_max_m: float = 25.0,
     fit_x_max_m: float | None = None,
+    y_half_m: float = 6.0,
+    yaw_weight: float = 0.0,
 ) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
@@ -605,19 +651,24 @@ def refined_steps(
     errors are a third of the network's, its yaw errors twice (docs/training.md, conclusion 19;
     replacing the whole step was worse on the validation worlds). ``x_max_m``: the tracker's
     BEV reaches from 3 m to this far ahead; ``fit_x_max_m``: it fits only the matches within this
-    far ahead in the later frame (``ipm``'s ``fit_x_max``). Returns the steps and
-    ``{"refined_fraction": ...}``.
+    far ahead in the later frame (``ipm``'s ``fit_x_max``); ``y_half_m``: its BEV's lateral reach
+    either side; ``yaw_weight`` > 0: the yaw moves this share of the way to the tracker's fit of
+    all its matches (``blend_yaw``, same gate). Returns the steps and
+    ``{"refined_fraction": ..., "yaw_blended_fraction": ...}``.
     """
-    from bevfg.frontends.ipm import refine_forward
+    from bevfg.frontends.ipm import blend_yaw, refine_forward
 
     if not gate_m > 0:
         raise ValueError(f"gate_m must be > 0, got {gate_m}")
-    fe, codes = _ground_codes(seq, frames, x_max_m, fit_x_max_m)
-    out, used = np.array(steps, dtype=np.float64), 0
+    fe, codes = _ground_codes(seq, frames, x_max_m, fit_x_max_m, y_half_m)
+    out, used, turned = np.array(steps, dtype=np.float64), 0, 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
-        out[n], refined = refine_forward(steps[n], fe.match(ci, cj, prior=steps[n]), gate_m)
-        used += refined
-    return out, {"refined_fraction": used / max(len(steps), 1)}
+        near, whole = fe.match_fits(ci, cj, prior=steps[n])
+        out[n], refined = refine_forward(steps[n], near, gate_m)
+        out[n], blended = blend_yaw(out[n], whole, yaw_weight, gate_m, reference=steps[n])
+        used, turned = used + refined, turned + blended
+    n = max(len(steps), 1)
+    return out, {"refined_fraction": used / n, "yaw_blended_fraction": turned / n}
 
 
 def classical_steps(seq, stride: int) -> tuple[np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ for ground points ``q_j`` in body frame j and ``p_i`` in body frame i, which is 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -793,16 +793,35 @@ class IpmFrontEnd:
         the inliers are re-classified, up to three rounds; (4) covariance s² (JᵀWJ)⁻¹ of
         (x, y, θ) with δ marginalised, plus ``cov_floor``.
         """
-        fi, fj = code_i.data, code_j.data
-        uv_i, uv_j, diag = self.correspondences(fi, fj, prior)
+        uv_i, uv_j, diag = self.correspondences(code_i.data, code_j.data, prior)
         if self.fit_x_max is not None:
-            near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
-            diag["fit_near"] = 1.0
-            rel = self._match_fit(code_i, code_j, uv_i[near], uv_j[near], dict(diag))
-            if rel.ok or near.all():
+            rel = self._near_fit(code_i, code_j, uv_i, uv_j, diag)
+            if rel is not None:
                 return rel
             diag["fit_near"] = 0.0  # too few near matches, or no fit of them: all matches
         return self._match_fit(code_i, code_j, uv_i, uv_j, diag)
+
+    def match_fits(
+        self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None
+    ) -> tuple[RelativePose, RelativePose]:
+        """``match``'s result and the fit of all matches (whatever ``fit_x_max``), from one tracking.
+
+        The near ground resolves forward motion best, the whole reach the heading (a yaw shows as
+        lateral shifts that grow with the distance ahead). Without ``fit_x_max`` both are the same fit.
+        """
+        uv_i, uv_j, diag = self.correspondences(code_i.data, code_j.data, prior)
+        whole = self._match_fit(code_i, code_j, uv_i, uv_j, dict(diag))
+        if self.fit_x_max is None:
+            return whole, whole
+        rel = self._near_fit(code_i, code_j, uv_i, uv_j, diag)
+        return (rel if rel is not None else replace(whole, diagnostics={**whole.diagnostics, "fit_near": 0.0})), whole
+
+    def _near_fit(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose | None:
+        """The fit of the matches within ``fit_x_max`` ahead in frame j; None when it failed and
+        farther matches exist (the caller then fits all)."""
+        near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
+        rel = self._match_fit(code_i, code_j, uv_i[near], uv_j[near], {**diag, "fit_near": 1.0})
+        return rel if rel.ok or near.all() else None
 
     def _match_fit(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose:
         diag["n_matches"] = float(len(uv_i))
@@ -899,6 +918,30 @@ def refine_forward(
     T = T_net.copy()
     T[0, 2] = ground.T_ij[0, 2]
     return T, True
+
+
+def blend_yaw(
+    T: np.ndarray, ground: RelativePose, weight: float, gate_m: float, reference: np.ndarray | None = None
+) -> tuple[np.ndarray, bool]:
+    """A step T_ij (3, 3) with its yaw moved ``weight`` of the way to a ground match's.
+
+    ``ground`` (an ``ipm-level`` match of the whole reach, seeded with ``reference``, default
+    ``T``) counts when it is ok and its translation lies within ``gate_m`` metres of
+    ``reference``'s; the translation stays ``T``'s. ``weight`` 0 keeps ``T``'s yaw, 1 takes the
+    tracker's. Returns the step and whether the yaw was blended.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    ref = T if reference is None else np.asarray(reference, dtype=np.float64)
+    if not 0.0 <= weight <= 1.0:
+        raise ValueError(f"yaw weight must be in [0, 1], got {weight}")
+    if weight == 0.0 or not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - ref[:2, 2]) < gate_m):
+        return T.copy(), False
+    th = np.arctan2(T[1, 0], T[0, 0])
+    d = np.arctan2(ground.T_ij[1, 0], ground.T_ij[0, 0]) - th
+    th = th + weight * np.arctan2(np.sin(d), np.cos(d))  # along the shorter arc
+    out = T.copy()
+    out[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
+    return out, True
 
 
 def transform_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -236,18 +236,23 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     (the network's step, or ``match``'s ``prior``: the pipeline's prediction for a skip edge,
     ``takes_prior``), fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later
     frame, and takes the tracker's forward translation when its step lies within ``gate_m``
-    metres of the guess (:func:`bevfg.frontends.ipm.refine_forward`). With
-    ``nonholonomic`` the lateral translation is then the one the forward motion and the yaw
-    imply for a vehicle rolling without side slip, its body origin ``rear_axle_m`` ahead of the
-    rear axle (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear
-    axle, so 0), else the network's. The yaw and the covariance stay the network's (so the graph
-    weighs a refined step as conservatively as the network's own). On the simulator's test
-    worlds this takes the shipped levelled model's per-step error from 9.8 % to the figure in
-    docs/training.md (conclusion 22). Needs a levelled model (``attitude: given``): the attitude
-    is what makes the ground warp usable.
+    metres of the guess (:func:`bevfg.frontends.ipm.refine_forward`). The yaw moves
+    ``ground_yaw_weight`` of the way to that of the tracker's fit of all its matches (the whole
+    reach resolves the heading), under the same gate (:func:`bevfg.frontends.ipm.blend_yaw`).
+    The tracker keeps to the road corridor, ``ground_y_half_m`` either side: the raised
+    pavements beyond the kerbs, warped as if they were road, turned its heading by +0.3–0.5° per
+    step on the simulator's worlds (docs/training.md, conclusion 25). With ``nonholonomic`` the
+    lateral translation is then the one the forward motion and the yaw imply for a vehicle
+    rolling without side slip, its body origin ``rear_axle_m`` ahead of the rear axle
+    (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear axle, so 0),
+    else the network's. The covariance stays the network's (so the graph weighs a refined step
+    as conservatively as the network's own). On the simulator's test worlds this takes the
+    shipped levelled model's per-step error from 9.8 % to the figure in docs/training.md
+    (conclusions 22 and 25). Needs a levelled model (``attitude: given``): the attitude is what
+    makes the ground warp usable.
 
-    ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_ok`` and
-    ``ground_dx`` (the tracker's forward translation minus the network's, metres).
+    ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_yaw`` (1/0: blended),
+    ``ground_ok`` and ``ground_dx`` (the tracker's forward translation minus the network's, metres).
     """
 
     name = "bev-dwpvo-ground"
@@ -261,6 +266,8 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         device: str = "cpu",
         gate_m: float = 0.8,
         ground_fit_x_max_m: float = 10.0,
+        ground_y_half_m: float = 1.5,
+        ground_yaw_weight: float = 0.5,
         nonholonomic: bool = True,
         rear_axle_m: float = 0.0,
     ):
@@ -279,13 +286,19 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
                 f"bev-dwpvo-ground: ground_fit_x_max_m must lie beyond the ground BEV's near edge (3 m), "
                 f"got {ground_fit_x_max_m}"
             )
-        self.gate_m = float(gate_m)
+        if not float(ground_y_half_m) > 0:
+            raise BevfgError(f"bev-dwpvo-ground: ground_y_half_m must be > 0, got {ground_y_half_m}")
+        if not 0.0 <= float(ground_yaw_weight) <= 1.0:
+            raise BevfgError(f"bev-dwpvo-ground: ground_yaw_weight must be in [0, 1], got {ground_yaw_weight}")
+        self.gate_m, self.yaw_weight = float(gate_m), float(ground_yaw_weight)
         self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
-        self.ground = LevelledIpmFrontEnd(camera, fit_x_max=float(ground_fit_x_max_m))
+        w = float(ground_y_half_m)
+        self.ground = LevelledIpmFrontEnd(camera, y_range=(-w, w), fit_x_max=float(ground_fit_x_max_m))
 
     def describe(self) -> dict:
         return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m,
-                "ground_fit_x_max_m": self.ground.fit_x_max, "nonholonomic": self.nonholonomic,
+                "ground_fit_x_max_m": self.ground.fit_x_max, "ground_y_half_m": self.ground.grid.y_max,
+                "ground_yaw_weight": self.yaw_weight, "nonholonomic": self.nonholonomic,
                 "rear_axle_m": self.rear_axle_m}  # fmt: skip
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
@@ -301,16 +314,19 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         prediction for a skip edge), seeds and gates the tracker instead of the network's step."""
         from dataclasses import replace
 
-        from bevfg.frontends.ipm import refine_forward
+        from bevfg.frontends.ipm import blend_yaw, refine_forward
 
         rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
         seed = rel.T_ij if prior is None else np.asarray(prior, dtype=np.float64)
-        ground = self.ground.match(self._part(code_i, 1), self._part(code_j, 1), prior=seed)
-        T, refined = refine_forward(rel.T_ij, ground, self.gate_m, reference=seed) if rel.ok else (rel.T_ij, False)
-        if rel.ok and self.nonholonomic:
-            T = nonholonomic_step(T, self.rear_axle_m)
-        diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_ok": float(ground.ok),
-                "ground_dx": float(ground.T_ij[0, 2] - rel.T_ij[0, 2])}  # fmt: skip
+        ground, whole = self.ground.match_fits(self._part(code_i, 1), self._part(code_j, 1), prior=seed)
+        T, refined, turned = rel.T_ij, False, False
+        if rel.ok:
+            T, refined = refine_forward(T, ground, self.gate_m, reference=seed)
+            T, turned = blend_yaw(T, whole, self.yaw_weight, self.gate_m, reference=seed)
+            if self.nonholonomic:
+                T = nonholonomic_step(T, self.rear_axle_m)
+        diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_yaw": float(turned),
+                "ground_ok": float(ground.ok), "ground_dx": float(ground.T_ij[0, 2] - rel.T_ij[0, 2])}  # fmt: skip
         return replace(rel, T_ij=T, diagnostics=diag)
 
     def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:

@@ -129,6 +129,25 @@ def test_refined_steps_take_the_trackers_forward_motion_within_the_gate(tiny_sim
         study.refined_steps(seq, frames, rough, gate_m=0.0)
 
 
+def test_refined_steps_blend_the_yaw_toward_the_trackers_whole_fit(tiny_sim_root):
+    from bevfg.eval.steps import gt_steps
+    from bevfg.geometry import se2, se2_xyt
+    from network import study
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    frames = np.arange(0, len(seq), 3)
+    truth = gt_steps(seq.gt_se2, frames)
+    turned = truth @ se2(0.0, 0.0, np.radians(1.0))  # a network 1 degree off on every step
+    out, info = study.refined_steps(seq, frames, turned, gate_m=1.0, y_half_m=1.5, yaw_weight=0.5)
+    blended = np.abs(se2_xyt(out)[:, 2] - se2_xyt(turned)[:, 2]) > 1e-12
+    assert blended.mean() == pytest.approx(info["yaw_blended_fraction"]) and blended.any()
+    err = np.degrees(np.abs(se2_xyt(out)[blended, 2] - se2_xyt(truth)[blended, 2]))
+    assert np.median(err) < 0.75, err  # half of the 1 degree taken out, give or take the tracker's error
+    plain, info0 = study.refined_steps(seq, frames, turned, gate_m=1.0)
+    assert info0["yaw_blended_fraction"] == 0.0
+    np.testing.assert_allclose(se2_xyt(plain)[:, 2], se2_xyt(turned)[:, 2], atol=1e-12)
+
+
 def test_a_variants_test_time_processing_names_only_what_it_changes():
     from network.study import VARIANTS, Variant
 
@@ -140,6 +159,9 @@ def test_a_variants_test_time_processing_names_only_what_it_changes():
     assert Variant("a", "", nonholonomic=True).test_time() == {"nonholonomic": True}
     fit = Variant("a", "", refine_gate_m=0.8, refine_fit_x_max_m=10.0).test_time()
     assert fit == {"refine_gate_m": 0.8, "refine_fit_x_max_m": 10.0}
+    band = Variant("a", "", refine_gate_m=0.8, refine_y_half_m=1.5, refine_yaw_weight=0.5).test_time()
+    assert band == {"refine_gate_m": 0.8, "refine_y_half_m": 1.5, "refine_yaw_weight": 0.5}
+    assert Variant("a", "", refine_y_half_m=1.5, refine_yaw_weight=0.5).test_time() == {}  # no refinement
     names = {v.name for v in VARIANTS}
     assert {"cpu_v3_crop_imu_nh", "cpu_v3_crop_imu_refined13_nh", "cpu_v3_crop_imu_refined_fit10_nh"} <= names
 
@@ -184,3 +206,5 @@ def test_the_ground_rows_run_the_bev_dwpvo_ground_front_ends_defaults():
     assert BEV_DWPVO_GROUND["refine_gate_m"] == defaults["gate_m"]
     assert BEV_DWPVO_GROUND["refine_fit_x_max_m"] == defaults["ground_fit_x_max_m"]
     assert BEV_DWPVO_GROUND["nonholonomic"] == defaults["nonholonomic"] and defaults["rear_axle_m"] == 0.0
+    assert BEV_DWPVO_GROUND["refine_y_half_m"] == defaults["ground_y_half_m"]
+    assert BEV_DWPVO_GROUND["refine_yaw_weight"] == defaults["ground_yaw_weight"]

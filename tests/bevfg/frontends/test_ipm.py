@@ -326,3 +326,18 @@ def test_ipm_fit_x_max_fits_only_the_matches_near_in_the_later_frame(camera, pai
     assert none_near.ok and none_near.diagnostics["fit_near"] == 0.0
     assert none_near.diagnostics["n_matches"] == len(uv_i)
     np.testing.assert_allclose(none_near.T_ij, a.T_ij, atol=1e-9)  # the fit of all matches
+
+
+def test_ipm_match_fits_gives_the_near_fit_and_the_whole_fit_of_one_tracking(camera, pairs):
+    im0, im1, _ = pairs["left"]
+    near_fe, full = IpmFrontEnd(camera, fit_x_max=10.0), IpmFrontEnd(camera)
+    codes = near_fe.encode(im0, 0, 0.0), near_fe.encode(im1, 1, 0.1)
+    near, whole = near_fe.match_fits(*codes)
+    np.testing.assert_allclose(near.T_ij, near_fe.match(*codes).T_ij, atol=1e-12)  # match's result
+    np.testing.assert_allclose(whole.T_ij, full.match(*codes).T_ij, atol=1e-12)  # all matches
+    assert near.diagnostics["n_matches"] < whole.diagnostics["n_matches"] and near.diagnostics["fit_near"] == 1.0
+    a, b = full.match_fits(*codes)
+    assert a is b  # no fit_x_max: one fit
+    failed, whole3 = IpmFrontEnd(camera, fit_x_max=3.0).match_fits(*codes)  # no near fit: the whole one
+    assert failed.diagnostics["fit_near"] == 0.0
+    np.testing.assert_allclose(failed.T_ij, whole3.T_ij, atol=1e-12)

@@ -162,13 +162,16 @@ def test_an_encoder_exported_without_the_attitude_input_is_refused(levelled, pac
 
 def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, packaged):
     """bev-dwpvo-ground: the network's step, its x from the ground tracker seeded with it (within the gate),
-    its lateral motion the network's or, by default, the one the x and yaw imply (no side slip)."""
+    its yaw the network's or, by default, half way to the tracker's whole fit's, its lateral motion the
+    network's or, by default, the one the x and yaw imply (no side slip)."""
     from bevfg.errors import BevfgError
     from bevfg.frontends import make_frontend
     from network.dataset import frame_attitude
 
     seq, model = levelled
-    fe = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, nonholonomic=False)
+    fe = make_frontend(
+        "bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, nonholonomic=False, ground_yaw_weight=0
+    )
     plain = make_frontend("bev-dwpvo", seq.camera, model=model, backend="onnx")
     assert fe.name == "bev-dwpvo-ground" and fe.needs_attitude and fe.describe()["ground_refine_gate_m"] == 5.0
     att = frame_attitude(seq, [0, 3])
@@ -178,22 +181,58 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     np.testing.assert_allclose(rel.cov, net.cov, atol=1e-9)  # the network's covariance
     np.testing.assert_allclose(rel.T_ij[:, :2], net.T_ij[:, :2], atol=1e-9)  # its rotation
     assert rel.T_ij[1, 2] == pytest.approx(net.T_ij[1, 2], abs=1e-9)  # and lateral motion
-    ground = fe.ground.match(*[type(c)(c.k, c.t, c.data[1]) for c in codes], prior=net.T_ij)
+    assert rel.diagnostics["ground_yaw"] == 0.0 and fe.ground.grid.y_max == 1.5  # the road corridor
+    ground_codes = [type(c)(c.k, c.t, c.data[1]) for c in codes]
+    ground = fe.ground.match(*ground_codes, prior=net.T_ij)
     want_x = ground.T_ij[0, 2] if rel.diagnostics["ground_refined"] else net.T_ij[0, 2]
     assert rel.T_ij[0, 2] == pytest.approx(want_x, abs=1e-9)
     assert rel.diagnostics["ground_dx"] == pytest.approx(ground.T_ij[0, 2] - net.T_ij[0, 2], abs=1e-9)
     rolling = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, rear_axle_m=1.2)
     assert rolling.describe()["nonholonomic"] and rolling.ground.fit_x_max == 10.0
     codes = [rolling.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)]
-    got = rolling.match(*codes).T_ij
+    truth = np.linalg.inv(seq.gt_se2[0]) @ seq.gt_se2[3]  # a good guess seeds the tracker (the weights are random)
+    rel = rolling.match(*codes, prior=truth)
+    got = rel.T_ij
     np.testing.assert_allclose(got, nonholonomic_step(got, 1.2), atol=1e-12)  # its lateral is the implied one
-    np.testing.assert_allclose(got[:, :2], net.T_ij[:, :2], atol=1e-9)  # the rotation still the network's
+    whole = rolling.ground.match_fits(*ground_codes, prior=truth)[1]
+    assert rel.diagnostics["ground_yaw"] == 1.0 and whole.ok
+    yaw = [np.arctan2(T[1, 0], T[0, 0]) for T in (got, net.T_ij, whole.T_ij)]
+    assert yaw[0] == pytest.approx(0.5 * (yaw[1] + yaw[2]), abs=1e-9)  # half way to the tracker's
     with pytest.raises(BevfgError, match="levelled"):
         make_frontend("bev-dwpvo-ground", packaged[0].camera, model=packaged[1])
     with pytest.raises(BevfgError, match="gate_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, gate_m=0.0)
     with pytest.raises(BevfgError, match="ground_fit_x_max_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_fit_x_max_m=2.0)
+    with pytest.raises(BevfgError, match="ground_yaw_weight"):
+        make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_yaw_weight=1.5)
+    with pytest.raises(BevfgError, match="ground_y_half_m"):
+        make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_y_half_m=0.0)
+
+
+def test_blend_yaw_moves_the_heading_by_its_weight_within_the_gate():
+    from bevfg.frontends.ipm import blend_yaw
+    from bevfg.geometry import se2, se2_xyt
+    from bevfg.types import RelativePose
+
+    T = se2(1.5, 0.1, 0.02)
+    ground = RelativePose(0, 1, se2(1.6, 0.05, 0.06), np.eye(3), 1.0, True, {})
+    got, used = blend_yaw(T, ground, 0.25, gate_m=0.5)
+    assert used
+    np.testing.assert_allclose(se2_xyt(got), [1.5, 0.1, 0.03], atol=1e-12)  # translation kept, yaw a quarter on
+    np.testing.assert_allclose(blend_yaw(T, ground, 1.0, gate_m=0.5)[0][:2, :2], ground.T_ij[:2, :2], atol=1e-12)
+    for g, gate, w in ((ground, 0.05, 0.5), (RelativePose(0, 1, ground.T_ij, np.eye(3), 1.0, False, {}), 0.5, 0.5),
+                       (ground, 0.5, 0.0)):  # fmt: skip
+        got, used = blend_yaw(T, g, w, gate_m=gate)
+        assert not used
+        np.testing.assert_array_equal(got, T)
+    across = blend_yaw(se2(1.0, 0.0, np.pi - 0.01), RelativePose(0, 1, se2(1.0, 0.0, -np.pi + 0.03), np.eye(3), 1.0,
+                       True, {}), 0.5, gate_m=0.5)[0]  # fmt: skip
+    assert se2_xyt(across)[2] == pytest.approx(-np.pi + 0.01, abs=1e-9)  # along the shorter arc, through ±π
+    far = blend_yaw(T, ground, 0.5, gate_m=0.5, reference=se2(4.0, 0.0, 0.0))  # gated against the reference
+    assert not far[1]
+    with pytest.raises(ValueError):
+        blend_yaw(T, ground, 1.5, gate_m=0.5)
 
 
 def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
