@@ -52,9 +52,11 @@ class Variant:
     nonholonomic: bool = False
     # the refining tracker's BEV reaches this far either side, metres (ipm-level's y_range)
     refine_y_half_m: float = 6.0
-    # > 0: each refined step's yaw moves this share of the way to the tracker's fit of all its
-    # matches (bevfg.frontends.ipm.blend_yaw)
+    # > 0: each refined step's yaw moves this share of the way to the tracker's fit of its
+    # matches over the whole reach (bevfg.frontends.ipm.blend_yaw) ...
     refine_yaw_weight: float = 0.0
+    # ... of those within this many metres either side (0: all; match_fits' whole_y_max)
+    refine_yaw_y_half_m: float = 0.0
 
     def test_time(self) -> dict:
         """The step post-processing of this variant that differs from none (evaluate_study's ``post``)."""
@@ -67,6 +69,8 @@ class Variant:
             out["refine_y_half_m"] = self.refine_y_half_m
         if self.refine_gate_m and self.refine_yaw_weight:
             out["refine_yaw_weight"] = self.refine_yaw_weight
+        if self.refine_gate_m and self.refine_yaw_weight and self.refine_yaw_y_half_m:
+            out["refine_yaw_y_half_m"] = self.refine_yaw_y_half_m
         if self.nonholonomic:
             out["nonholonomic"] = True
         return out
@@ -78,8 +82,8 @@ BEV_DWPVO_GROUND = {
     "attitude": "imu",
     "refine_gate_m": 0.8,
     "refine_fit_x_max_m": 10.0,
-    "refine_y_half_m": 1.5,
     "refine_yaw_weight": 0.5,
+    "refine_yaw_y_half_m": 1.5,
     "nonholonomic": True,
 }
 #: The eighth session's bev-dwpvo-ground (the tracker over the BEV's whole ±6 m, the network's yaw).
@@ -355,10 +359,17 @@ VARIANTS = (
     Variant(
         "cpu_v3_crop_imu_ground",
         "",
-        note="cpu_v3_crop_imu as bev-dwpvo-ground runs it (ninth session): the tracker within 1.5 m either "
-        "side, forward from its near fit, the yaw half way to its whole fit's, the no-slip lateral motion",
+        note="cpu_v3_crop_imu as bev-dwpvo-ground runs it (ninth session): forward from the tracker's near "
+        "fit, the yaw half way to its fit over the whole reach within 1.5 m either side, the no-slip lateral motion",
         checkpoint_of="cpu_v3_crop",
         **BEV_DWPVO_GROUND,
+    ),
+    Variant(
+        "cpu_v3_crop_imu_ground_band",
+        "",
+        note="cpu_v3_crop_imu_ground with the tracker's BEV itself cut to 1.5 m either side (tried first)",
+        checkpoint_of="cpu_v3_crop",
+        **{**BEV_DWPVO_GROUND, "refine_y_half_m": 1.5, "refine_yaw_y_half_m": 0.0},
     ),
     Variant(
         "cpu_v3_crop_imu_refined_fit10_nh_band",
@@ -580,7 +591,8 @@ def evaluate_study(
         extra = {}
         if gate:
             names = {"refine_x_max_m": "x_max_m", "refine_fit_x_max_m": "fit_x_max_m",
-                     "refine_y_half_m": "y_half_m", "refine_yaw_weight": "yaw_weight"}  # fmt: skip
+                     "refine_y_half_m": "y_half_m", "refine_yaw_weight": "yaw_weight",
+                     "refine_yaw_y_half_m": "yaw_y_half_m"}  # fmt: skip
             reach = {arg: how[key] for key, arg in names.items() if key in how}  # else refined_steps' defaults
             refined = [
                 refined_steps(seq, fr, st, gate, **reach) for seq, (fr, st) in zip(test_seqs, preds, strict=True)
@@ -640,6 +652,7 @@ def refined_steps(
     fit_x_max_m: float | None = None,
     y_half_m: float = 6.0,
     yaw_weight: float = 0.0,
+    yaw_y_half_m: float = 0.0,
 ) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
@@ -653,7 +666,8 @@ def refined_steps(
     BEV reaches from 3 m to this far ahead; ``fit_x_max_m``: it fits only the matches within this
     far ahead in the later frame (``ipm``'s ``fit_x_max``); ``y_half_m``: its BEV's lateral reach
     either side; ``yaw_weight`` > 0: the yaw moves this share of the way to the tracker's fit of
-    all its matches (``blend_yaw``, same gate). Returns the steps and
+    its matches (``blend_yaw``, same gate), those within ``yaw_y_half_m`` either side if > 0
+    (``match_fits``' ``whole_y_max``). Returns the steps and
     ``{"refined_fraction": ..., "yaw_blended_fraction": ...}``.
     """
     from bevfg.frontends.ipm import blend_yaw, refine_forward
@@ -663,7 +677,7 @@ def refined_steps(
     fe, codes = _ground_codes(seq, frames, x_max_m, fit_x_max_m, y_half_m)
     out, used, turned = np.array(steps, dtype=np.float64), 0, 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
-        near, whole = fe.match_fits(ci, cj, prior=steps[n])
+        near, whole = fe.match_fits(ci, cj, prior=steps[n], whole_y_max=yaw_y_half_m or None)
         out[n], refined = refine_forward(steps[n], near, gate_m)
         out[n], blended = blend_yaw(out[n], whole, yaw_weight, gate_m, reference=steps[n])
         used, turned = used + refined, turned + blended

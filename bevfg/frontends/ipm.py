@@ -802,17 +802,24 @@ class IpmFrontEnd:
         return self._match_fit(code_i, code_j, uv_i, uv_j, diag)
 
     def match_fits(
-        self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None
+        self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None, whole_y_max: float | None = None
     ) -> tuple[RelativePose, RelativePose]:
         """``match``'s result and the fit of all matches (whatever ``fit_x_max``), from one tracking.
 
         The near ground resolves forward motion best, the whole reach the heading (a yaw shows as
-        lateral shifts that grow with the distance ahead). Without ``fit_x_max`` both are the same fit.
+        lateral shifts that grow with the distance ahead). ``whole_y_max``: the whole fit takes only
+        the matches within this many metres either side in frame j (the road corridor: raised
+        pavements warped as road turn the heading). Without ``fit_x_max`` and ``whole_y_max`` both
+        are the same fit.
         """
         uv_i, uv_j, diag = self.correspondences(code_i.data, code_j.data, prior)
-        whole = self._match_fit(code_i, code_j, uv_i, uv_j, dict(diag))
+        if whole_y_max is None:
+            whole = self._match_fit(code_i, code_j, uv_i, uv_j, dict(diag))
+        else:
+            inside = np.abs(self.grid.to_body(uv_j)[:, 1]) < float(whole_y_max)
+            whole = self._match_fit(code_i, code_j, uv_i[inside], uv_j[inside], dict(diag))
         if self.fit_x_max is None:
-            return whole, whole
+            return (whole, whole) if whole_y_max is None else (self._match_fit(code_i, code_j, uv_i, uv_j, diag), whole)
         rel = self._near_fit(code_i, code_j, uv_i, uv_j, diag)
         return (rel if rel is not None else replace(whole, diagnostics={**whole.diagnostics, "fit_near": 0.0})), whole
 

@@ -237,11 +237,11 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     ``takes_prior``), fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later
     frame, and takes the tracker's forward translation when its step lies within ``gate_m``
     metres of the guess (:func:`bevfg.frontends.ipm.refine_forward`). The yaw moves
-    ``ground_yaw_weight`` of the way to that of the tracker's fit of all its matches (the whole
-    reach resolves the heading), under the same gate (:func:`bevfg.frontends.ipm.blend_yaw`).
-    The tracker keeps to the road corridor, ``ground_y_half_m`` either side: the raised
-    pavements beyond the kerbs, warped as if they were road, turned its heading by +0.3–0.5° per
-    step on the simulator's worlds (docs/training.md, conclusion 25). With ``nonholonomic`` the
+    ``ground_yaw_weight`` of the way to that of the tracker's fit of its matches over the whole
+    reach (which resolves the heading) within the road corridor, ``ground_yaw_y_half_m`` either
+    side (the raised pavements beyond the kerbs, warped as if they were road, turned its heading
+    by +0.3–0.5° per step on the simulator's worlds; docs/training.md, conclusion 25), under the
+    same gate (:func:`bevfg.frontends.ipm.blend_yaw`). With ``nonholonomic`` the
     lateral translation is then the one the forward motion and the yaw imply for a vehicle
     rolling without side slip, its body origin ``rear_axle_m`` ahead of the rear axle
     (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear axle, so 0),
@@ -266,7 +266,7 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         device: str = "cpu",
         gate_m: float = 0.8,
         ground_fit_x_max_m: float = 10.0,
-        ground_y_half_m: float = 1.5,
+        ground_yaw_y_half_m: float = 1.5,
         ground_yaw_weight: float = 0.5,
         nonholonomic: bool = True,
         rear_axle_m: float = 0.0,
@@ -286,18 +286,18 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
                 f"bev-dwpvo-ground: ground_fit_x_max_m must lie beyond the ground BEV's near edge (3 m), "
                 f"got {ground_fit_x_max_m}"
             )
-        if not float(ground_y_half_m) > 0:
-            raise BevfgError(f"bev-dwpvo-ground: ground_y_half_m must be > 0, got {ground_y_half_m}")
+        if not float(ground_yaw_y_half_m) > 0:
+            raise BevfgError(f"bev-dwpvo-ground: ground_yaw_y_half_m must be > 0, got {ground_yaw_y_half_m}")
         if not 0.0 <= float(ground_yaw_weight) <= 1.0:
             raise BevfgError(f"bev-dwpvo-ground: ground_yaw_weight must be in [0, 1], got {ground_yaw_weight}")
         self.gate_m, self.yaw_weight = float(gate_m), float(ground_yaw_weight)
         self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
-        w = float(ground_y_half_m)
-        self.ground = LevelledIpmFrontEnd(camera, y_range=(-w, w), fit_x_max=float(ground_fit_x_max_m))
+        self.yaw_y_half_m = float(ground_yaw_y_half_m)
+        self.ground = LevelledIpmFrontEnd(camera, fit_x_max=float(ground_fit_x_max_m))
 
     def describe(self) -> dict:
         return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m,
-                "ground_fit_x_max_m": self.ground.fit_x_max, "ground_y_half_m": self.ground.grid.y_max,
+                "ground_fit_x_max_m": self.ground.fit_x_max, "ground_yaw_y_half_m": self.yaw_y_half_m,
                 "ground_yaw_weight": self.yaw_weight, "nonholonomic": self.nonholonomic,
                 "rear_axle_m": self.rear_axle_m}  # fmt: skip
 
@@ -318,7 +318,9 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
 
         rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
         seed = rel.T_ij if prior is None else np.asarray(prior, dtype=np.float64)
-        ground, whole = self.ground.match_fits(self._part(code_i, 1), self._part(code_j, 1), prior=seed)
+        ground, whole = self.ground.match_fits(
+            self._part(code_i, 1), self._part(code_j, 1), prior=seed, whole_y_max=self.yaw_y_half_m
+        )
         T, refined, turned = rel.T_ij, False, False
         if rel.ok:
             T, refined = refine_forward(T, ground, self.gate_m, reference=seed)

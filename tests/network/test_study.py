@@ -138,7 +138,7 @@ def test_refined_steps_blend_the_yaw_toward_the_trackers_whole_fit(tiny_sim_root
     frames = np.arange(0, len(seq), 3)
     truth = gt_steps(seq.gt_se2, frames)
     turned = truth @ se2(0.0, 0.0, np.radians(1.0))  # a network 1 degree off on every step
-    out, info = study.refined_steps(seq, frames, turned, gate_m=1.0, y_half_m=1.5, yaw_weight=0.5)
+    out, info = study.refined_steps(seq, frames, turned, gate_m=1.0, yaw_weight=0.5, yaw_y_half_m=1.5)
     blended = np.abs(se2_xyt(out)[:, 2] - se2_xyt(turned)[:, 2]) > 1e-12
     assert blended.mean() == pytest.approx(info["yaw_blended_fraction"]) and blended.any()
     err = np.degrees(np.abs(se2_xyt(out)[blended, 2] - se2_xyt(truth)[blended, 2]))
@@ -206,5 +206,5 @@ def test_the_ground_rows_run_the_bev_dwpvo_ground_front_ends_defaults():
     assert BEV_DWPVO_GROUND["refine_gate_m"] == defaults["gate_m"]
     assert BEV_DWPVO_GROUND["refine_fit_x_max_m"] == defaults["ground_fit_x_max_m"]
     assert BEV_DWPVO_GROUND["nonholonomic"] == defaults["nonholonomic"] and defaults["rear_axle_m"] == 0.0
-    assert BEV_DWPVO_GROUND["refine_y_half_m"] == defaults["ground_y_half_m"]
+    assert BEV_DWPVO_GROUND["refine_yaw_y_half_m"] == defaults["ground_yaw_y_half_m"]
     assert BEV_DWPVO_GROUND["refine_yaw_weight"] == defaults["ground_yaw_weight"]

@@ -341,3 +341,10 @@ def test_ipm_match_fits_gives_the_near_fit_and_the_whole_fit_of_one_tracking(cam
     failed, whole3 = IpmFrontEnd(camera, fit_x_max=3.0).match_fits(*codes)  # no near fit: the whole one
     assert failed.diagnostics["fit_near"] == 0.0
     np.testing.assert_allclose(failed.T_ij, whole3.T_ij, atol=1e-12)
+    _, uv_j, _ = full.correspondences(codes[0].data, codes[1].data)
+    inside = int((np.abs(full.grid.to_body(uv_j)[:, 1]) < 2.0).sum())
+    near2, corridor = near_fe.match_fits(*codes, whole_y_max=2.0)  # the whole fit within 2 m either side
+    np.testing.assert_allclose(near2.T_ij, near.T_ij, atol=1e-12)  # the near fit unchanged
+    assert corridor.diagnostics["n_matches"] == inside < whole.diagnostics["n_matches"]
+    a, b = full.match_fits(*codes, whole_y_max=2.0)
+    assert a.diagnostics["n_matches"] == whole.diagnostics["n_matches"] and b.diagnostics["n_matches"] == inside

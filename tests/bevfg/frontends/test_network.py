@@ -181,7 +181,7 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     np.testing.assert_allclose(rel.cov, net.cov, atol=1e-9)  # the network's covariance
     np.testing.assert_allclose(rel.T_ij[:, :2], net.T_ij[:, :2], atol=1e-9)  # its rotation
     assert rel.T_ij[1, 2] == pytest.approx(net.T_ij[1, 2], abs=1e-9)  # and lateral motion
-    assert rel.diagnostics["ground_yaw"] == 0.0 and fe.ground.grid.y_max == 1.5  # the road corridor
+    assert rel.diagnostics["ground_yaw"] == 0.0 and fe.describe()["ground_yaw_y_half_m"] == 1.5  # the road corridor
     ground_codes = [type(c)(c.k, c.t, c.data[1]) for c in codes]
     ground = fe.ground.match(*ground_codes, prior=net.T_ij)
     want_x = ground.T_ij[0, 2] if rel.diagnostics["ground_refined"] else net.T_ij[0, 2]
@@ -194,7 +194,7 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     rel = rolling.match(*codes, prior=truth)
     got = rel.T_ij
     np.testing.assert_allclose(got, nonholonomic_step(got, 1.2), atol=1e-12)  # its lateral is the implied one
-    whole = rolling.ground.match_fits(*ground_codes, prior=truth)[1]
+    whole = rolling.ground.match_fits(*ground_codes, prior=truth, whole_y_max=1.5)[1]
     assert rel.diagnostics["ground_yaw"] == 1.0 and whole.ok
     yaw = [np.arctan2(T[1, 0], T[0, 0]) for T in (got, net.T_ij, whole.T_ij)]
     assert yaw[0] == pytest.approx(0.5 * (yaw[1] + yaw[2]), abs=1e-9)  # half way to the tracker's
@@ -206,8 +206,8 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_fit_x_max_m=2.0)
     with pytest.raises(BevfgError, match="ground_yaw_weight"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_yaw_weight=1.5)
-    with pytest.raises(BevfgError, match="ground_y_half_m"):
-        make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_y_half_m=0.0)
+    with pytest.raises(BevfgError, match="ground_yaw_y_half_m"):
+        make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_yaw_y_half_m=0.0)
 
 
 def test_blend_yaw_moves_the_heading_by_its_weight_within_the_gate():
