@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import logging
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,10 +92,9 @@ def test_nees_of_window_final_poses_is_near_3(gt, caplog):
 
 @pytest.mark.slow
 def test_study_script_runs(tmp_path, kitti00_gt):
-    script = Path(__file__).resolve().parents[2] / "scripts" / "graph_kitti_sim.py"
-    spec = importlib.util.spec_from_file_location("graph_kitti_sim", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from tests.scripts import load_script
+
+    mod = load_script("graph_kitti_sim")
     out = tmp_path / "study.md"
     argv = ["--gt", str(kitti00_gt), "--frames", "250", "--runs", "1", "--nees-frames", "60", "--out", str(out)]
     assert mod.main(argv) == 0

@@ -2,25 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 
 from bevfg.geometry import se2, se2_xyt
 from tests.bevfg.frontends import synth
-
-SCRIPT = Path(__file__).resolve().parents[3] / "scripts" / "ground_alignment_oracle.py"
+from tests.scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def oracle():
-    spec = importlib.util.spec_from_file_location("ground_alignment_oracle", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("ground_alignment_oracle")
 
 
 def test_oracle_aligners_recover_a_rendered_step(oracle, tex, camera):
