@@ -25,7 +25,7 @@ for ground points ``q_j`` in body frame j and ``p_i`` in body frame i, which is 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -34,7 +34,7 @@ import numpy as np
 from bevfg.data.base import euler_zyx
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode
-from bevfg.geometry import se2, se2_exp, se2_inverse, se3, se3_inverse
+from bevfg.geometry import se2, se2_exp, se2_inverse, se2_xyt, se3, se3_inverse, wrap_angle
 from bevfg.types import Camera, RelativePose
 
 __all__ = [
@@ -793,13 +793,7 @@ class IpmFrontEnd:
         the inliers are re-classified, up to three rounds; (4) covariance s² (JᵀWJ)⁻¹ of
         (x, y, θ) with δ marginalised, plus ``cov_floor``.
         """
-        uv_i, uv_j, diag = self.correspondences(code_i.data, code_j.data, prior)
-        if self.fit_x_max is not None:
-            rel = self._near_fit(code_i, code_j, uv_i, uv_j, diag)
-            if rel is not None:
-                return rel
-            diag["fit_near"] = 0.0  # too few near matches, or no fit of them: all matches
-        return self._match_fit(code_i, code_j, uv_i, uv_j, diag)
+        return self._match_or_all(code_i, code_j, *self.correspondences(code_i.data, code_j.data, prior))
 
     def match_fits(
         self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None, whole_y_max: float | None = None
@@ -809,26 +803,27 @@ class IpmFrontEnd:
         The near ground resolves forward motion best, the whole reach the heading (a yaw shows as
         lateral shifts that grow with the distance ahead). ``whole_y_max``: the whole fit takes only
         the matches within this many metres either side in frame j (the road corridor: raised
-        pavements warped as road turn the heading). Without ``fit_x_max`` and ``whole_y_max`` both
-        are the same fit.
+        pavements warped as road turn the heading). A fit that is already the one asked for is
+        not repeated.
         """
         uv_i, uv_j, diag = self.correspondences(code_i.data, code_j.data, prior)
-        if whole_y_max is None:
-            whole = self._match_fit(code_i, code_j, uv_i, uv_j, dict(diag))
-        else:
+        rel = self._match_or_all(code_i, code_j, uv_i, uv_j, dict(diag))
+        if whole_y_max is not None:
             inside = np.abs(self.grid.to_body(uv_j)[:, 1]) < float(whole_y_max)
-            whole = self._match_fit(code_i, code_j, uv_i[inside], uv_j[inside], dict(diag))
-        if self.fit_x_max is None:
-            return (whole, whole) if whole_y_max is None else (self._match_fit(code_i, code_j, uv_i, uv_j, diag), whole)
-        rel = self._near_fit(code_i, code_j, uv_i, uv_j, diag)
-        return (rel if rel is not None else replace(whole, diagnostics={**whole.diagnostics, "fit_near": 0.0})), whole
+            return rel, self._match_fit(code_i, code_j, uv_i[inside], uv_j[inside], diag)
+        if self.fit_x_max is None or rel.diagnostics.get("fit_near") == 0.0:
+            return rel, rel  # match fitted all matches
+        return rel, self._match_fit(code_i, code_j, uv_i, uv_j, diag)
 
-    def _near_fit(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose | None:
-        """The fit of the matches within ``fit_x_max`` ahead in frame j; None when it failed and
-        farther matches exist (the caller then fits all)."""
-        near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
-        rel = self._match_fit(code_i, code_j, uv_i[near], uv_j[near], {**diag, "fit_near": 1.0})
-        return rel if rel.ok or near.all() else None
+    def _match_or_all(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose:
+        """``match``'s fit of correspondences: the near ones (``fit_x_max``), else all."""
+        if self.fit_x_max is not None:
+            near = self.grid.to_body(uv_j)[:, 0] < self.fit_x_max
+            rel = self._match_fit(code_i, code_j, uv_i[near], uv_j[near], {**diag, "fit_near": 1.0})
+            if rel.ok or near.all():
+                return rel
+            diag["fit_near"] = 0.0  # too few near matches, or no fit of them: all matches
+        return self._match_fit(code_i, code_j, uv_i, uv_j, diag)
 
     def _match_fit(self, code_i: FrameCode, code_j: FrameCode, uv_i, uv_j, diag: dict) -> RelativePose:
         diag["n_matches"] = float(len(uv_i))
@@ -919,8 +914,7 @@ def refine_forward(
     yaw stay ``T_net``'s. Returns the step and whether it was refined.
     """
     T_net = np.asarray(T_net, dtype=np.float64)
-    ref = T_net if reference is None else np.asarray(reference, dtype=np.float64)
-    if not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - ref[:2, 2]) < gate_m):
+    if not _within_gate(ground, T_net if reference is None else reference, gate_m):
         return T_net.copy(), False
     T = T_net.copy()
     T[0, 2] = ground.T_ij[0, 2]
@@ -938,17 +932,19 @@ def blend_yaw(
     tracker's. Returns the step and whether the yaw was blended.
     """
     T = np.asarray(T, dtype=np.float64)
-    ref = T if reference is None else np.asarray(reference, dtype=np.float64)
     if not 0.0 <= weight <= 1.0:
         raise ValueError(f"yaw weight must be in [0, 1], got {weight}")
-    if weight == 0.0 or not (ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - ref[:2, 2]) < gate_m):
+    if weight == 0.0 or not _within_gate(ground, T if reference is None else reference, gate_m):
         return T.copy(), False
-    th = np.arctan2(T[1, 0], T[0, 0])
-    d = np.arctan2(ground.T_ij[1, 0], ground.T_ij[0, 0]) - th
-    th = th + weight * np.arctan2(np.sin(d), np.cos(d))  # along the shorter arc
-    out = T.copy()
-    out[:2, :2] = [[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]
-    return out, True
+    x, y, th = se2_xyt(T)
+    d = se2_xyt(ground.T_ij)[2] - th
+    return se2(x, y, th + weight * float(wrap_angle(d))), True  # along the shorter arc
+
+
+def _within_gate(ground: RelativePose, reference: np.ndarray, gate_m: float) -> bool:
+    """Whether a ground match counts: ok, its translation within ``gate_m`` metres of ``reference`` (3, 3)'s."""
+    ref = np.asarray(reference, dtype=np.float64)
+    return bool(ground.ok and np.linalg.norm(ground.T_ij[:2, 2] - ref[:2, 2]) < gate_m)
 
 
 def transform_h(H: np.ndarray, pts: np.ndarray) -> np.ndarray:

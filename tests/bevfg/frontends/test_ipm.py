@@ -346,5 +346,11 @@ def test_ipm_match_fits_gives_the_near_fit_and_the_whole_fit_of_one_tracking(cam
     near2, corridor = near_fe.match_fits(*codes, whole_y_max=2.0)  # the whole fit within 2 m either side
     np.testing.assert_allclose(near2.T_ij, near.T_ij, atol=1e-12)  # the near fit unchanged
     assert corridor.diagnostics["n_matches"] == inside < whole.diagnostics["n_matches"]
+    nowhere = IpmFrontEnd(camera, fit_x_max=3.0)
+    fallback, _ = nowhere.match_fits(*codes, whole_y_max=2.0)  # no near fit: match's fit of all matches
+    np.testing.assert_allclose(fallback.T_ij, nowhere.match(*codes).T_ij, atol=1e-12)
+    assert (
+        fallback.diagnostics["fit_near"] == 0.0 and fallback.diagnostics["n_matches"] == whole.diagnostics["n_matches"]
+    )
     a, b = full.match_fits(*codes, whole_y_max=2.0)
     assert a.diagnostics["n_matches"] == whole.diagnostics["n_matches"] and b.diagnostics["n_matches"] == inside
