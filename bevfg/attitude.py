@@ -1,7 +1,7 @@
 """Body pitch and roll from a 3-axis gyro (for the network's levelled lift, METHOD.md §1 rotations).
 
 Rotations are ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order,
-:func:`bevfg.data.base.euler_zyx`; :func:`bevfg.data.base.zyx_angles` inverts it), body angular
+:func:`bevfg.geometry.euler_zyx`; :func:`bevfg.geometry.zyx_angles` inverts it), body angular
 velocity ``w`` with ``dR/dt = R [w]_x``. :func:`body_rates` differentiates a rotation
 sequence into body rates; :func:`pitch_roll_from_gyro` integrates body rates back into
 pitch and roll with the ZYX Euler-rate kinematics

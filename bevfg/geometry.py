@@ -31,9 +31,12 @@ __all__ = [
     "T_BODY_CAM_FORWARD",
     "body_from_camera_trajectory",
     "camera_to_body",
+    "euler_zyx",
     "ground_plane_frame",
     "path_length",
+    "pitched",
     "se2",
+    "se2_adjoint",
     "se2_compose",
     "se2_exp",
     "se2_inverse",
@@ -52,6 +55,7 @@ __all__ = [
     "so3_log",
     "transform_points",
     "wrap_angle",
+    "zyx_angles",
 ]
 
 _SMALL = 1e-10
@@ -155,6 +159,15 @@ def se2_log(T: np.ndarray) -> np.ndarray:
     return np.stack([rho_x, rho_y, theta], axis=-1)
 
 
+def se2_adjoint(T: np.ndarray) -> np.ndarray:
+    """Adjoint (3, 3) of an SE(2) matrix in (x, y, theta) order, as ``gtsam.Pose2.AdjointMap``.
+
+    ``T @ exp(xi) = exp(Ad(T) xi) @ T``.
+    """
+    c, s, x, y = T[0, 0], T[1, 0], T[0, 2], T[1, 2]
+    return np.array([[c, -s, y], [s, c, -x], [0.0, 0.0, 1.0]])
+
+
 def nonholonomic_step(T: np.ndarray, rear_axle_m: float = 0.0) -> np.ndarray:
     """Steps (..., 3, 3) with the lateral translation a wheeled vehicle's motion implies.
 
@@ -242,6 +255,38 @@ def so3_log(R: np.ndarray) -> np.ndarray:
             axis = -axis
         phi[k] = axis / np.linalg.norm(axis) * theta[k]
     return phi.reshape((*batch_shape, 3))
+
+
+def euler_zyx(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (radians), the convention of NCLT and the RobotCar SDK.
+
+    Broadcasts; returns (..., 3, 3).
+    """
+    r, p, y = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (roll, pitch, yaw)))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    R = np.empty((*r.shape, 3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sp, cp * sr, cp * cr
+    return R
+
+
+def zyx_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(roll, pitch, yaw) (N,) of rotations (N, 3, 3) with R = Rz(yaw) Ry(pitch) Rx(roll): inverts :func:`euler_zyx`."""
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    return roll, pitch, yaw
+
+
+def pitched(T_body_cam: np.ndarray, delta: float) -> np.ndarray:
+    """``T_body_cam`` (4, 4) with the camera tilted by ``delta`` rad about the body y axis
+    through the camera centre (positive = the camera looks further down)."""
+    c, s = np.cos(delta), np.sin(delta)
+    Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    T = np.array(T_body_cam, dtype=np.float64)
+    T[:3, :3] = Ry @ T[:3, :3]
+    return T
 
 
 def se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:

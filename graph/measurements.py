@@ -20,12 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bevfg.geometry import se2_exp, se2_inverse
+from bevfg.geometry import se2_adjoint, se2_exp, se2_inverse
 from bevfg.types import ImuLog, WheelLog
 from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, ScaleModel, WheelNoiseConfig
 from graph.errors import SensorCoverageError
 
-__all__ = ["GyroIncrement", "WheelIncrement", "integrate_gyro", "integrate_wheel", "se2_adjoint"]
+__all__ = ["GyroIncrement", "WheelIncrement", "integrate_gyro", "integrate_wheel"]
 
 # Tolerance (s) on the log's end points: timestamps written with float repr round-trip,
 # this only absorbs arithmetic on them.
@@ -64,15 +64,6 @@ class GyroIncrement:
     var: float
     t0: float = 0.0
     t1: float = 0.0
-
-
-def se2_adjoint(T: np.ndarray) -> np.ndarray:
-    """Adjoint (3, 3) of an SE(2) matrix in (x, y, theta) order, as ``gtsam.Pose2.AdjointMap``.
-
-    ``T @ exp(xi) = exp(Ad(T) xi) @ T``.
-    """
-    c, s, x, y = T[0, 0], T[1, 0], T[0, 2], T[1, 2]
-    return np.array([[c, -s, y], [s, c, -x], [0.0, 0.0, 1.0]])
 
 
 def _sub_intervals(what: str, t: np.ndarray, t0: float, t1: float, max_gap: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,8 +14,9 @@ import cv2
 import numpy as np
 import torch
 
-from bevfg.data.base import crop_camera, euler_zyx, zyx_angles
+from bevfg.data.base import crop_camera
 from bevfg.errors import BevfgError, ConfigError
+from bevfg.geometry import euler_zyx, zyx_angles
 from bevfg.types import Camera
 
 

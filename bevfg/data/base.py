@@ -27,7 +27,8 @@ import cv2
 import numpy as np
 
 from bevfg.errors import InputFileError, MissingFileError
-from bevfg.geometry import se3_inverse, se3_to_se2
+from bevfg.geometry import euler_zyx, se3_inverse, se3_to_se2
+from bevfg.io._text import is_number
 from bevfg.types import Camera, ImuLog, Trajectory, WheelLog
 
 __all__ = [
@@ -394,28 +395,6 @@ def require_images(folder: Path, pattern: str, what: str) -> list[Path]:
 R_FLU_FRD = np.diag([1.0, -1.0, -1.0])
 
 
-def euler_zyx(roll, pitch, yaw) -> np.ndarray:
-    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (radians), the convention of NCLT and the RobotCar SDK.
-
-    Broadcasts; returns (..., 3, 3).
-    """
-    r, p, y = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (roll, pitch, yaw)))
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    R = np.empty((*r.shape, 3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sp, cp * sr, cp * cr
-    return R
-
-
-def zyx_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(roll, pitch, yaw) (N,) of rotations (N, 3, 3) with R = Rz(yaw) Ry(pitch) Rx(roll): inverts :func:`euler_zyx`."""
-    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-    return roll, pitch, yaw
-
-
 def xyzrpy_to_se3(xyzrpy: np.ndarray, degrees: bool = False) -> np.ndarray:
     """(..., 6) (x, y, z, roll, pitch, yaw) -> (..., 4, 4) with :func:`euler_zyx` rotation."""
     v = np.asarray(xyzrpy, dtype=np.float64)
@@ -478,20 +457,12 @@ def read_csv_table(
             try:
                 rows.append([float(v) for v in fields])
             except ValueError:
-                bad = next(v for v in fields if not _is_number(v))
+                bad = next(v for v in fields if not is_number(v))
                 raise InputFileError(path, f"non-numeric value {bad.strip()!r} in a {what} line", lineno) from None
             lines.append(lineno)
     if not rows:
         raise InputFileError(path, f"no rows in {what}")
     return np.array(rows, dtype=np.float64), np.array(lines, dtype=np.int64)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def find_first(candidates: list[Path]) -> Path | None:

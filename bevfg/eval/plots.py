@@ -23,10 +23,11 @@ from bevfg.io.atomic import atomic_write_bytes
 from bevfg.types import Trajectory
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def save_png(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Render ``fig`` off-screen (Agg) and write it to ``path`` as a PNG, atomically."""
     FigureCanvasAgg(fig)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     return atomic_write_bytes(path, buf.getvalue())
 
 
@@ -49,7 +50,7 @@ def plot_trajectories(
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title or "trajectories (top view)")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_segment_errors(results: dict[str, EvalResult], path: str | Path) -> Path:
@@ -72,7 +73,7 @@ def plot_segment_errors(results: dict[str, EvalResult], path: str | Path) -> Pat
         ax.grid(alpha=0.3)
     ax_t.legend(loc="best", fontsize=8)
     fig.suptitle("relative errors by segment length (KITTI protocol)")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_scale_along_path(
@@ -109,4 +110,4 @@ def plot_scale_along_path(
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"scale factor along the path ({'/'.join(sorted(segs))} m segments)")
-    return _save(fig, path)
+    return save_png(fig, path)

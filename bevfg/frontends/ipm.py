@@ -31,10 +31,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bevfg.data.base import euler_zyx
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode
-from bevfg.geometry import se2, se2_exp, se2_inverse, se2_xyt, se3, se3_inverse, wrap_angle
+from bevfg.geometry import euler_zyx, pitched, se2, se2_exp, se2_inverse, se2_xyt, se3, se3_inverse, wrap_angle
 from bevfg.types import Camera, RelativePose
 
 __all__ = [
@@ -159,16 +158,6 @@ def ground_point_variance(H_img_ground: np.ndarray, xy: np.ndarray, sigma_px: fl
     # trace(inv(J) inv(J)^T) = |J|_F^2 / det^2 for 2x2 J.
     frob = np.sum(J_img_g**2, axis=(1, 2))
     return sigma_px**2 * frob / det**2 / 2.0
-
-
-def pitched(T_body_cam: np.ndarray, delta: float) -> np.ndarray:
-    """``T_body_cam`` (4, 4) with the camera tilted by ``delta`` rad about the body y axis
-    through the camera centre (positive = the camera looks further down)."""
-    c, s = np.cos(delta), np.sin(delta)
-    Ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    T = np.array(T_body_cam, dtype=np.float64)
-    T[:3, :3] = Ry @ T[:3, :3]
-    return T
 
 
 def image_to_ground(H_img_ground: np.ndarray, pix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -41,7 +41,7 @@ def read_numeric_rows(
             try:
                 values = np.array([float(v) for v in fields], dtype=np.float64)
             except ValueError:
-                bad = next(v for v in fields if not _is_float(v))
+                bad = next(v for v in fields if not is_number(v))
                 raise InputFileError(path, f"non-numeric value {bad!r} in a {what} line", lineno) from None
             if not np.all(np.isfinite(values)):
                 raise InputFileError(path, f"non-finite value in a {what} line", lineno)
@@ -49,7 +49,8 @@ def read_numeric_rows(
     return rows
 
 
-def _is_float(text: str) -> bool:
+def is_number(text: str) -> bool:
+    """Whether ``text`` parses as a float (for naming the bad field of a numeric line)."""
     try:
         float(text)
     except ValueError:

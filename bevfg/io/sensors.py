@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from bevfg.errors import InputFileError, require_file
-from bevfg.io._text import _is_float
+from bevfg.io._text import is_number
 from bevfg.io.atomic import atomic_write_text
 from bevfg.types import ImuLog, WheelLog
 
@@ -53,7 +53,7 @@ def _read_csv(path: str | Path, required: tuple[str, ...], what: str) -> dict[st
             try:
                 rows.append([float(v) if v.strip() else np.nan for v in fields])
             except ValueError:
-                bad = next(v for v in fields if v.strip() and not _is_float(v))
+                bad = next(v for v in fields if v.strip() and not is_number(v))
                 raise InputFileError(path, f"non-numeric value {bad.strip()!r}", lineno) from None
             rows[-1].append(lineno)
     if not rows:

@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from bevfg.io import atomic_write_bytes
-
-
-def _save(fig: Figure, path: str | Path) -> Path:
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return atomic_write_bytes(path, buf.getvalue())
+from bevfg.eval.plots import save_png
 
 
 def plot_bev_matches(
@@ -57,7 +48,7 @@ def plot_bev_matches(
     ax.set_ylabel("body x (m, forward)")
     ax.set_title(title or "BEV keypoint matches")
     ax.legend(loc="upper right", fontsize=7)
-    return _save(fig, path)
+    return save_png(fig, path, dpi=110)
 
 
 def plot_trajectories_no_gt(ests: dict, path: str | Path) -> Path:
@@ -73,4 +64,4 @@ def plot_trajectories_no_gt(ests: dict, path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("estimated trajectories (no ground truth)")
-    return _save(fig, path)
+    return save_png(fig, path, dpi=110)

@@ -27,9 +27,8 @@ from tqdm import tqdm
 
 from bevfg.attitude import body_rates
 from bevfg.config import from_dict, load_config, load_yaml, to_dict
-from bevfg.data.base import zyx_angles
 from bevfg.errors import ConfigError, InputFileError
-from bevfg.geometry import R_BODY_CAM, se3_inverse
+from bevfg.geometry import R_BODY_CAM, se3_inverse, zyx_angles
 from bevfg.io import (
     KittiCalib,
     atomic_write_text,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bevfg.attitude import body_rates, frame_attitude_from_imu, pitch_roll_from_gyro, remove_rate_bias
-from bevfg.data.base import euler_zyx
+from bevfg.geometry import euler_zyx
 
 
 def _motion(n: int = 2001, dt: float = 0.005):

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from bevfg.errors import BevfgError
-from bevfg.geometry import se2, se2_exp, se2_inverse, se2_log
+from bevfg.geometry import se2, se2_adjoint, se2_exp, se2_inverse, se2_log
 from bevfg.types import ImuLog, WheelLog
 from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, ScaleModel, WheelNoiseConfig
 from graph.errors import SensorCoverageError
-from graph.measurements import integrate_gyro, integrate_wheel, se2_adjoint
+from graph.measurements import integrate_gyro, integrate_wheel
 from graph.simulate import simulate_imu_log, simulate_wheel_log
 
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bevfg.frontends.ipm import pitched
-from bevfg.geometry import se2
+from bevfg.geometry import pitched, se2
 from tests.bevfg.frontends import synth
 
 #: (name, T_01 as (x, y, theta)): body motions of the rendered pairs.

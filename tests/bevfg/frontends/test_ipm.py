@@ -246,8 +246,7 @@ def test_ipm_kitti_snippet_path_length(kitti06_snippet):
 
 def _body_pose(T_se2: np.ndarray, pitch_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """SE(3) body pose (4, 4): the SE(2) footprint, pitched and rolled about the body origin on the ground."""
-    from bevfg.data.base import euler_zyx
-    from bevfg.geometry import se2_to_se3
+    from bevfg.geometry import euler_zyx, se2_to_se3
 
     T = se2_to_se3(T_se2)
     T[:3, :3] = T[:3, :3] @ euler_zyx(np.radians(roll_deg), np.radians(pitch_deg), 0.0)

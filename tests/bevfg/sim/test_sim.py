@@ -11,8 +11,7 @@ import yaml
 
 from bevfg.attitude import body_rates
 from bevfg.config import to_dict
-from bevfg.data.base import euler_zyx, zyx_angles
-from bevfg.geometry import camera_to_body, ground_plane_frame, se3, se3_inverse
+from bevfg.geometry import camera_to_body, euler_zyx, ground_plane_frame, se3, se3_inverse, zyx_angles
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.sim import GT_COLUMNS, SIM_VERSION, is_complete, load_sim_config, prepare, simulate
 
