@@ -1,4 +1,4 @@
-"""The one ``Sequence`` interface every dataset reader yields, and the helpers readers share.
+"""The one ``Sequence`` interface every dataset reader yields, with its public helpers.
 
 A :class:`Sequence` is plain data plus lazy image loading:
 
@@ -13,11 +13,13 @@ Preprocessing is one small declarative step (:class:`Preprocess`): a crop in pix
 a resize, applied to the image and to the intrinsics together so that ``camera`` always
 describes the returned pixels. Dataset-specific steps (NCLT's 90° rotation, Oxford's
 demosaicing and undistortion) happen in the reader's raw loader, before this.
+
+Helpers for the readers themselves live beside this module: :mod:`bevfg.data.files`
+(file lookup, CSV tables, remarks) and :mod:`bevfg.data.frames` (FRD datasets in our axes).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from collections.abc import Sequence as _Seq
 from dataclasses import dataclass, field
@@ -26,9 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bevfg.errors import InputFileError, MissingFileError
-from bevfg.geometry import euler_zyx, se3_inverse, se3_to_se2
-from bevfg.io._text import is_number
+from bevfg.errors import InputFileError
+from bevfg.geometry import se3_inverse, se3_to_se2
 from bevfg.types import Camera, ImuLog, Trajectory, WheelLog
 
 __all__ = [
@@ -370,101 +371,3 @@ class Sequence:
             notes=list(self.notes),
             raw_loader=self.raw_loader,
         )
-
-
-def note(seq_notes: list[str], message: str, warn: bool = True) -> None:
-    """Record a reader remark (and emit it as a UserWarning when ``warn``)."""
-    seq_notes.append(message)
-    if warn:
-        warnings.warn(message, UserWarning, stacklevel=3)
-
-
-def require_images(folder: Path, pattern: str, what: str) -> list[Path]:
-    """Sorted image files in ``folder`` matching ``pattern``; MissingFileError when none."""
-    if not folder.is_dir():
-        raise MissingFileError(folder, f"{what} folder")
-    files = sorted(folder.glob(pattern))
-    if not files:
-        raise MissingFileError(folder / pattern, f"{what} images")
-    return files
-
-
-# ------------------------------------------------------------- shared by NCLT and Oxford
-
-#: Axes of a forward-right-down frame (NCLT body, Oxford vehicle, NED) in our forward-left-up.
-R_FLU_FRD = np.diag([1.0, -1.0, -1.0])
-
-
-def xyzrpy_to_se3(xyzrpy: np.ndarray, degrees: bool = False) -> np.ndarray:
-    """(..., 6) (x, y, z, roll, pitch, yaw) -> (..., 4, 4) with :func:`euler_zyx` rotation."""
-    v = np.asarray(xyzrpy, dtype=np.float64)
-    if v.shape[-1] != 6:
-        raise ValueError(f"expected 6 values (x, y, z, roll, pitch, yaw), got {v.shape[-1]}")
-    ang = np.deg2rad(v[..., 3:]) if degrees else v[..., 3:]
-    T = np.zeros((*v.shape[:-1], 4, 4))
-    T[..., :3, :3] = euler_zyx(ang[..., 0], ang[..., 1], ang[..., 2])
-    T[..., :3, 3] = v[..., :3]
-    T[..., 3, 3] = 1.0
-    return T
-
-
-def frd_to_flu(T_frd: np.ndarray, height: float = 0.0) -> np.ndarray:
-    """Poses of a forward-right-down body in a forward-right-down world (NED-like) -> poses
-    of our body (forward-left-up, origin ``height`` metres below) in a forward-left-up world.
-
-    ``F @ T @ T_frd_flu(height)`` with F = diag(1, -1, -1, 1): a yaw to the right (positive
-    about z down) becomes a negative yaw about z up; y (right) becomes -y (left).
-    """
-    F = np.eye(4)
-    F[:3, :3] = R_FLU_FRD
-    return F @ np.asarray(T_frd, dtype=np.float64) @ T_frd_flu(height)
-
-
-def T_frd_flu(height: float = 0.0) -> np.ndarray:
-    """T_src_body (4, 4): our body frame (x fwd, y left, z up, origin ``height`` metres below
-    the source frame's origin) seen from a forward-right-down source frame."""
-    T = np.eye(4)
-    T[:3, :3] = R_FLU_FRD
-    T[2, 3] = height  # z down: the body origin lies below
-    return T
-
-
-def read_csv_table(
-    path: Path, ncols: int | None, what: str, header: bool = False, min_cols: int | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Numeric CSV rows -> (rows (M, C) float64, 1-based line numbers (M,)).
-
-    ``ncols`` fixes the column count (None: take the first row's, at least ``min_cols``).
-    NaN fields are allowed (callers decide); other non-numeric fields raise InputFileError
-    naming the file and line.
-    """
-    from bevfg.errors import require_file
-
-    path = require_file(path, what)
-    rows, lines = [], []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for lineno, line in enumerate(f, start=1):
-            text = line.strip()
-            if not text or text.startswith("#") or (header and lineno == 1):
-                continue
-            fields = text.split(",")
-            if ncols is None:
-                ncols = len(fields)
-                if min_cols is not None and ncols < min_cols:
-                    raise InputFileError(path, f"expected at least {min_cols} columns in {what}, found {ncols}", lineno)
-            if len(fields) != ncols:
-                raise InputFileError(path, f"expected {ncols} values in a {what} line, found {len(fields)}", lineno)
-            try:
-                rows.append([float(v) for v in fields])
-            except ValueError:
-                bad = next(v for v in fields if not is_number(v))
-                raise InputFileError(path, f"non-numeric value {bad.strip()!r} in a {what} line", lineno) from None
-            lines.append(lineno)
-    if not rows:
-        raise InputFileError(path, f"no rows in {what}")
-    return np.array(rows, dtype=np.float64), np.array(lines, dtype=np.int64)
-
-
-def find_first(candidates: list[Path]) -> Path | None:
-    """The first existing path of a list (None if none exists)."""
-    return next((p for p in candidates if p.exists()), None)

@@ -41,7 +41,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from bevfg.data.base import Preprocess, Sequence, note, require_images
+from bevfg.data.base import Preprocess, Sequence
+from bevfg.data.files import note, png_size, require_images, require_increasing
 from bevfg.errors import InputFileError, MissingFileError, require_file
 from bevfg.geometry import T_BODY_CAM_FORWARD, camera_to_body, ground_plane_frame, se3
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
@@ -153,82 +154,18 @@ def open_kitti(
         raise MissingFileError(root, "sequence directory")
     sim = (root / "meta.yaml").is_file()
     notes: list[str] = []
-    folder = _image_dir(root, image_dir)
-    if folder is None:
-        raise MissingFileError(root / "image_2", "image folder (image_2 or image_0)")
-    images = require_images(root / folder, "*.png", f"KITTI {folder}")
-    row = IMAGE_DIRS.get(folder)
-    if row is None:
-        raise ValueError(f"unknown KITTI image folder {folder!r}; expected one of {', '.join(IMAGE_DIRS)}")
-
+    folder, row, images = _images(root, image_dir)
     calib = read_kitti_calib(root / "calib.txt") if (root / "calib.txt").is_file() else None
     if sim:
-        camera, meta = _read_meta(root / "meta.yaml")
-        T_body_cam0 = camera.T_body_cam  # the simulator renders camera 0 only: poses are of this camera
-        if calib is not None and row in calib.P:
-            K_calib = calib.intrinsics(row)
-            if not np.allclose(K_calib, camera.K, rtol=1e-6, atol=1e-6):
-                note(notes, f"{root}: calib.txt {row} intrinsics differ from meta.yaml camera.K; using meta.yaml")
+        camera, meta = _sim_camera(root, calib, row, notes)
     else:
-        if calib is None:
-            raise MissingFileError(root / "calib.txt", "KITTI calibration")
-        if row not in calib.P:
-            raise InputFileError(root / "calib.txt", f"no {row} row for the {folder} images (has {sorted(calib.P)})")
-        meta = None
-        T_body_cam0 = T_BODY_CAM_FORWARD
-        width, height = _png_size(images[0])
-        camera = Camera(calib.intrinsics(row), T_body_cam0 @ _camera_offset(calib, row), width, height)
-
-    # Timestamps.
-    if (root / "times.txt").is_file():
-        stamps = read_times(root / "times.txt")
-        if len(stamps) != len(images):
-            raise InputFileError(root / "times.txt", f"{len(stamps)} timestamps for {len(images)} images in {folder}/")
-    else:
-        stamps = np.arange(len(images)) / float(rate_hz)
-        note(notes, f"{root}: no times.txt, assuming {rate_hz:g} Hz frames")
-
-    # Ground truth.
-    gt = None
-    poses_file = _find_poses(root)
-    if poses_file is not None:
-        T_wc = read_kitti_poses(poses_file)
-        if len(T_wc) != len(images):
-            raise InputFileError(poses_file, f"{len(T_wc)} poses for {len(images)} images in {root / folder}")
-        T_wb = camera_to_body(T_wc, T_body_cam0)
-        gt = np.linalg.inv(T_wb[0]) @ T_wb  # world = body at frame 0 (exact when T_wc[0] = I)
-        gt[0] = np.eye(4)
-        if sim and _flat_world(meta):
-            # The simulator's world is its first body pose, pitched and rolled by that frame's
-            # jitter: level it on the ground the body rides on, so the poses' pitch, roll and
-            # height are the body's own (the levelled lift's "true" attitude).
-            gt = ground_plane_frame(gt) @ gt
-    else:
-        note(
-            notes,
-            f"{root}: no ground truth (looked for {root.parent.parent / 'poses' / (root.name + '.txt')}"
-            f" and {root / 'poses.txt'})",
-            warn=False,
-        )
-
-    wheel = imu = None
-    if (root / "wheel.csv").is_file():
-        wheel = read_wheel_csv(root / "wheel.csv")
-    if (root / "imu.csv").is_file():
-        imu = read_imu_csv(root / "imu.csv")
-    oxts = Path(oxts_dir) if oxts_dir is not None else root / "oxts"
-    if oxts.is_dir() or oxts_dir is not None:
-        wheel_oxts, imu_oxts = read_oxts(oxts, stamps)
-        wheel = wheel if wheel is not None else wheel_oxts
-        imu = imu if imu is not None else imu_oxts
-
-    depth_paths = None
-    if sim and (root / "depth_2").is_dir():
-        depth_paths = [root / "depth_2" / p.name for p in images]
-        missing = [p for p in depth_paths if not p.is_file()]
-        if missing:
-            note(notes, f"{root}: {len(missing)} depth maps missing in depth_2/ (first: {missing[0].name})")
-            depth_paths = None
+        camera, meta = _kitti_camera(root, calib, row, folder, images), None
+    # The simulator renders camera 0 only: its poses are of the camera in meta.yaml.
+    T_body_cam0 = camera.T_body_cam if sim else T_BODY_CAM_FORWARD
+    stamps = _stamps(root, folder, len(images), rate_hz, notes)
+    gt, poses_file = _ground_truth(root, folder, len(images), T_body_cam0, meta, notes)
+    wheel, imu = _sensor_logs(root, stamps, oxts_dir)
+    depth_paths = _depth_paths(root, images, notes) if sim else None
 
     pre = Preprocess(crop=crop, resize=resize)
     extras = {"calib": calib, "image_dir": folder, "poses_file": poses_file}
@@ -251,16 +188,102 @@ def open_kitti(
     )
 
 
-def _png_size(path: Path) -> tuple[int, int]:
-    """(width, height) of a PNG from its header (no decoding); falls back to decoding."""
-    with open(path, "rb") as f:
-        head = f.read(24)
-    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
-        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
-    from bevfg.data.base import read_image_rgb
+def _images(root: Path, image_dir: str | None) -> tuple[str, str, list[Path]]:
+    """(image folder name, its calib row, sorted image files) of a sequence directory."""
+    folder = _image_dir(root, image_dir)
+    if folder is None:
+        raise MissingFileError(root / "image_2", "image folder (image_2 or image_0)")
+    images = require_images(root / folder, "*.png", f"KITTI {folder}")
+    row = IMAGE_DIRS.get(folder)
+    if row is None:
+        raise ValueError(f"unknown KITTI image folder {folder!r}; expected one of {', '.join(IMAGE_DIRS)}")
+    return folder, row, images
 
-    img = read_image_rgb(path)
-    return img.shape[1], img.shape[0]
+
+def _sim_camera(root: Path, calib: KittiCalib | None, row: str, notes: list[str]) -> tuple[Camera, dict]:
+    """The simulator's camera from meta.yaml (a differing calib.txt row is noted and ignored)."""
+    camera, meta = _read_meta(root / "meta.yaml")
+    if calib is not None and row in calib.P:
+        K_calib = calib.intrinsics(row)
+        if not np.allclose(K_calib, camera.K, rtol=1e-6, atol=1e-6):
+            msg = f"{root}: calib.txt {row} intrinsics differ from meta.yaml camera.K; using meta.yaml"
+            note(notes, msg, stacklevel=4)
+    return camera, meta
+
+
+def _kitti_camera(root: Path, calib: KittiCalib | None, row: str, folder: str, images: list[Path]) -> Camera:
+    """A real KITTI camera: K from the calib row, mounted at camera 0's level forward pose."""
+    if calib is None:
+        raise MissingFileError(root / "calib.txt", "KITTI calibration")
+    if row not in calib.P:
+        raise InputFileError(root / "calib.txt", f"no {row} row for the {folder} images (has {sorted(calib.P)})")
+    width, height = png_size(images[0])
+    return Camera(calib.intrinsics(row), T_BODY_CAM_FORWARD @ _camera_offset(calib, row), width, height)
+
+
+def _stamps(root: Path, folder: str, n_images: int, rate_hz: float, notes: list[str]) -> np.ndarray:
+    """(N,) frame times, seconds: times.txt, or ``rate_hz`` frames (noted) without it."""
+    if (root / "times.txt").is_file():
+        stamps = read_times(root / "times.txt")
+        if len(stamps) != n_images:
+            raise InputFileError(root / "times.txt", f"{len(stamps)} timestamps for {n_images} images in {folder}/")
+        return stamps
+    note(notes, f"{root}: no times.txt, assuming {rate_hz:g} Hz frames", stacklevel=4)
+    return np.arange(n_images) / float(rate_hz)
+
+
+def _ground_truth(
+    root: Path, folder: str, n_images: int, T_body_cam0: np.ndarray, meta: dict | None, notes: list[str]
+) -> tuple[np.ndarray | None, Path | None]:
+    """(body poses (N, 4, 4) re-based at frame 0, or None; the poses file, or None).
+
+    ``meta``: the simulator's meta.yaml (None for KITTI); a flat world's poses are levelled.
+    """
+    poses_file = _find_poses(root)
+    if poses_file is None:
+        note(
+            notes,
+            f"{root}: no ground truth (looked for {root.parent.parent / 'poses' / (root.name + '.txt')}"
+            f" and {root / 'poses.txt'})",
+            warn=False,
+        )
+        return None, None
+    T_wc = read_kitti_poses(poses_file)
+    if len(T_wc) != n_images:
+        raise InputFileError(poses_file, f"{len(T_wc)} poses for {n_images} images in {root / folder}")
+    T_wb = camera_to_body(T_wc, T_body_cam0)
+    gt = np.linalg.inv(T_wb[0]) @ T_wb  # world = body at frame 0 (exact when T_wc[0] = I)
+    gt[0] = np.eye(4)
+    if meta is not None and _flat_world(meta):
+        # The simulator's world is its first body pose, pitched and rolled by that frame's
+        # jitter: level it on the ground the body rides on, so the poses' pitch, roll and
+        # height are the body's own (the levelled lift's "true" attitude).
+        gt = ground_plane_frame(gt) @ gt
+    return gt, poses_file
+
+
+def _sensor_logs(root: Path, stamps: np.ndarray, oxts_dir: str | Path | None) -> tuple[WheelLog | None, ImuLog | None]:
+    """The simulator's wheel.csv / imu.csv, else (per log) KITTI raw OXTS packets, else None."""
+    wheel = read_wheel_csv(root / "wheel.csv") if (root / "wheel.csv").is_file() else None
+    imu = read_imu_csv(root / "imu.csv") if (root / "imu.csv").is_file() else None
+    oxts = Path(oxts_dir) if oxts_dir is not None else root / "oxts"
+    if oxts.is_dir() or oxts_dir is not None:
+        wheel_oxts, imu_oxts = read_oxts(oxts, stamps)
+        wheel = wheel if wheel is not None else wheel_oxts
+        imu = imu if imu is not None else imu_oxts
+    return wheel, imu
+
+
+def _depth_paths(root: Path, images: list[Path], notes: list[str]) -> list[Path] | None:
+    """The simulator's ``depth_2/`` maps, one per image; None (noted) when any is missing."""
+    if not (root / "depth_2").is_dir():
+        return None
+    depth_paths = [root / "depth_2" / p.name for p in images]
+    missing = [p for p in depth_paths if not p.is_file()]
+    if missing:
+        note(notes, f"{root}: {len(missing)} depth maps missing in depth_2/ (first: {missing[0].name})", stacklevel=4)
+        return None
+    return depth_paths
 
 
 # ------------------------------------------------------------------------------- OXTS
@@ -317,7 +340,5 @@ def read_oxts(folder: str | Path, frame_stamps: np.ndarray | None = None) -> tup
             except ValueError:
                 raise InputFileError(ts_file, f"cannot parse timestamp {ln.strip()!r}", k + 1) from None
         t = t - t[0] + (float(frame_stamps[0]) if frame_stamps is not None and len(frame_stamps) else 0.0)
-        bad = np.nonzero(np.diff(t) <= 0)[0]
-        if len(bad):
-            raise InputFileError(ts_file, "timestamps are not strictly increasing", int(bad[0]) + 2)
+        require_increasing(ts_file, t, np.arange(1, len(t) + 1))
     return WheelLog(t, col["vf"], col["wu"]), ImuLog(t, col["wz"], col["wx"], col["wy"])

@@ -41,6 +41,7 @@ Frames and calibration:
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -48,19 +49,13 @@ import numpy as np
 from bevfg.data.base import (
     Preprocess,
     Sequence,
-    T_frd_flu,
     associate_nearest,
-    find_first,
-    frd_to_flu,
-    note,
-    read_csv_table,
     read_image_rgb,
-    rebase_poses,
-    require_images,
     rotate_camera_90,
     rotate_image_90,
-    xyzrpy_to_se3,
 )
+from bevfg.data.files import find_first, note, read_csv_table, require_images, require_increasing, search_roots
+from bevfg.data.frames import T_frd_flu, frd_to_flu, note_missing_gt, poses_at_frames, xyzrpy_to_se3
 from bevfg.errors import InputFileError, MissingFileError
 from bevfg.geometry import se2_xyt, se3_inverse, se3_to_se2, wrap_angle
 from bevfg.types import Camera, ImuLog, WheelLog
@@ -90,8 +85,9 @@ def _date_of(root: Path) -> str | None:
 
 
 def _search_dirs(root: Path, sub: str, date: str | None) -> list[Path]:
+    """``sub[/date]`` and ``sub`` in ``root`` and up to two levels above, in that order."""
     out = []
-    for base in (root, root.parent, root.parent.parent):
+    for base in search_roots(root):
         out += [base / sub / date] if date else []
         out += [base / sub]
     return out
@@ -110,9 +106,7 @@ def read_nclt_poses(path: Path, what: str) -> tuple[np.ndarray, np.ndarray, list
         data, lines = data[finite], lines[finite]
     if len(data) == 0:
         raise InputFileError(path, f"no finite rows in {what}")
-    bad = np.nonzero(np.diff(data[:, 0]) <= 0)[0]
-    if len(bad):
-        raise InputFileError(path, "timestamps are not strictly increasing", int(lines[bad[0] + 1]))
+    require_increasing(path, data[:, 0], lines)
     return data[:, 0] * 1e-6, xyzrpy_to_se3(data[:, 1:7]), remarks
 
 
@@ -186,90 +180,15 @@ def open_nclt(
         raise ValueError(f"rotate must be 'cw', 'ccw' or 'none', got {rotate!r}")
     notes: list[str] = []
     date = _date_of(root)
-    images = require_images(root / "lb3" / camera, "*.tiff", f"NCLT {camera}")
-    try:
-        utimes = np.array([int(p.stem) for p in images], dtype=np.int64)
-    except ValueError:
-        bad = next(p for p in images if not p.stem.isdigit())
-        raise InputFileError(bad, "NCLT image names must be <utime>.tiff (microseconds)") from None
-    order = np.argsort(utimes)
-    images, utimes = [images[i] for i in order], utimes[order]
-    stamps = utimes * 1e-6
-
-    # Camera: native (stored) size from the first image, then rotation.
-    first = read_image_rgb(images[0])
-    cdir = Path(calib_dir) if calib_dir is not None else find_first(_search_dirs(root, "cam_params", None))
-    if cdir is None:
-        raise MissingFileError(root / "cam_params", "NCLT cam_params folder (K_camN.csv, x_lb3_cN.csv)")
-    cam = _camera(cdir, camera, first.shape[1], first.shape[0], body_height)
-    if rotate != "none":
-        cam = rotate_camera_90(cam, clockwise=rotate == "cw")
-
-    # Ground truth.
-    gt = valid = None
-    gt_path = Path(gt_file) if gt_file is not None else None
-    if gt_path is None and date is not None:
-        gt_path = find_first([d / f"groundtruth_{date}.csv" for d in [root, *_search_dirs(root, "ground_truth", None)]])
-    if gt_path is not None:
-        t_gt, T_gt, remarks = read_nclt_poses(gt_path, "NCLT ground truth")
-        for r in remarks:
-            note(notes, r, warn=False)
-        idx, valid = associate_nearest(stamps, t_gt, gt_tolerance)
-        T = np.full((len(stamps), 4, 4), np.nan)
-        T_body = frd_to_flu(T_gt, body_height)
-        T[valid] = T_body[idx[valid]]
-        gt = rebase_poses(T, valid)
-        if not valid.all():
-            note(
-                notes,
-                f"{gt_path}: {int((~valid).sum())} of {len(stamps)} frames have no ground truth "
-                f"within {gt_tolerance} s",
-                warn=False,
-            )
-    else:
-        note(notes, f"{root}: no groundtruth_{date or 'DATE'}.csv found", warn=False)
-
-    # Sensors.
+    images, stamps = _frames(root, camera)
+    cam = _rotated_camera(root, camera, images[0], calib_dir, rotate, body_height)
+    gt_path = Path(gt_file) if gt_file is not None else _find_gt(root, date)
+    gt, valid = _ground_truth(root, date, gt_path, stamps, gt_tolerance, body_height, notes)
     sdirs = [Path(sensor_dir)] if sensor_dir is not None else [root, *_search_dirs(root, "sensor_data", date)]
     extras: dict = {"date": date, "camera_name": camera, "gt_file": gt_path}
-    wheel = imu = None
-    odo = find_first([d / "odometry_mu_100hz.csv" for d in sdirs])
-    if odo is not None:
-        t_o, T_o, _ = read_nclt_poses(odo, "NCLT odometry")
-        T_o = frd_to_flu(T_o, body_height)
-        cov_file = odo.with_name("odometry_cov_100hz.csv")
-        cov = None
-        if cov_file.is_file():
-            t_c, cov_nclt = _read_cov(cov_file)
-            idx, ok = associate_nearest(t_o, t_c, 0.005)
-            F = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])  # (x, y, z, roll, pitch, yaw) FRD -> FLU
-            cov = np.full((len(t_o), 6, 6), np.nan)
-            cov[ok] = F @ cov_nclt[idx[ok]] @ F
-        extras["odometry"] = {"t": t_o, "poses": T_o, "cov": cov}
-        if len(t_o) > 1:
-            wheel = _wheel_from_odometry(t_o, T_o)
-    wheels_file = find_first([d / "wheels.csv" for d in sdirs])
-    if wheels_file is not None:
-        w, _ = read_csv_table(wheels_file, 3, "NCLT wheels")
-        tw, vl, vr = w[:, 0] * 1e-6, w[:, 1], w[:, 2]
-        extras["wheels"] = {"t": tw, "v_left": vl, "v_right": vr}
-        if wheel is None:
-            wheel = WheelLog(tw, 0.5 * (vl + vr), (vr - vl) / wheel_track, vl, vr)
-    ms25 = find_first([d / "ms25.csv" for d in sdirs])
-    if ms25 is not None:
-        m, lines = read_csv_table(ms25, 10, "NCLT ms25 IMU")
-        bad = np.nonzero(np.diff(m[:, 0]) <= 0)[0]
-        if len(bad):
-            raise InputFileError(ms25, "timestamps are not strictly increasing", int(lines[bad[0] + 1]))
-        imu = ImuLog(m[:, 0] * 1e-6, -m[:, 9])
+    wheel, imu = _sensor_logs(sdirs, body_height, wheel_track, extras)
 
     pre = Preprocess(crop=crop, resize=resize)
-    clockwise = rotate == "cw"
-
-    def load(p: Path) -> np.ndarray:
-        img = read_image_rgb(p)
-        return img if rotate == "none" else rotate_image_90(img, clockwise)
-
     return Sequence(
         name=date or root.name,
         root=root,
@@ -284,5 +203,117 @@ def open_nclt(
         preprocess=pre,
         extras=extras,
         notes=notes,
-        raw_loader=load,
+        raw_loader=_image_loader(rotate),
     )
+
+
+def _frames(root: Path, camera: str) -> tuple[list[Path], np.ndarray]:
+    """(image files in time order, (N,) their times in seconds) from ``lb3/CamN/<utime>.tiff``."""
+    images = require_images(root / "lb3" / camera, "*.tiff", f"NCLT {camera}")
+    try:
+        utimes = np.array([int(p.stem) for p in images], dtype=np.int64)
+    except ValueError:
+        bad = next(p for p in images if not p.stem.isdigit())
+        raise InputFileError(bad, "NCLT image names must be <utime>.tiff (microseconds)") from None
+    order = np.argsort(utimes)
+    return [images[i] for i in order], utimes[order] * 1e-6
+
+
+def _rotated_camera(
+    root: Path, camera: str, first: Path, calib_dir: str | Path | None, rotate: str, body_height: float
+) -> Camera:
+    """The camera of the images as :func:`_image_loader` returns them: the native (stored)
+    size from the first image, cam_params' calibration, then the rotation."""
+    img = read_image_rgb(first)
+    cdir = Path(calib_dir) if calib_dir is not None else find_first(_search_dirs(root, "cam_params", None))
+    if cdir is None:
+        raise MissingFileError(root / "cam_params", "NCLT cam_params folder (K_camN.csv, x_lb3_cN.csv)")
+    cam = _camera(cdir, camera, img.shape[1], img.shape[0], body_height)
+    if rotate != "none":
+        cam = rotate_camera_90(cam, clockwise=rotate == "cw")
+    return cam
+
+
+def _image_loader(rotate: str) -> Callable[[Path], np.ndarray]:
+    """Raw loader of the sequence: read the stored image, then rotate it as ``rotate`` says."""
+    clockwise = rotate == "cw"
+
+    def load(p: Path) -> np.ndarray:
+        img = read_image_rgb(p)
+        return img if rotate == "none" else rotate_image_90(img, clockwise)
+
+    return load
+
+
+def _find_gt(root: Path, date: str | None) -> Path | None:
+    """``groundtruth_DATE.csv`` beside ``root`` or in a ``ground_truth/`` up to two levels above."""
+    if date is None:
+        return None
+    return find_first([d / f"groundtruth_{date}.csv" for d in [root, *_search_dirs(root, "ground_truth", None)]])
+
+
+def _ground_truth(
+    root: Path,
+    date: str | None,
+    gt_path: Path | None,
+    stamps: np.ndarray,
+    tolerance: float,
+    body_height: float,
+    notes: list[str],
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(re-based body poses (N, 4, 4), valid (N,)): the nearest ground truth at each frame;
+    (None, None), noted, without a ground-truth file."""
+    if gt_path is None:
+        note(notes, f"{root}: no groundtruth_{date or 'DATE'}.csv found", warn=False)
+        return None, None
+    t_gt, T_gt, remarks = read_nclt_poses(gt_path, "NCLT ground truth")
+    for r in remarks:
+        note(notes, r, warn=False)
+    gt, valid = poses_at_frames(stamps, t_gt, frd_to_flu(T_gt, body_height), tolerance)
+    note_missing_gt(notes, gt_path, valid, tolerance)
+    return gt, valid
+
+
+def _sensor_logs(
+    sdirs: list[Path], body_height: float, wheel_track: float, extras: dict
+) -> tuple[WheelLog | None, ImuLog | None]:
+    """(wheel, imu) from the first of ``sdirs`` holding each file; the odometry poses and
+    covariance and the raw wheel speeds go into ``extras``.
+
+    ``wheel`` comes from odometry_mu_100hz.csv, else from wheels.csv; ``imu`` from ms25.csv.
+    """
+    wheel = imu = None
+    odo = find_first([d / "odometry_mu_100hz.csv" for d in sdirs])
+    if odo is not None:
+        extras["odometry"] = _read_odometry(odo, body_height)
+        if len(extras["odometry"]["t"]) > 1:
+            wheel = _wheel_from_odometry(extras["odometry"]["t"], extras["odometry"]["poses"])
+    wheels_file = find_first([d / "wheels.csv" for d in sdirs])
+    if wheels_file is not None:
+        w, _ = read_csv_table(wheels_file, 3, "NCLT wheels")
+        tw, vl, vr = w[:, 0] * 1e-6, w[:, 1], w[:, 2]
+        extras["wheels"] = {"t": tw, "v_left": vl, "v_right": vr}
+        if wheel is None:
+            wheel = WheelLog(tw, 0.5 * (vl + vr), (vr - vl) / wheel_track, vl, vr)
+    ms25 = find_first([d / "ms25.csv" for d in sdirs])
+    if ms25 is not None:
+        m, lines = read_csv_table(ms25, 10, "NCLT ms25 IMU")
+        require_increasing(ms25, m[:, 0], lines)
+        imu = ImuLog(m[:, 0] * 1e-6, -m[:, 9])  # rot_h about z down -> yaw rate about z up
+    return wheel, imu
+
+
+def _read_odometry(path: Path, body_height: float) -> dict:
+    """odometry_mu_100hz.csv (+ odometry_cov_100hz.csv beside it) -> ``{"t", "poses", "cov"}``
+    in our axes: (M,) s, (M, 4, 4), (M, 6, 6) or None (order x, y, z, roll, pitch, yaw)."""
+    t_o, T_o, _ = read_nclt_poses(path, "NCLT odometry")
+    T_o = frd_to_flu(T_o, body_height)
+    cov_file = path.with_name("odometry_cov_100hz.csv")
+    cov = None
+    if cov_file.is_file():
+        t_c, cov_nclt = _read_cov(cov_file)
+        idx, ok = associate_nearest(t_o, t_c, 0.005)
+        F = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])  # (x, y, z, roll, pitch, yaw) FRD -> FLU
+        cov = np.full((len(t_o), 6, 6), np.nan)
+        cov[ok] = F @ cov_nclt[idx[ok]] @ F
+    return {"t": t_o, "poses": T_o, "cov": cov}

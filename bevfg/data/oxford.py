@@ -41,22 +41,15 @@ undistorted with it (``undistort=True``), so the pinhole K applies; then crop/re
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from bevfg.data.base import (
-    Preprocess,
-    Sequence,
-    T_frd_flu,
-    associate_nearest,
-    find_first,
-    note,
-    read_csv_table,
-    rebase_poses,
-    xyzrpy_to_se3,
-)
+from bevfg.data.base import Preprocess, Sequence, rebase_poses
+from bevfg.data.files import find_first, note, read_csv_table, require_increasing, search_roots
+from bevfg.data.frames import T_frd_flu, frd_to_flu, note_missing_gt, poses_at_frames, xyzrpy_to_se3
 from bevfg.errors import InputFileError, MissingFileError, require_file
 from bevfg.geometry import se3_inverse
 from bevfg.types import Camera
@@ -108,9 +101,7 @@ def read_timestamps(path: Path) -> np.ndarray:
     if not out:
         raise InputFileError(path, "no timestamps")
     t = np.array(out, dtype=np.int64)
-    bad = np.nonzero(np.diff(t) <= 0)[0]
-    if len(bad):
-        raise InputFileError(path, "timestamps are not strictly increasing", int(bad[0]) + 2)
+    require_increasing(path, t, np.arange(1, len(t) + 1))
     return t
 
 
@@ -175,9 +166,7 @@ def read_ins(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not t:
         raise InputFileError(path, "no INS rows")
     t = np.array(t, dtype=np.int64)
-    bad = np.nonzero(np.diff(t) <= 0)[0]
-    if len(bad):
-        raise InputFileError(path, "timestamps are not strictly increasing", int(bad[0]) + 3)
+    require_increasing(path, t, np.arange(2, len(t) + 2))  # line 1 is the header
     return t * 1e-6, xyzrpy_to_se3(np.array(xyzrpy)), np.array(status)
 
 
@@ -195,13 +184,23 @@ def read_vo(path: Path) -> tuple[np.ndarray, np.ndarray]:
     for k in range(len(data)):
         T[k + 1] = T[k] @ rel[k]
     t = np.r_[data[0, 1], data[:, 0]].astype(np.int64)
-    bad = np.nonzero(np.diff(t) <= 0)[0]
-    if len(bad):
-        raise InputFileError(path, "source timestamps are not strictly increasing", int(lines[bad[0]]))
+    require_increasing(path, t, np.r_[lines[0], lines], "source timestamps")
     return t * 1e-6, T
 
 
+def _undistortion_maps(
+    lut: Path | None, width: int, height: int, notes: list[str], mdir: Path, model: str
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The SDK LUT as :func:`cv2.remap` maps; None (with a warning) when there is no LUT."""
+    if lut is not None:
+        return _lut_maps(lut, width, height)
+    note(notes, f"{mdir}: no {model}_distortion_lut.bin; images are not undistorted and K is approximate", stacklevel=4)
+    return None
+
+
 def _lut_maps(lut_path: Path, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """The SDK's distortion LUT (2 x H*W float64: distorted x then y of every undistorted
+    pixel) -> (map_x, map_y) (H, W) float32."""
     lut = np.fromfile(lut_path, dtype=np.float64)
     if lut.size != 2 * width * height:
         raise InputFileError(lut_path, f"distortion LUT has {lut.size} values, expected 2 x {width} x {height}")
@@ -240,10 +239,40 @@ def open_oxford(
     if gt_source not in ("ins", "vo"):
         raise ValueError(f"gt_source must be 'ins' or 'vo', got {gt_source!r}")
     ts_stem, model, ext_stem, pattern = CAMERAS[camera]
+    notes: list[str] = []
+    paths, stamps = _frames(root, camera, ts_stem, notes)
+    mdir, edir = _sdk_dirs(root, models_dir, extrinsics_dir)
+    K, G_camera_image, lut = read_camera_model(mdir, model)
+    T_vehicle_camera = _camera_extrinsics(edir, ext_stem, camera)
+    T_body_cam = se3_inverse(T_frd_flu(vehicle_height)) @ T_vehicle_camera @ G_camera_image
+    width, height = _image_size(paths[0])
+    maps = _undistortion_maps(lut, width, height, notes, mdir, model) if undistort else None
+    cam = Camera(K, T_body_cam, width, height)
+
+    extras: dict = {"camera_name": camera, "models_dir": mdir, "extrinsics_dir": edir}
+    gt, valid = _ground_truth(root, stamps, gt_source, gt_tolerance, vehicle_height, edir, extras, notes)
+    pre = Preprocess(crop=crop, resize=resize)
+    return Sequence(
+        name=root.name,
+        root=root,
+        kind="oxford",
+        stamps=stamps,
+        camera=pre.camera(cam),
+        image_paths=paths,
+        gt_poses=gt,
+        gt_valid=valid,
+        preprocess=pre,
+        extras=extras,
+        notes=notes,
+        raw_loader=_image_loader(pattern, width, height, maps),
+    )
+
+
+def _frames(root: Path, camera: str, ts_stem: str, notes: list[str]) -> tuple[list[Path], np.ndarray]:
+    """(image files, (N,) times in seconds) listed in ``<ts_stem>.timestamps`` and on disk."""
     folder = root / camera
     if not folder.is_dir():
         raise MissingFileError(folder, f"RobotCar {camera} image folder")
-    notes: list[str] = []
     utimes = read_timestamps(root / f"{ts_stem}.timestamps")
     paths = [folder / f"{u}.png" for u in utimes]
     present = np.array([p.is_file() for p in paths])
@@ -258,80 +287,46 @@ def open_oxford(
         )
     utimes = utimes[present]
     paths = [p for p, ok in zip(paths, present, strict=True) if ok]
-    stamps = utimes * 1e-6
+    return paths, utimes * 1e-6
 
-    ups = [root, root.parent, root.parent.parent]
+
+def _sdk_dirs(root: Path, models_dir: str | Path | None, extrinsics_dir: str | Path | None) -> tuple[Path, Path]:
+    """The SDK's ``models/`` and ``extrinsics/`` folders: given, or beside/above ``root``."""
+    ups = search_roots(root)
     mdir = Path(models_dir) if models_dir is not None else find_first([d / "models" for d in ups])
     edir = Path(extrinsics_dir) if extrinsics_dir is not None else find_first([d / "extrinsics" for d in ups])
     if mdir is None:
         raise MissingFileError(root / "models", "RobotCar SDK camera models folder (models/)")
     if edir is None:
         raise MissingFileError(root / "extrinsics", "RobotCar SDK extrinsics folder (extrinsics/)")
-    K, G_camera_image, lut = read_camera_model(mdir, model)
+    return mdir, edir
+
+
+def _camera_extrinsics(edir: Path, ext_stem: str, camera: str) -> np.ndarray:
+    """T_vehicle_camera (4, 4) from ``extrinsics/<ext_stem>.txt``; the stereo camera's
+    may be absent (the vehicle frame is its frame)."""
     ext_file = edir / f"{ext_stem}.txt"
     if ext_file.is_file():
-        T_vehicle_camera = read_extrinsics(ext_file)
-    elif ext_stem == "stereo":
-        T_vehicle_camera = np.eye(4)  # the vehicle frame is the stereo camera's frame
-    else:
-        raise MissingFileError(ext_file, f"RobotCar extrinsics of {camera}")
-    T_vehicle_body = T_frd_flu(vehicle_height)
-    T_body_cam = se3_inverse(T_vehicle_body) @ T_vehicle_camera @ G_camera_image
+        return read_extrinsics(ext_file)
+    if ext_stem == "stereo":
+        return np.eye(4)  # the vehicle frame is the stereo camera's frame
+    raise MissingFileError(ext_file, f"RobotCar extrinsics of {camera}")
 
-    raw = cv2.imread(str(paths[0]), cv2.IMREAD_UNCHANGED)
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of a stored (raw Bayer) image."""
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if raw is None:
-        raise InputFileError(paths[0], "image cannot be decoded (corrupt or not an image)")
+        raise InputFileError(path, "image cannot be decoded (corrupt or not an image)")
     height, width = raw.shape[:2]
-    maps = None
-    if undistort and lut is not None:
-        maps = _lut_maps(lut, width, height)
-    elif undistort:
-        note(notes, f"{mdir}: no {model}_distortion_lut.bin; images are not undistorted and K is approximate")
-    cam = Camera(K, T_body_cam, width, height)
+    return width, height
 
-    # Ground truth and VO.
-    extras: dict = {"camera_name": camera, "models_dir": mdir, "extrinsics_dir": edir}
-    vo_file = root / "vo" / "vo.csv"
-    if vo_file.is_file():
-        t_vo, T_vo = read_vo(vo_file)
-        extras["vo"] = {"t": t_vo, "poses": rebase_poses(_vehicle_to_body(T_vo, T_vehicle_body))}
-    gt = valid = None
-    if gt_source == "ins":
-        ins_file = root / "gps" / "ins.csv"
-        if ins_file.is_file():
-            t_ins, T_ned_ins, status = read_ins(ins_file)
-            T_vehicle_ins = read_extrinsics(edir / "ins.txt")
-            T_ned_vehicle = T_ned_ins @ se3_inverse(T_vehicle_ins)
-            has_status = any(status)
-            good = np.array(["GOOD" in s for s in status]) if has_status else np.ones(len(t_ins), dtype=bool)
-            if not good.all():
-                note(
-                    notes,
-                    f"{ins_file}: {int((~good).sum())} INS rows without INS_SOLUTION_GOOD are ignored",
-                    warn=False,
-                )
-            gt, valid = _associate(stamps, t_ins[good], T_ned_vehicle[good], T_vehicle_body, gt_tolerance)
-            extras["gt_file"] = ins_file
-        else:
-            note(notes, f"{root}: no gps/ins.csv (ground truth)", warn=False)
-    elif "vo" in extras:
-        gt, valid = _associate(stamps, extras["vo"]["t"], None, None, gt_tolerance, T_body=extras["vo"]["poses"])
-        extras["gt_file"] = vo_file
-        note(
-            notes,
-            f"{vo_file}: ground truth taken from the dataset's visual odometry (not an independent truth)",
-            warn=False,
-        )
-    else:
-        note(notes, f"{root}: gt_source='vo' but no vo/vo.csv", warn=False)
-    if valid is not None and not valid.all():
-        note(
-            notes,
-            f"{root}: {int((~valid).sum())} of {len(stamps)} frames have no ground truth within {gt_tolerance} s",
-            warn=False,
-        )
 
-    pre = Preprocess(crop=crop, resize=resize)
+def _image_loader(
+    pattern: str, width: int, height: int, maps: tuple[np.ndarray, np.ndarray] | None
+) -> Callable[[Path], np.ndarray]:
+    """Raw loader of the sequence: decode, demosaic (``pattern``), check the size against
+    the camera model's and undistort with the LUT ``maps`` when given -> (H, W, 3) uint8 RGB."""
 
     def load(p: Path) -> np.ndarray:
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
@@ -349,34 +344,61 @@ def open_oxford(
             rgb = cv2.remap(rgb, maps[0], maps[1], interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         return rgb
 
-    return Sequence(
-        name=root.name,
-        root=root,
-        kind="oxford",
-        stamps=stamps,
-        camera=pre.camera(cam),
-        image_paths=paths,
-        gt_poses=gt,
-        gt_valid=valid,
-        preprocess=pre,
-        extras=extras,
-        notes=notes,
-        raw_loader=load,
-    )
+    return load
 
 
-def _vehicle_to_body(T_v: np.ndarray, T_vehicle_body: np.ndarray) -> np.ndarray:
-    """Vehicle poses in a vehicle-axes (FRD) world -> our body poses in an FLU world."""
-    F = np.eye(4)
-    F[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    return F @ T_v @ T_vehicle_body
+def _ground_truth(
+    root: Path,
+    stamps: np.ndarray,
+    gt_source: str,
+    tolerance: float,
+    vehicle_height: float,
+    edir: Path,
+    extras: dict,
+    notes: list[str],
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(re-based body poses (N, 4, 4), valid (N,)) from the INS or the VO chain, or (None, None).
+
+    The VO chain goes into ``extras["vo"]`` whenever vo.csv exists, the file used into
+    ``extras["gt_file"]``.
+    """
+    vo_file = root / "vo" / "vo.csv"
+    if vo_file.is_file():
+        t_vo, T_vo = read_vo(vo_file)
+        extras["vo"] = {"t": t_vo, "poses": rebase_poses(frd_to_flu(T_vo, vehicle_height))}
+    gt = valid = None
+    if gt_source == "ins":
+        ins_file = root / "gps" / "ins.csv"
+        if ins_file.is_file():
+            gt, valid = _ins_ground_truth(ins_file, edir / "ins.txt", stamps, tolerance, vehicle_height, notes)
+            extras["gt_file"] = ins_file
+        else:
+            note(notes, f"{root}: no gps/ins.csv (ground truth)", warn=False)
+    elif "vo" in extras:
+        gt, valid = poses_at_frames(stamps, extras["vo"]["t"], extras["vo"]["poses"], tolerance)
+        extras["gt_file"] = vo_file
+        note(
+            notes,
+            f"{vo_file}: ground truth taken from the dataset's visual odometry (not an independent truth)",
+            warn=False,
+        )
+    else:
+        note(notes, f"{root}: gt_source='vo' but no vo/vo.csv", warn=False)
+    if valid is not None:
+        note_missing_gt(notes, root, valid, tolerance)
+    return gt, valid
 
 
-def _associate(stamps, t_ref, T_ref_vehicle, T_vehicle_body, tol, T_body=None):
-    """Nearest reference pose per frame within tol -> (re-based body poses (N, 4, 4), valid (N,))."""
-    if T_body is None:
-        T_body = _vehicle_to_body(T_ref_vehicle, T_vehicle_body)
-    idx, valid = associate_nearest(stamps, t_ref, tol)
-    T = np.full((len(stamps), 4, 4), np.nan)
-    T[valid] = T_body[idx[valid]]
-    return rebase_poses(T, valid), valid
+def _ins_ground_truth(
+    ins_file: Path, ins_extrinsics: Path, stamps: np.ndarray, tolerance: float, vehicle_height: float, notes: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """INS poses -> vehicle poses ``T_ned_ins @ inv(T_vehicle_ins)`` -> ours at each frame;
+    rows without ``INS_SOLUTION_GOOD`` (when ins.csv has a status column) are ignored."""
+    t_ins, T_ned_ins, status = read_ins(ins_file)
+    T_vehicle_ins = read_extrinsics(ins_extrinsics)
+    T_ned_vehicle = T_ned_ins @ se3_inverse(T_vehicle_ins)
+    has_status = any(status)
+    good = np.array(["GOOD" in s for s in status]) if has_status else np.ones(len(t_ins), dtype=bool)
+    if not good.all():
+        note(notes, f"{ins_file}: {int((~good).sum())} INS rows without INS_SOLUTION_GOOD are ignored", warn=False)
+    return poses_at_frames(stamps, t_ins[good], frd_to_flu(T_ned_vehicle[good], vehicle_height), tolerance)

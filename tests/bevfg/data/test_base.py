@@ -7,7 +7,7 @@ import pytest
 
 from bevfg import geometry as g
 from bevfg.data import Preprocess, associate_nearest, crop_camera, rotate_camera_90
-from bevfg.data.base import frd_to_flu, xyzrpy_to_se3
+from bevfg.data.frames import frd_to_flu, xyzrpy_to_se3
 from bevfg.geometry import euler_zyx
 from bevfg.types import Camera
 from tests.conftest import project_body_point

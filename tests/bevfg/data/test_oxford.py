@@ -8,7 +8,7 @@ import pytest
 
 from bevfg import geometry as g
 from bevfg.data import list_sequences, open_sequence
-from bevfg.data.base import xyzrpy_to_se3
+from bevfg.data.frames import xyzrpy_to_se3
 from bevfg.data.oxford import bayer_to_rgb
 from bevfg.errors import InputFileError, MissingFileError
 
