@@ -8,16 +8,10 @@ from bevfg.eval._checks import EvalError
 from bevfg.eval.alignment import Align, Similarity, umeyama
 from bevfg.eval.association import Association, AssociationResult, associate
 from bevfg.eval.evaluate import COLUMNS, EvalResult, evaluate, format_table, short_lengths
-from bevfg.eval.metrics import (
-    KITTI_LENGTHS,
-    AteResult,
-    LengthError,
-    RteRreResult,
+from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, LengthError, RteRreResult, ate, log2_ratio, rte_rre
+from bevfg.eval.scale import (
     ScaleDriftResult,
     ScaleFirstResult,
-    ate,
-    log2_ratio,
-    rte_rre,
     scale_by_first_m,
     scale_drift,
     scale_segments,

@@ -1,4 +1,5 @@
-"""Input checks shared by the metrics: one error type, messages that name the bad value."""
+"""Shared by the metrics: one error type, input checks whose messages name the bad value,
+and the cumulative path length."""
 
 from __future__ import annotations
 
@@ -45,3 +46,9 @@ def as_pair(gt, est) -> tuple[np.ndarray, np.ndarray]:
 def is_se2(traj: Trajectory | np.ndarray) -> bool:
     poses = traj.poses if isinstance(traj, Trajectory) else np.asarray(traj)
     return poses.shape[-1] == 3
+
+
+def path_dist(positions: np.ndarray) -> np.ndarray:
+    """Cumulative path length (N,) of positions (N, d), as the devkit's trajectoryDistances."""
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=-1)
+    return np.concatenate([[0.0], np.cumsum(steps)])

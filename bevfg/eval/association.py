@@ -102,6 +102,28 @@ def associate(
     if tol < 0:
         raise EvalError(f"time tolerance must be >= 0, got {tol}")
     t_gt, t_est = gt_t.stamps, est_t.stamps + offset
+    est_idx, gt_idx, dt = _nearest_one_to_one(t_gt, t_est, tol)
+    if len(est_idx) < 2:
+        raise EvalError(
+            f"timestamps do not overlap: ground truth spans [{t_gt[0]:.6f}, {t_gt[-1]:.6f}] s, "
+            f"the estimate [{t_est[0]:.6f}, {t_est[-1]:.6f}] s (offset {offset} s); "
+            f"{len(est_idx)} pairs within {tol} s, at least 2 needed"
+        )
+    return AssociationResult(
+        gt_t.select(gt_idx), est_t.select(est_idx), gt_idx, est_idx, method, float(dt.max()), n_gt, n_est
+    )
+
+
+def _nearest_one_to_one(t_gt: np.ndarray, t_est: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs (est_idx, gt_idx, |dt|), each (M,), in estimate order: every estimate stamp with
+    its nearest ground-truth stamp within ``tol``, each ground-truth stamp used at most once
+    (the closer estimate wins).
+
+    Args:
+        t_gt: (N,) strictly increasing ground-truth stamps, seconds.
+        t_est: (K,) strictly increasing estimate stamps, seconds (offset applied).
+    """
+    n_gt = len(t_gt)
     # Nearest ground-truth stamp of every estimate stamp: the neighbours either side.
     right = np.clip(np.searchsorted(t_gt, t_est), 0, n_gt - 1)
     left = np.clip(right - 1, 0, n_gt - 1)
@@ -115,13 +137,4 @@ def associate(
     first = np.ones(len(order), dtype=bool)
     first[1:] = gt_idx[order][1:] != gt_idx[order][:-1]
     keep = np.sort(order[first])
-    est_idx, gt_idx, dt = est_idx[keep], gt_idx[keep], dt[keep]
-    if len(est_idx) < 2:
-        raise EvalError(
-            f"timestamps do not overlap: ground truth spans [{t_gt[0]:.6f}, {t_gt[-1]:.6f}] s, "
-            f"the estimate [{t_est[0]:.6f}, {t_est[-1]:.6f}] s (offset {offset} s); "
-            f"{len(est_idx)} pairs within {tol} s, at least 2 needed"
-        )
-    return AssociationResult(
-        gt_t.select(gt_idx), est_t.select(est_idx), gt_idx, est_idx, method, float(dt.max()), n_gt, n_est
-    )
+    return est_idx[keep], gt_idx[keep], dt[keep]

@@ -13,23 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bevfg.eval._checks import EvalError, as_poses, is_se2
+from bevfg.eval._checks import EvalError, as_poses, is_se2, path_dist
 from bevfg.eval.alignment import Align
 from bevfg.eval.association import Association
 from bevfg.eval.association import associate as _associate
-from bevfg.eval.metrics import (
-    KITTI_LENGTHS,
-    AteResult,
-    RteRreResult,
-    ScaleDriftResult,
-    ScaleFirstResult,
-    _path_dist,
-    ate,
-    log2_ratio,
-    rte_rre,
-    scale_by_first_m,
-    scale_drift,
-)
+from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, RteRreResult, ate, log2_ratio, rte_rre
+from bevfg.eval.scale import ScaleDriftResult, ScaleFirstResult, scale_by_first_m, scale_drift
 from bevfg.types import Trajectory
 
 #: Table columns: row() key -> (header, format). None values print as "-".
@@ -235,52 +224,17 @@ def evaluate(
             any segment.
     """
     assoc = _associate(gt, est, by=associate, tol=tol)
-    gt_a, est_a = assoc.gt, assoc.est
-    notes: list[str] = []
+    gt_a, notes = assoc.gt, []
     if assoc.n_matched < assoc.n_est:
         notes.append(f"{assoc.n_est - assoc.n_matched} of {assoc.n_est} estimate poses had no ground-truth match")
-    scale_first = None
-    if scale_first_m is not None:
-        scale_first = scale_by_first_m(gt_a, est_a, first_m=scale_first_m)
-        est_a = scale_first.est
-        notes.append(f"estimate scaled by {scale_first.scale:.6g} (first {scale_first_m:g} m of ground truth)")
-
+    est_a, scale_first = _scale_first(gt_a, assoc.est, scale_first_m, notes)
     P_gt = as_poses(gt_a, "ground truth")
-    gt_len = float(_path_dist(P_gt[:, :3, 3])[-1])
-    if planar is None:
-        planar = is_se2(gt_a) or is_se2(est_a) or _looks_planar(P_gt)
-        if not planar:
-            notes.append("planar metrics skipped: ground truth is not planar z-up body poses (camera frame?)")
-    elif planar and not (is_se2(gt_a) or _looks_planar(P_gt)):
-        notes.append("planar metrics requested but the ground truth does not look like z-up body poses")
-
-    if lengths is None:
-        source, L = "kitti", KITTI_LENGTHS
-        if gt_len <= KITTI_LENGTHS[0]:
-            source, L = "auto-short", short_lengths(gt_len)
-            notes.append(f"path {gt_len:.1f} m is shorter than 100 m: RTE/RRE over {_lengths_text(L)} m")
-    else:
-        source, L = "user", tuple(float(v) for v in lengths)
-    r3 = rte_rre(gt_a, est_a, lengths=L, step=step)
-    r2 = rte_rre(gt_a, est_a, lengths=L, step=step, planar=True) if planar else None
-    if r3.lengths_skipped:
-        notes.append(
-            f"segment lengths {_lengths_text(r3.lengths_skipped)} m do not fit the {gt_len:.1f} m path: "
-            f"RTE/RRE over {_lengths_text(r3.lengths_used)} m only"
-        )
-
-    a_se3, a_sim3 = ate(gt_a, est_a, align=Align.SE3), ate(gt_a, est_a, align=Align.SIM3)
-    a_se2 = ate(gt_a, est_a, align=Align.SE2) if planar else None
-    a_sim2 = ate(gt_a, est_a, align=Align.SIM2) if planar else None
-
-    seg = float(dscale_segment_m)
-    if gt_len < 2 * seg:
-        seg = _nice_step(gt_len / 10.0) if gt_len > 0 else seg
-        notes.append(f"path {gt_len:.1f} m is under two D_scale segments: segment {seg:g} m instead")
-    sd = scale_drift(gt_a, est_a, segment_m=seg)
-    if not np.isfinite(sd.d_scale):
-        notes.append("D_scale is infinite: the estimate does not move over some segment")
-
+    gt_len = float(path_dist(P_gt[:, :3, 3])[-1])
+    planar = _planar(planar, gt_a, est_a, P_gt, notes)
+    source, L = _segment_lengths(lengths, gt_len, notes)
+    r3, r2 = _relative_errors(gt_a, est_a, L, step, planar, gt_len, notes)
+    a_se3, a_sim3, a_se2, a_sim2 = _absolute_errors(gt_a, est_a, planar)
+    sd = _scale_drift(gt_a, est_a, dscale_segment_m, gt_len, notes)
     return EvalResult(
         n_gt=assoc.n_gt,
         n_est=assoc.n_est,
@@ -305,6 +259,81 @@ def evaluate(
         gt=gt_a,
         est=est_a,
     )
+
+
+def _scale_first(
+    gt: Trajectory, est: Trajectory, first_m: float | None, notes: list[str]
+) -> tuple[Trajectory, ScaleFirstResult | None]:
+    """(the estimate scaled by the first ``first_m`` metres of ground truth, the step), or
+    the estimate as given and None when ``first_m`` is None."""
+    if first_m is None:
+        return est, None
+    scale_first = scale_by_first_m(gt, est, first_m=first_m)
+    notes.append(f"estimate scaled by {scale_first.scale:.6g} (first {first_m:g} m of ground truth)")
+    return scale_first.est, scale_first
+
+
+def _planar(planar: bool | None, gt: Trajectory, est: Trajectory, P_gt: np.ndarray, notes: list[str]) -> bool:
+    """Whether to compute the SE(2) metrics: as asked, or (None) when either input is SE(2)
+    or the ground truth ``P_gt`` (N, 4, 4) looks like planar z-up body poses."""
+    if planar is None:
+        planar = is_se2(gt) or is_se2(est) or _looks_planar(P_gt)
+        if not planar:
+            notes.append("planar metrics skipped: ground truth is not planar z-up body poses (camera frame?)")
+    elif planar and not (is_se2(gt) or _looks_planar(P_gt)):
+        notes.append("planar metrics requested but the ground truth does not look like z-up body poses")
+    return planar
+
+
+def _segment_lengths(lengths: Sequence[float] | None, gt_len: float, notes: list[str]) -> tuple[str, tuple[float, ...]]:
+    """(lengths_source, RTE/RRE segment lengths in metres): the user's, KITTI's 100..800 m,
+    or :func:`short_lengths` of a path not longer than 100 m."""
+    if lengths is not None:
+        return "user", tuple(float(v) for v in lengths)
+    if gt_len <= KITTI_LENGTHS[0]:
+        L = short_lengths(gt_len)
+        notes.append(f"path {gt_len:.1f} m is shorter than 100 m: RTE/RRE over {_lengths_text(L)} m")
+        return "auto-short", L
+    return "kitti", KITTI_LENGTHS
+
+
+def _relative_errors(
+    gt: Trajectory, est: Trajectory, L: tuple[float, ...], step: int, planar: bool, gt_len: float, notes: list[str]
+) -> tuple[RteRreResult, RteRreResult | None]:
+    """(RTE/RRE in SE(3), in SE(2) when ``planar`` else None); lengths that fit no segment noted."""
+    r3 = rte_rre(gt, est, lengths=L, step=step)
+    r2 = rte_rre(gt, est, lengths=L, step=step, planar=True) if planar else None
+    if r3.lengths_skipped:
+        notes.append(
+            f"segment lengths {_lengths_text(r3.lengths_skipped)} m do not fit the {gt_len:.1f} m path: "
+            f"RTE/RRE over {_lengths_text(r3.lengths_used)} m only"
+        )
+    return r3, r2
+
+
+def _absolute_errors(
+    gt: Trajectory, est: Trajectory, planar: bool
+) -> tuple[AteResult, AteResult, AteResult | None, AteResult | None]:
+    """ATE after SE(3), Sim(3) and, when ``planar``, SE(2), Sim(2) alignment (else None)."""
+    a_se3, a_sim3 = ate(gt, est, align=Align.SE3), ate(gt, est, align=Align.SIM3)
+    a_se2 = ate(gt, est, align=Align.SE2) if planar else None
+    a_sim2 = ate(gt, est, align=Align.SIM2) if planar else None
+    return a_se3, a_sim3, a_se2, a_sim2
+
+
+def _scale_drift(
+    gt: Trajectory, est: Trajectory, segment_m: float, gt_len: float, notes: list[str]
+) -> ScaleDriftResult:
+    """D_scale over ``segment_m`` segments, shortened to a round tenth of a path under two
+    segments long (noted); an infinite D_scale is noted."""
+    seg = float(segment_m)
+    if gt_len < 2 * seg:
+        seg = _nice_step(gt_len / 10.0) if gt_len > 0 else seg
+        notes.append(f"path {gt_len:.1f} m is under two D_scale segments: segment {seg:g} m instead")
+    sd = scale_drift(gt, est, segment_m=seg)
+    if not np.isfinite(sd.d_scale):
+        notes.append("D_scale is infinite: the estimate does not move over some segment")
+    return sd
 
 
 def format_table(rows: dict[str, EvalResult]) -> str:

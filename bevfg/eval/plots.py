@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from bevfg.eval._checks import as_poses
 from bevfg.eval.association import Association, associate
 from bevfg.eval.evaluate import EvalResult
-from bevfg.eval.metrics import scale_drift
+from bevfg.eval.scale import scale_drift
 from bevfg.io.atomic import atomic_write_bytes
 from bevfg.types import Trajectory
 
