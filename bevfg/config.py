@@ -65,55 +65,73 @@ def load_yaml(path: str | Path) -> dict:
 
 
 def _convert(value: Any, tp: Any, where: str) -> Any:
-    """Check/convert one YAML value against a type annotation."""
+    """Check/convert one YAML value against a type annotation (``where`` names it in errors)."""
     origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
     if tp is Any:
         return value
     if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _convert(value, a, where)
-            except ConfigError as e:
-                errors.append(str(e))
-        raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {value!r} matches none of {args}")
+        return _convert_union(value, typing.get_args(tp), where)
     if dataclasses.is_dataclass(tp):
-        if isinstance(value, tp):
-            return value
-        return from_dict(tp, value, where)
+        return value if isinstance(value, tp) else from_dict(tp, value, where)
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        if isinstance(value, tp):
-            return value
-        try:
-            return tp(value)
-        except ValueError:
-            allowed = ", ".join(repr(m.value) for m in tp)
-            raise ConfigError(f"{where}: {value!r} is not one of {allowed}") from None
+        return _convert_enum(value, tp, where)
     if origin is typing.Literal:
+        args = typing.get_args(tp)
         if value not in args:
             raise ConfigError(f"{where}: {value!r} is not one of {', '.join(map(repr, args))}")
         return value
     if origin in (tuple, list):
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{where}: expected a list, got {value!r}")
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            if len(value) != len(args):
-                raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
-            items = [_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))]
-        else:
-            a = args[0] if args else Any
-            items = [_convert(v, a, f"{where}[{i}]") for i, v in enumerate(value)]
-        return tuple(items) if origin is tuple else items
+        return _convert_sequence(value, origin, typing.get_args(tp), where)
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
-        kt, vt = args if args else (Any, Any)
+        kt, vt = typing.get_args(tp) or (Any, Any)
         return {_convert(k, kt, where): _convert(v, vt, f"{where}.{k}") for k, v in value.items()}
+    return _convert_scalar(value, tp, where)
+
+
+def _convert_union(value: Any, args: tuple, where: str) -> Any:
+    """``X | Y | None``: None if allowed, else the first member type that accepts the value."""
+    if value is None and type(None) in args:
+        return None
+    errors = []
+    for a in args:
+        if a is type(None):
+            continue
+        try:
+            return _convert(value, a, where)
+        except ConfigError as e:
+            errors.append(str(e))
+    raise ConfigError(errors[0] if len(errors) == 1 else f"{where}: {value!r} matches none of {args}")
+
+
+def _convert_enum(value: Any, tp: type[enum.Enum], where: str) -> enum.Enum:
+    """An Enum member, or its value (as YAML writes it)."""
+    if isinstance(value, tp):
+        return value
+    try:
+        return tp(value)
+    except ValueError:
+        allowed = ", ".join(repr(m.value) for m in tp)
+        raise ConfigError(f"{where}: {value!r} is not one of {allowed}") from None
+
+
+def _convert_sequence(value: Any, origin: type, args: tuple, where: str) -> tuple | list:
+    """``tuple[A, B]`` (fixed length), ``tuple[A, ...]`` or ``list[A]`` from a YAML list."""
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{where}: expected a list, got {value!r}")
+    if origin is tuple and args and args[-1] is not Ellipsis:
+        if len(value) != len(args):
+            raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
+        items = [_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True))]
+    else:
+        a = args[0] if args else Any
+        items = [_convert(v, a, f"{where}[{i}]") for i, v in enumerate(value)]
+    return tuple(items) if origin is tuple else items
+
+
+def _convert_scalar(value: Any, tp: Any, where: str) -> Any:
+    """bool, int, float (an int is accepted), str, Path; other classes by isinstance."""
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{where}: expected true/false, got {value!r}")
