@@ -15,8 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bevfg.sim.mesh import Mat
 from bevfg.sim.sequence import load_sim_config, prepare
-from bevfg.sim.world import Mat
 
 
 def frames_figure(path: Path, tile=(320, 96)) -> Path:

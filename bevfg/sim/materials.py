@@ -9,82 +9,59 @@ finer than ~2 pixel footprints fade out (see :mod:`bevfg.sim.noise`).
 
 from __future__ import annotations
 
-import ctypes
-import sys
-
 import numpy as np
 
+from bevfg.sim.mesh import Mat
 from bevfg.sim.noise import NoiseBank, hash_unit, mod, smoothstep, soft_band
-from bevfg.sim.world import PARK_W, Mat, World
+from bevfg.sim.roads import PARK_W
+from bevfg.sim.rows import blend_rows, outer, put_rows, scale_rows
+from bevfg.sim.world import World
 
 
-def _outer(g: np.ndarray, rgb: np.ndarray) -> np.ndarray:
-    """``g[:, None] * rgb`` for g (M,) and a colour rgb (3,) -> (M, 3), computed channel by channel.
+def _road_markings(u, a, lanes, lw, e, approach, lane_road, fp) -> tuple[np.ndarray, np.ndarray]:
+    """(paint coverage, centre-line coverage) (M,) of road points.
 
-    Same values as the broadcast, which numpy runs as M loops of length 3 (~6x slower).
+    u, a: (M,) lateral offset from the centre line and along-road coordinate, metres; lanes, lw:
+    (M,) lanes per direction and lane width of the road; e: (M,) distance past the crossing road's
+    kerb; approach: (M,) whether the lane leads into that crossing; lane_road: (M,) outside the
+    crossings; fp: (M,) pixel footprints. Centre line (double on two-lane roads), lane dividers,
+    edge lines, parking slots, zebra crossings and stop lines.
     """
-    rgb = np.asarray(rgb)
-    out = np.empty((len(g), 3), dtype=np.result_type(g, rgb))
-    for c in range(3):
-        np.multiply(g, rgb[c], out=out[:, c])
-    return out
+    au = np.abs(u)
+    dash9 = (mod(a, 9.0) < 3.0).astype(np.float32)
+    dash12 = (mod(a, 12.0) < 4.0).astype(np.float32)
+    two = lanes > 1
+    centre = np.where(two, soft_band(au - 0.14, 0.06, fp), soft_band(au, 0.06, fp) * dash9)
+    divider = soft_band(au - lw, 0.06, fp) * dash12 * two
+    edge = soft_band(au - lanes * lw, 0.07, fp)
+    park = (au > lanes * lw) & (au < lanes * lw + PARK_W)
+    slots = soft_band(mod(a + 3.0, 6.0) - 3.0, 0.06, fp) * park
+    mark = np.maximum(np.maximum(np.maximum(centre, divider), edge), slots) * lane_road
+    # zebra crossings and stop lines beside crossings
+    in_lanes = au < lanes * lw
+    zebra = ((e > 1.0) & (e < 4.0) & in_lanes) * soft_band(mod(u, 1.2) - 0.6, 0.3, fp)
+    stop = soft_band(e - 4.9, 0.2, fp) * in_lanes * approach
+    mark = np.maximum(np.maximum(mark, zebra * lane_road), stop * lane_road)
+    return mark, centre
 
 
-def _scale_rows(a: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """``a * g[:, None]`` for a (M, 3) and g (M,) -> (M, 3), channel by channel (same values, faster)."""
-    out = np.empty(a.shape, dtype=np.result_type(a, g))
-    for c in range(3):
-        np.multiply(a[:, c], g, out=out[:, c])
-    return out
-
-
-def _blend_rows(a: np.ndarray, w: np.ndarray, b) -> np.ndarray:
-    """``a * (1 - w[:, None]) + w[:, None] * b`` for a (M, 3), w (M,) and b (M, 3), (3,) or a scalar,
-    channel by channel (same values, faster)."""
-    b = np.broadcast_to(b, a.shape)
-    out = np.empty(a.shape, dtype=np.result_type(a, w, b))
-    keep = 1 - w
-    for c in range(3):
-        out[:, c] = a[:, c] * keep + w * b[:, c]
-    return out
-
-
-def put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
-    """``dst[idx] = src`` for a C-contiguous dst (N, C) and src (M, C) of its dtype, idx (M,) integers.
-
-    One 1-D ``put`` of C-element records: numpy's row-wise fancy assignment is ~4x slower.
-    (Row gathers likewise go through ``take(idx, axis=0)``, ~5x faster than ``a[idx]``.)
-    """
-    rec = np.dtype((np.void, dst.strides[0]))
-    src = np.ascontiguousarray(src, dtype=dst.dtype)
-    np.put(dst.view(rec).reshape(-1), idx, src.view(rec).reshape(-1))
-
-
-_M_TOP_PAD = -2  # glibc mallopt parameter
-_malloc_tuned = False
-
-
-def tune_malloc() -> None:
-    """Let glibc keep 64 MiB of freed heap for reuse instead of handing it back to the OS.
-
-    Shading allocates many short-lived arrays of 0.1-1.5 MB per frame. With glibc's defaults
-    each of them comes from fresh pages (the heap is trimmed after the frees, or the block is
-    mmapped), and the page faults cost more than the arithmetic: value noise on 128k points
-    took ~3x longer than with the padding. Process-wide and harmless elsewhere (the process
-    keeps up to 64 MiB more per malloc arena); a no-op where glibc's ``mallopt`` is missing.
-    """
-    global _malloc_tuned
-    if _malloc_tuned:
-        return
-    _malloc_tuned = True
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
-        return
-    mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
-    mallopt(_M_TOP_PAD, 64 << 20)
+def _manholes(g: np.ndarray, x: np.ndarray, y: np.ndarray, fp: np.ndarray) -> None:
+    """Darken the road grey g (M,) in place with manholes on a 14 m lattice (35 % of the cells),
+    shaded only within ~0.5 m of their centres."""
+    ci, cj = np.floor(x / 14.0), np.floor(y / 14.0)
+    h = np.nonzero(hash_unit(ci, cj, 7) < 0.35)[0]
+    ci, cj = ci[h], cj[h]
+    mx = (ci + 0.2 + 0.6 * hash_unit(ci, cj, 5)) * 14.0
+    my = (cj + 0.2 + 0.6 * hash_unit(ci, cj, 6)) * 14.0
+    rr = np.hypot(x[h] - mx, y[h] - my)
+    near = np.nonzero(rr < 0.5 + fp[h])[0]  # hole and ring are exactly 0 beyond 0.44 m + fp / 2
+    h, mx, my, rr = h[near], mx[near], my[near], rr[near]
+    hx_, hy_, hfp = x[h], y[h], fp[h]
+    hole = soft_band(rr, 0.4, hfp)
+    ring = soft_band(rr - 0.4, 0.04, hfp)
+    grid = 0.5 + 0.5 * np.sign(np.sin((hx_ - mx) * 25.0) * np.sin((hy_ - my) * 25.0))
+    gh = g[h] * (1 - hole) + hole * (0.16 + 0.08 * grid * smoothstep(0.08, 0.03, hfp))
+    g[h] = gh * (1 - 0.5 * ring)
 
 
 class Materials:
@@ -151,8 +128,8 @@ class Materials:
         return g * (1.0 - 0.3 * stain)
 
     def _terrain(self, x, y, z, n, fp, obj):
-        W = self.world
-        R = W.roads
+        """Roads between the kerbs (asphalt, tyre tracks, paint, manholes), grass and dirt elsewhere."""
+        R = self.world.roads
         i, du = R.xr.nearest(x.astype(np.float64))
         j, dv = R.yr.nearest(y.astype(np.float64))
         hx, hy = R.xr.half_width[i], R.yr.half_width[j]
@@ -174,67 +151,44 @@ class Materials:
         lanes = np.where(along_x, R.xr.lanes[i], R.yr.lanes[j])
         lw = np.where(along_x, R.xr.lane_w[i], R.yr.lane_w[j]).astype(np.float32)
         road_id = np.where(along_x, i, 1000 + j)
-        base = (0.2 + 0.12 * hash_unit(road_id, W.seed)).astype(np.float32)
+        base = (0.2 + 0.12 * hash_unit(road_id, self.world.seed)).astype(np.float32)
         g = self._asphalt(x, y, fp, base)
-        crossing = inx & iny
-        lane_road = ~crossing
+        lane_road = ~(inx & iny)  # outside crossings
         au = np.abs(u)
         # tyre tracks: darker bands either side of each lane centre
         lc = (np.floor(au / lw) + 0.5) * lw
         track = np.exp(-(((np.abs(au - lc) - 0.8) / 0.35) ** 2)) * (au < lanes * lw)
         g = g * (1.0 - 0.13 * track * lane_road)
-        # markings
-        dash9 = (mod(a, 9.0) < 3.0).astype(np.float32)
-        dash12 = (mod(a, 12.0) < 4.0).astype(np.float32)
-        two = lanes > 1
-        centre = np.where(two, soft_band(au - 0.14, 0.06, fp), soft_band(au, 0.06, fp) * dash9)
-        divider = soft_band(au - lw, 0.06, fp) * dash12 * two
-        edge = soft_band(au - lanes * lw, 0.07, fp)
-        park = (au > lanes * lw) & (au < lanes * lw + PARK_W)
-        slots = soft_band(mod(a + 3.0, 6.0) - 3.0, 0.06, fp) * park
-        mark = np.maximum(np.maximum(np.maximum(centre, divider), edge), slots) * lane_road
-        # zebra crossings and stop lines beside crossings
+        # distance past the crossing road's kerb, and whether the lane leads into the crossing
         e = np.where(along_x, np.abs(dv) - hy, np.abs(du) - hx).astype(np.float32)
-        in_lanes = au < lanes * lw
-        zebra = ((e > 1.0) & (e < 4.0) & in_lanes) * soft_band(mod(u, 1.2) - 0.6, 0.3, fp)
         approach = np.where(along_x, u * np.sign(-dv) > 0, u * np.sign(-du) < 0)
-        stop = soft_band(e - 4.9, 0.2, fp) * in_lanes * approach
-        mark = np.maximum(np.maximum(mark, zebra * lane_road), stop * lane_road)
-        yellow = hash_unit(W.seed, 77) < 0.3
-        centre_col = np.array([0.85, 0.68, 0.15] if yellow else [0.85, 0.85, 0.82], dtype=np.float32)
-        # manholes on a 14 m lattice (35 % of the cells), shaded only within ~0.5 m of their centres
-        ci, cj = np.floor(x / 14.0), np.floor(y / 14.0)
-        h = np.nonzero(hash_unit(ci, cj, 7) < 0.35)[0]
-        ci, cj = ci[h], cj[h]
-        mx = (ci + 0.2 + 0.6 * hash_unit(ci, cj, 5)) * 14.0
-        my = (cj + 0.2 + 0.6 * hash_unit(ci, cj, 6)) * 14.0
-        rr = np.hypot(x[h] - mx, y[h] - my)
-        near = np.nonzero(rr < 0.5 + fp[h])[0]  # hole and ring are exactly 0 beyond 0.44 m + fp / 2
-        h, mx, my, rr = h[near], mx[near], my[near], rr[near]
-        hx_, hy_, hfp = x[h], y[h], fp[h]
-        hole = soft_band(rr, 0.4, hfp)
-        ring = soft_band(rr - 0.4, 0.04, hfp)
-        grid = 0.5 + 0.5 * np.sign(np.sin((hx_ - mx) * 25.0) * np.sin((hy_ - my) * 25.0))
-        gh = g[h] * (1 - hole) + hole * (0.16 + 0.08 * grid * smoothstep(0.08, 0.03, hfp))
-        g[h] = gh * (1 - 0.5 * ring)
-        rgb = _outer(g, np.array([1.0, 1.0, 1.02], dtype=np.float32))
-        k = np.nonzero(mark > 0)[0]  # paint, blended in only where there is some
-        wear = 0.65 + 0.35 * self.noise.value(x[k], y[k], 1.7, channel=45)  # worn paint, >= 0.65
-        mcol = np.where((centre[k] > 0.5)[:, None] & lane_road[k, None], centre_col, np.float32(0.85))
-        put_rows(rgb, k, _blend_rows(rgb.take(k, axis=0), mark[k] * wear, mcol))
+        mark, centre = _road_markings(u, a, lanes, lw, e, approach, lane_road, fp)
+        _manholes(g, x, y, fp)
+        rgb = outer(g, np.array([1.0, 1.0, 1.02], dtype=np.float32))
+        self._paint(rgb, x, y, mark, (centre > 0.5) & lane_road)
         put_rows(out, r, rgb)
         return out
+
+    def _paint(self, rgb, x, y, mark, centre_line):
+        """Blend worn road paint of coverage mark (M,) into rgb (M, 3) in place, only where there is some;
+        white, or the world's centre-line colour where ``centre_line`` (M,)."""
+        yellow = hash_unit(self.world.seed, 77) < 0.3
+        centre_col = np.array([0.85, 0.68, 0.15] if yellow else [0.85, 0.85, 0.82], dtype=np.float32)
+        k = np.nonzero(mark > 0)[0]
+        wear = 0.65 + 0.35 * self.noise.value(x[k], y[k], 1.7, channel=45)  # worn paint, >= 0.65
+        mcol = np.where(centre_line[k, None], centre_col, np.float32(0.85))
+        put_rows(rgb, k, blend_rows(rgb.take(k, axis=0), mark[k] * wear, mcol))
 
     def _grass(self, x, y, fp):
         """Grass with clumps at several scales and patches of bare dirt."""
         N = self.noise
         g = 1.0 + 0.35 * N.fbm(x, y, 5.0, 2, fp, channel=10) + 0.35 * N.fbm(x, y, 0.35, 3, fp, channel=11)
-        col = _outer(g, np.array([0.16, 0.3, 0.09], np.float32))
+        col = outer(g, np.array([0.16, 0.3, 0.09], np.float32))
         dirt = smoothstep(0.62, 0.75, N.value(x, y, 7.0, channel=13))
-        out = _scale_rows(col, 1 - dirt)
+        out = scale_rows(col, 1 - dirt)
         d = np.nonzero(dirt > 0)[0]  # the dirt colour adds exactly 0 elsewhere
-        dcol = _outer(1.0 + 0.3 * N.fbm(x[d], y[d], 0.4, 2, fp[d], channel=14), np.array([0.36, 0.29, 0.2], np.float32))
-        put_rows(out, d, out.take(d, axis=0) + _scale_rows(dcol, dirt[d]))
+        dcol = outer(1.0 + 0.3 * N.fbm(x[d], y[d], 0.4, 2, fp[d], channel=14), np.array([0.36, 0.29, 0.2], np.float32))
+        put_rows(out, d, out.take(d, axis=0) + scale_rows(dcol, dirt[d]))
         return out
 
     def _slab(self, x, y, z, n, fp, obj):
@@ -258,7 +212,7 @@ class Materials:
         kb = np.nonzero(kerb)[0]
         if len(kb):
             kerbstone = 0.62 * (1.0 + 0.1 * N.fbm(x[kb], y[kb], 0.3, 2, fp[kb], channel=22))
-            put_rows(out, kb, _outer(kerbstone, np.ones(3, np.float32)))
+            put_rows(out, kb, outer(kerbstone, np.ones(3, np.float32)))
         ii = np.nonzero(inner)[0]
         if len(ii):
             kind = self.world.block_kind[i[ii], j[ii]]
@@ -268,7 +222,7 @@ class Materials:
             gv = ii[kind == 1]  # gravel
             if len(gv):
                 gr = 0.45 * (1.0 + 0.5 * N.fbm(x[gv], y[gv], 0.06, 3, fp[gv], channel=23))
-                put_rows(out, gv, _outer(gr, np.array([1.0, 0.92, 0.8], np.float32)))
+                put_rows(out, gv, outer(gr, np.array([1.0, 0.92, 0.8], np.float32)))
             pz = ii[(kind != 0) & (kind != 1)]  # plaza slabs with joints every 2 m
             if len(pz):
                 xp, yp, fpp = x[pz], y[pz], fp[pz]
@@ -277,7 +231,7 @@ class Materials:
                     soft_band(mod(xp + 1.0, big) - 1.0, 0.02, fpp), soft_band(mod(yp + 1.0, big) - 1.0, 0.02, fpp)
                 )
                 pl = 0.58 * (1.0 + 0.2 * N.fbm(xp, yp, 1.5, 4, fpp, channel=24)) * (1 - 0.5 * joint)
-                put_rows(out, pz, _outer(pl, np.ones(3, np.float32)))
+                put_rows(out, pz, outer(pl, np.ones(3, np.float32)))
         return out
 
     def _pavement(self, x, y, fp):
@@ -295,11 +249,11 @@ class Materials:
             tile * (1.0 + 0.15 * N.fbm(x, y, 0.25, 3, fp, channel=20)) * (1.0 + 0.2 * N.fbm(x, y, 6.0, 2, channel=21))
         )
         tint = np.array([1.0, 0.97, 0.92], dtype=np.float32) * (0.85 + 0.3 * hash_unit(seed, 4))
-        return _outer(tile * (1 - 0.45 * grout), tint)
+        return outer(tile * (1 - 0.45 * grout), tint)
 
     def _kerb(self, x, y, z, n, fp, obj):
         g = 0.55 * (1.0 + 0.15 * self.noise.fbm(x + y, z * 3.0, 0.3, 3, fp, channel=25))
-        return _outer(g, np.ones(3, np.float32)).astype(np.float32)
+        return outer(g, np.ones(3, np.float32)).astype(np.float32)
 
     # ---- objects
 
@@ -313,7 +267,7 @@ class Materials:
         u = x * tx + y * ty
         zr = z - self.world.terrain.height(x, y).astype(np.float32) - self.world.roads.kerb_h
         floor_h, win, ww, wh, style = P[:, 3], P[:, 4], P[:, 5], P[:, 6], P[:, 7]
-        base = _scale_rows(
+        base = scale_rows(
             P[:, :3], 1.0 + 0.12 * N.fbm(u, z, 2.0, 2, fp, channel=30) + 0.1 * N.fbm(u, z, 0.3, 2, fp, channel=31)
         )
         # bricks for style 2 (mortar lines fade out once a brick course is under ~3 pixels)
@@ -326,7 +280,7 @@ class Materials:
                 soft_band(mod(zb, 0.075) - 0.0375, 0.006, fpb * 0.5), soft_band(bu - np.round(bu), 0.02, fpb / 0.24)
             )
             mortar = np.clip(1.2 - 0.6 * (fpb / 0.02), 0, 1) * (1 - mortar)
-            put_rows(base, b, _scale_rows(base.take(b, axis=0), 1 - 0.25 * mortar))
+            put_rows(base, b, scale_rows(base.take(b, axis=0), 1 - 0.25 * mortar))
         fl = np.floor(zr / floor_h)
         fu = u / win - np.floor(u / win) - 0.5
         fz = zr / floor_h - fl
@@ -334,21 +288,21 @@ class Materials:
         shop = (fl == 0) * soft_band(fz - 0.45, 0.3, fp / floor_h) * soft_band(fu, 0.42, fp / win) * (style != 1)
         glass_amt = np.maximum(is_win, shop)
         frame = soft_band(fu, ww / 2 + 0.08, fp / win) * soft_band(fz - 0.55, wh / 2 + 0.06, fp / floor_h) * (fl >= 1)
-        c = _scale_rows(base, 1 - 0.3 * (frame - is_win).clip(0, 1))
+        c = scale_rows(base, 1 - 0.3 * (frame - is_win).clip(0, 1))
         # window and shop glass, blended in only where there is some
         g = np.nonzero(glass_amt > 0)[0]
         refl = 0.08 + 0.25 * hash_unit(np.floor(u[g] / win[g]), fl[g], obj[g])
-        glass = _outer(refl, np.array([0.85, 0.95, 1.1], np.float32))
-        put_rows(c, g, _blend_rows(c.take(g, axis=0), glass_amt[g], glass))
+        glass = outer(refl, np.array([0.85, 0.95, 1.1], np.float32))
+        put_rows(c, g, blend_rows(c.take(g, axis=0), glass_amt[g], glass))
         return c.astype(np.float32, copy=False)
 
     def _roof(self, x, y, z, n, fp, obj):
         g = 0.35 * (1.0 + 0.2 * self.noise.fbm(x, y, 1.0, 3, fp, channel=32))
-        return _outer(g, np.array([1.0, 0.98, 0.95], np.float32)).astype(np.float32)
+        return outer(g, np.array([1.0, 0.98, 0.95], np.float32)).astype(np.float32)
 
     def _trunk(self, x, y, z, n, fp, obj):
         g = 1.0 + 0.3 * self.noise.fbm(x * 3 + y * 3, z, 0.3, 3, fp, channel=33)
-        return _outer(g, np.array([0.3, 0.22, 0.15], np.float32)).astype(np.float32)
+        return outer(g, np.array([0.3, 0.22, 0.15], np.float32)).astype(np.float32)
 
     def _foliage(self, x, y, z, n, fp, obj):
         P = self._params(obj)
@@ -356,24 +310,24 @@ class Materials:
         a = x + 0.5 * z
         b = y - 0.6 * z
         leaf = 1.0 + 0.5 * N.fbm(a, b, 0.5, 3, fp, channel=34)
-        return _scale_rows(P[:, :3], leaf).clip(0, 1).astype(np.float32)
+        return scale_rows(P[:, :3], leaf).clip(0, 1).astype(np.float32)
 
     def _plain(self, x, y, z, n, fp, obj):
         P = self._params(obj)
-        return _scale_rows(P[:, :3], 1.0 + 0.1 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=36)).astype(np.float32)
+        return scale_rows(P[:, :3], 1.0 + 0.1 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=36)).astype(np.float32)
 
     def _sign(self, x, y, z, n, fp, obj):
         P = self._params(obj)
         tx, ty = -n[:, 1].astype(np.float32), n[:, 0].astype(np.float32)
         u = x * tx + y * ty
         band = soft_band(mod(z * 4.0 + u * 2.0, 1.0) - 0.5, 0.2, fp * 4) * (P[:, 3] == 1)
-        return _blend_rows(P[:, :3], band, np.float32(0.9)).astype(np.float32)
+        return blend_rows(P[:, :3], band, np.float32(0.9)).astype(np.float32)
 
     def _car(self, x, y, z, n, fp, obj):
         P = self._params(obj)
         g = 1.0 + 0.06 * self.noise.fbm(x + y, z, 0.5, 2, fp, channel=37)
         top = np.clip(n[:, 2], 0, 1).astype(np.float32)
-        return _scale_rows(P[:, :3], g * (1 + 0.2 * top)).clip(0, 1).astype(np.float32)
+        return scale_rows(P[:, :3], g * (1 + 0.2 * top)).clip(0, 1).astype(np.float32)
 
     def _glass(self, x, y, z, n, fp, obj):
         P = self._params(obj)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import os
 import warnings
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
@@ -29,16 +28,18 @@ import open3d as o3d
 import open3d.core as o3c
 
 from bevfg.sim.config import RenderConfig
-from bevfg.sim.materials import Materials, put_rows, tune_malloc
+from bevfg.sim.look import Look
+from bevfg.sim.materials import Materials
+from bevfg.sim.mesh import Mat
 from bevfg.sim.noise import smoothstep
+from bevfg.sim.rows import put_rows, tune_malloc
+from bevfg.sim.traffic import cast_cars
 from bevfg.sim.workers import AlbedoWorkers
-from bevfg.sim.world import Mat, World
+from bevfg.sim.world import World
 from bevfg.types import Camera
 
 _LUT_SCALE = 1024.0  # tone-curve table entries per unit of linear radiance
 _LUT_MAX = 8.0  # linear radiance saturates here
-# Moving-car parts as (half length factor, half width factor, z0, z1, material).
-_DYN_PARTS = ((0.92, 0.95, 0.12, 0.32, Mat.TYRE), (1.0, 1.0, 0.32, 1.0, Mat.CAR), (0.55, 0.9, 1.0, 1.48, Mat.GLASS))
 _MIN_SHARED_HITS = 16384  # frames with fewer hit points compute all albedo in the calling thread
 
 
@@ -48,60 +49,6 @@ def _cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         return os.cpu_count() or 1
-
-
-@dataclass(frozen=True)
-class Look:
-    """The lighting and camera response of one sequence (drawn per seed)."""
-
-    sun_dir: np.ndarray  # (3,) unit vector towards the sun, world frame
-    sun_rgb: np.ndarray  # (3,) sun irradiance
-    ambient_rgb: np.ndarray  # (3,) ambient (sky) irradiance
-    zenith_rgb: np.ndarray  # (3,) sky colour overhead
-    horizon_rgb: np.ndarray  # (3,) sky colour at the horizon
-    haze_m: float  # haze distance, metres
-    exposure: float
-    contrast: float
-    clouds: float  # cloud cover 0..1
-
-    def to_dict(self) -> dict:
-        return {k: (v.tolist() if isinstance(v, np.ndarray) else float(v)) for k, v in self.__dict__.items()}
-
-
-def make_look(cfg: RenderConfig, rng: np.random.Generator) -> Look:
-    """Draw time of day, weather-like contrast and exposure."""
-    u = rng.random()
-    az = rng.uniform(0, 2 * np.pi)
-    if u < cfg.dusk_prob:
-        el = np.radians(rng.uniform(4.0, 12.0))
-        sun = np.array([1.0, 0.62, 0.35]) * rng.uniform(1.4, 2.0)
-        amb = np.array([0.35, 0.33, 0.42]) * rng.uniform(0.6, 0.9)
-        zen, hor = np.array([0.25, 0.35, 0.6]), np.array([0.95, 0.65, 0.45])
-        clouds = rng.uniform(0.0, 0.5)
-    elif u < cfg.dusk_prob + cfg.overcast_prob:
-        el = np.radians(rng.uniform(*cfg.sun_elevation_deg))
-        sun = np.array([1.0, 1.0, 1.0]) * rng.uniform(0.25, 0.6)
-        amb = np.array([0.8, 0.82, 0.86]) * rng.uniform(0.8, 1.1)
-        zen, hor = np.array([0.62, 0.64, 0.68]), np.array([0.82, 0.83, 0.85])
-        clouds = rng.uniform(0.7, 1.0)
-    else:
-        el = np.radians(rng.uniform(*cfg.sun_elevation_deg))
-        sun = np.array([1.0, 0.96, 0.88]) * rng.uniform(1.6, 2.4)
-        amb = np.array([0.42, 0.48, 0.6]) * rng.uniform(0.7, 1.0)
-        zen, hor = np.array([0.22, 0.42, 0.8]), np.array([0.7, 0.8, 0.92])
-        clouds = rng.uniform(0.0, 0.6)
-    sun_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    return Look(
-        sun_dir,
-        sun,
-        amb,
-        zen,
-        hor,
-        float(rng.uniform(*cfg.haze_m)),
-        float(rng.uniform(*cfg.exposure)),
-        float(rng.uniform(*cfg.contrast)),
-        float(clouds),
-    )
 
 
 class Renderer:
@@ -187,79 +134,9 @@ class Renderer:
         prim = ans["primitive_ids"].numpy().view(np.int32)
         mat = self._tri_mat.take(prim)
         obj = self._tri_obj.take(prim)
-        self._cast_cars(T_Wc, d, t, th, mat, obj, normal)
+        full = len(d) == len(self.dirs_cam)  # every pixel: only each car's image box needs testing
+        cast_cars(self.world.moving, self.world.terrain, self.camera, T_Wc, d, t, (th, mat, obj, normal), full)
         return {"t": th, "mat": mat, "obj": obj, "normal": normal, "origin": o, "dirs": d}
-
-    def _cast_cars(self, T_Wc, d, t, th, mat, obj, normal) -> None:
-        """Intersect the moving cars' boxes, updating the hit arrays in place."""
-        cars = self.world.moving
-        if len(cars) == 0:
-            return
-        o = T_Wc[:3, 3]
-        cx, cy, yaw = cars.pose(t)
-        near = np.hypot(cx - o[0], cy - o[1]) < 90.0
-        full = len(d) == len(self.dirs_cam)
-        W, H = self.camera.width, self.camera.height
-        T_cW = np.linalg.inv(T_Wc)
-        for k in np.nonzero(near)[0]:
-            z0 = float(self.world.terrain.height(cx[k], cy[k]))
-            c, s = np.cos(yaw[k]), np.sin(yaw[k])
-            hl, hw = cars.half_len[k], cars.half_wid[k]
-            idx = None
-            if full:  # only the rays inside the car's image bounding box
-                corners = np.array(
-                    [
-                        [cx[k] + c * a - s * b, cy[k] + s * a + c * b, z0 + zz]
-                        for a in (-hl, hl)
-                        for b in (-hw, hw)
-                        for zz in (0.0, 1.5)
-                    ]
-                )
-                pc = corners @ T_cW[:3, :3].T + T_cW[:3, 3]
-                if (pc[:, 2] <= 0.05).all():
-                    continue
-                if (pc[:, 2] > 0.05).all():
-                    px = pc[:, :2] / pc[:, 2:] * [self.camera.K[0, 0], self.camera.K[1, 1]] + self.camera.K[:2, 2]
-                    u0, v0 = np.floor(px.min(0)).astype(int) - 1
-                    u1, v1 = np.ceil(px.max(0)).astype(int) + 1
-                    u0, u1 = max(u0, 0), min(u1, W - 1)
-                    v0, v1 = max(v0, 0), min(v1, H - 1)
-                    if u0 > u1 or v0 > v1:
-                        continue
-                    uu, vv = np.meshgrid(np.arange(u0, u1 + 1), np.arange(v0, v1 + 1))
-                    idx = (vv * W + uu).ravel()
-            if idx is None:
-                idx = np.arange(len(d))
-            dl = d[idx]
-            # ray in the car frame (x along the car, z up)
-            ol = np.array(
-                [c * (o[0] - cx[k]) + s * (o[1] - cy[k]), -s * (o[0] - cx[k]) + c * (o[1] - cy[k]), o[2] - z0]
-            )
-            dlx = c * dl[:, 0] + s * dl[:, 1]
-            dly = -s * dl[:, 0] + c * dl[:, 1]
-            dlz = dl[:, 2]
-            D = np.stack([dlx, dly, dlz], -1)
-            D = np.where(np.abs(D) < 1e-12, 1e-12, D)
-            for fa, fb, za, zb, m in _DYN_PARTS:
-                lo = np.array([-hl * fa, -hw * fb, za])
-                hi = np.array([hl * fa, hw * fb, zb])
-                t1 = (lo - ol) / D
-                t2 = (hi - ol) / D
-                tmin_ax = np.minimum(t1, t2)
-                tmin = tmin_ax.max(1)
-                tmax = np.maximum(t1, t2).min(1)
-                ok = (tmax >= tmin) & (tmin > 0.05) & (tmin < th[idx])
-                if not ok.any():
-                    continue
-                sel = idx[ok]
-                ax = tmin_ax[ok].argmax(1)
-                sign = -np.sign(D[ok, ax])
-                nl = np.zeros((len(sel), 3))
-                nl[np.arange(len(sel)), ax] = sign
-                th[sel] = tmin[ok]
-                mat[sel] = m
-                obj[sel] = cars.obj[k]
-                normal[sel] = np.stack([c * nl[:, 0] - s * nl[:, 1], s * nl[:, 0] + c * nl[:, 1], nl[:, 2]], -1)
 
     # ------------------------------------------------------------------ shading
 
@@ -282,13 +159,22 @@ class Renderer:
         """
         H, W = self.camera.height, self.camera.width
         hit = self.cast(T_Wc, self.dirs_cam, t)
-        th, d = hit["t"], hit["dirs"]
+        th = hit["t"]
         # this frame's sensor noise, drawn in one call (the same draws for any thread count); with
         # several cores a worker thread draws it (numpy's generator releases the GIL) beside the shading
         bands = 2 if self._ncores() > 1 else 1
         draw = partial(rng.standard_normal, (len(th), 3), dtype=np.float32)
         noise_fut = self._executor().submit(draw) if bands > 1 else None
         valid = np.isfinite(th)
+        col = self._shade(hit, valid)
+        noise = draw() if noise_fut is None else noise_fut.result()
+        rgb, depth = self._tone(col, noise, th, valid, bands)
+        return rgb.reshape(H, W, 3), depth.reshape(H, W)
+
+    def _shade(self, hit: dict[str, np.ndarray], valid: np.ndarray) -> np.ndarray:
+        """Linear colour (H*W, 3) float32, before tone mapping, of every pixel: its hit, or the sky
+        where ``valid`` (H*W,) is False."""
+        d = hit["dirs"]
         vi = np.nonzero(valid)[0]
         si = np.nonzero(~valid)[0]
         # Camera-facing normals and the sun and glow terms for all pixels at once: the (N, 3) @ (3,)
@@ -301,7 +187,7 @@ class Renderer:
         flip = np.nonzero(cosv > 0)[0]
         put_rows(n, flip, -n.take(flip, axis=0))  # face the camera
         lam = np.clip(n @ self.look.sun_dir.astype(np.float32), 0.0, None)
-        col = np.empty((len(th), 3), dtype=np.float32)
+        col = np.empty((len(valid), 3), dtype=np.float32)
         # hit pixels grouped by material (a stable sort keeps the pixel order within a material), so
         # each texture reads contiguous slices
         mat_v = hit["mat"][vi]
@@ -314,7 +200,15 @@ class Renderer:
             for c in range(3):
                 np.divide(d[si, c], dn, out=sky_dir[:, c])
             put_rows(col, si, self._sky(sky_dir, sky_dir @ self.look.sun_dir))
-        noise = draw() if noise_fut is None else noise_fut.result()
+        return col
+
+    def _tone(
+        self, col: np.ndarray, noise: np.ndarray, th: np.ndarray, valid: np.ndarray, bands: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """rgb (H*W, 3) uint8 and depth (H*W,) float32 (0 = sky) of a frame's linear colour col (H*W, 3),
+        sensor noise (H*W, 3) and hit depths th (H*W,), over ``bands`` row bands (the first here,
+        the others in the worker thread)."""
+        H, W = self.camera.height, self.camera.width
         # tone curve and contrast through a lookup table, then vignetting and noise, over row bands
         # (a few long numpy calls each: two threads do not get in each other's way here)
         rgb = np.empty((H * W, 3), dtype=np.uint8)
@@ -333,7 +227,7 @@ class Renderer:
         tone(0)
         for fut in futures:
             fut.result()
-        return rgb.reshape(H, W, 3), depth.reshape(H, W)
+        return rgb, depth
 
     def _ncores(self) -> int:
         """Cores this renderer may use: nthreads, 0 meaning all."""

@@ -40,10 +40,15 @@ from bevfg.io import (
 )
 from bevfg.io.atomic import atomic_write_bytes
 from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
-from bevfg.sim.render import Renderer, make_look
+from bevfg.sim.look import make_look
+from bevfg.sim.render import Renderer
+from bevfg.sim.roads import make_roads
+from bevfg.sim.route import plan_route
 from bevfg.sim.sensors import simulate_gyro, simulate_sensors
-from bevfg.sim.vehicle import body_poses, drive, plan_route
-from bevfg.sim.world import MovingCars, Terrain, World, build_world, make_roads
+from bevfg.sim.terrain import Terrain
+from bevfg.sim.traffic import MovingCars
+from bevfg.sim.vehicle import body_poses, drive
+from bevfg.sim.world import World, build_world
 from bevfg.types import Camera, ImuLog
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "sim"

@@ -23,7 +23,8 @@ import weakref
 
 import numpy as np
 
-from bevfg.sim.materials import Materials, tune_malloc
+from bevfg.sim.materials import Materials
+from bevfg.sim.rows import tune_malloc
 from bevfg.sim.world import World
 
 # shared arrays: name -> (dtype, columns); the inputs of Materials.albedo and its output

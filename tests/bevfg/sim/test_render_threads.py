@@ -10,8 +10,8 @@ import bevfg.sim.render as render
 import bevfg.sim.sequence as sequence
 import bevfg.sim.workers as workers
 from bevfg.sim import load_sim_config, prepare, simulate
-from bevfg.sim.materials import _blend_rows, put_rows
 from bevfg.sim.noise import _TABLE, NoiseBank, mod, smoothstep
+from bevfg.sim.rows import blend_rows, put_rows
 
 SMALL = ["frames=6", "depth=true", "camera.width=160", "camera.height=48", "world.moving_cars=30"]
 
@@ -142,7 +142,7 @@ def test_row_helpers_match_numpy_indexing():
     np.testing.assert_array_equal(dst, want)
     w = rng.random(120, dtype=np.float32)
     for b in (src[::-1].copy(), np.array([0.9, 0.5, 0.1], np.float32), np.float32(0.9)):
-        np.testing.assert_array_equal(_blend_rows(src, w, b), src * (1 - w[:, None]) + w[:, None] * b)
+        np.testing.assert_array_equal(blend_rows(src, w, b), src * (1 - w[:, None]) + w[:, None] * b)
 
 
 def _value_reference(bank: NoiseBank, x, y, wavelength, channel):

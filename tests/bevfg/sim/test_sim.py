@@ -237,10 +237,12 @@ def _integrate(t, v, omega, yaw0=0.0):
 
 def _logs(overrides, seed=11):
     """(gt_motion rows, wheel, imu, drawn errors) of a 60 s drive, without rendering images."""
+    from bevfg.sim.roads import make_roads
+    from bevfg.sim.route import plan_route
     from bevfg.sim.sensors import simulate_sensors
     from bevfg.sim.sequence import _rng
-    from bevfg.sim.vehicle import body_poses, drive, plan_route
-    from bevfg.sim.world import Terrain, make_roads
+    from bevfg.sim.terrain import Terrain
+    from bevfg.sim.vehicle import body_poses, drive
 
     cfg = load_sim_config(None, ["frames=601", *overrides])
     roads = make_roads(cfg.world, _rng(seed, 1))
