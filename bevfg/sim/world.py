@@ -71,23 +71,15 @@ def build_world(
     props = Props(mb, objects, rng, terrain, roads)
     for i in range(nbx):
         for j in range(nby):
-            x0, x1, y0, y1 = rect = roads.block_rect(i, j)
+            rect = roads.block_rect(i, j)
+            x0, x1, y0, y1 = rect
             cxy = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
             if not _near(sparse, cxy, keep_radius + max(x1 - x0, y1 - y0) / 2):
                 continue
             _raised_block(mb, terrain, roads.kerb_h, rect)
             props.block(rect)
-
     # 3. parked cars on the parking strips
-    def keep(xy: np.ndarray) -> bool:
-        return _near(sparse, xy, keep_radius)
-
-    for axis, rd, other in ((0, roads.xr, roads.yr), (1, roads.yr, roads.xr)):
-        for r in np.nonzero(rd.parking)[0]:
-            for c in range(len(other.pos) - 1):
-                a = other.pos[c] + other.half_width[c] + 4.0
-                b = other.pos[c + 1] - other.half_width[c + 1] - 4.0
-                _park_between(props, cfg.parked_car_prob, axis, rd, int(r), a, b, keep)
+    _parked_cars(props, cfg.parked_car_prob, roads, lambda xy: _near(sparse, xy, keep_radius))
     # 4. moving cars
     moving = place_moving_cars(cfg, roads, rng, objects)
     V, F, M, O = mb.build()
@@ -123,6 +115,16 @@ def _raised_block(mb: MeshBuilder, terrain: Terrain, kh: float, rect: tuple[floa
         pts = p + t * (q - p)
         zg = h(pts[:, 0], pts[:, 1])
         mb.wall_strip(p, q, zg - 0.5, zg + kh, Mat.KERB, 0)
+
+
+def _parked_cars(props: Props, prob: float, roads: RoadNetwork, keep) -> None:
+    """Parked cars on every parking strip, block by block, 4 m clear of the crossing roads."""
+    for axis, rd, other in ((0, roads.xr, roads.yr), (1, roads.yr, roads.xr)):
+        for r in np.nonzero(rd.parking)[0]:
+            for c in range(len(other.pos) - 1):
+                a = other.pos[c] + other.half_width[c] + 4.0
+                b = other.pos[c + 1] - other.half_width[c + 1] - 4.0
+                _park_between(props, prob, axis, rd, int(r), a, b, keep)
 
 
 def _park_between(props: Props, prob: float, axis: int, rd: Roads, r: int, a: float, b: float, keep) -> None:
