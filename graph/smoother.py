@@ -16,34 +16,30 @@ built in :mod:`graph.factors`, their noise models in :mod:`graph.noise`):
 6. at the end, :meth:`SlidingWindowSmoother.batch` re-solves all factors of the sequence
    with Levenberg-Marquardt, starting from the fixed-lag estimates.
 
-This module keeps the bookkeeping: which measurements are used (the window-dependent
-checks; the others are in :mod:`graph.checks`), the counters and edge records, the window
-and what leaves it, the initial values and the trajectories.
-
-The fixed-lag smoother's clock is the number of frames added so far (not the frame id
-nor the timestamp): the window always holds the last ``window`` frames, whatever gaps
-there are in the frame ids or the stamps. The one wheel scale state is re-stamped every
-frame so that it never leaves the window.
+Where things are: the keys in :mod:`graph.keys`, the checks of each measurement in
+:mod:`graph.checks`, the counters, warnings and edge records in :mod:`graph.records`, the
+initial values' maths in :mod:`graph.initial`, and the fixed-lag window (what is in it,
+what left it, the batch solve) in :mod:`graph.window`. This module joins them per frame
+and keeps the raw chain and the online estimates.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
-import gtsam
 import numpy as np
 
 from bevfg.types import RelativePose, Trajectory
 from graph import checks, factors, noise
-from graph.config import BiasModel, GraphConfig, SmootherKind
+from graph.config import BiasModel, GraphConfig
 from graph.errors import GraphInputError
-from graph.factors import BiasLink, FrameFactors, from_pose2, to_pose2
+from graph.factors import FrameFactors, from_pose2, to_pose2
 from graph.initial import consensus, velocity_step
 from graph.keys import SCALE_KEY, bias_key, pose_key
 from graph.measurements import GyroIncrement, WheelIncrement
 from graph.records import EdgeRecord, Ledger, Rejection, SmootherStats
+from graph.window import FixedLagWindow
 
 __all__ = ["EdgeRecord", "SlidingWindowSmoother", "SmootherStats"]
 
@@ -66,35 +62,16 @@ class SlidingWindowSmoother:
         self.T_w0 = np.eye(3) if T_w0 is None else np.asarray(T_w0, dtype=np.float64)
         if not checks.is_se2(self.T_w0):
             raise GraphInputError(f"T_w0 must be a (3, 3) SE(2) matrix, got\n{self.T_w0}")
-        lag = float(self.cfg.window - 1)
-        if self.cfg.smoother is SmootherKind.INCREMENTAL:
-            params = gtsam.ISAM2Params()
-            params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-            params.relinearizeSkip = 1
-            self._fls = gtsam.IncrementalFixedLagSmoother(lag, params)
-        else:
-            self._fls = gtsam.BatchFixedLagSmoother(lag, gtsam.LevenbergMarquardtParams())
-        self._lag = lag
-        self._ids: list[int] = []  # frame ids in order added
-        self._stamps: list[float] = []
-        self._seq: dict[int, int] = {}  # frame id -> smoother clock (order added)
-        self._window: deque[int] = deque()  # frame ids whose X(k) is in the smoother
-        self._bias_window: deque[int] = deque()  # frame ids whose B(k) is in the smoother
+        self._window = FixedLagWindow(self.cfg)
+        self._ids, self._stamps = self._window.ids, self._window.stamps  # frame ids and stamps in order added
         self._raw: dict[int, np.ndarray] = {}
         self._online: dict[int, np.ndarray] = {}
-        self._final: dict[int, np.ndarray] = {}  # estimate when the frame left the window
-        self._final_bias: dict[int, float] = {}
         self._cov_online: dict[int, np.ndarray] = {}
-        self._cov_final: dict[int, np.ndarray] = {}
-        self._all = gtsam.NonlinearFactorGraph()  # every factor, for the batch solve
-        self._batch: tuple[int, gtsam.Values] | None = None
-        self._batch_marginals: tuple[int, gtsam.Marginals] | None = None
         self._ledger = Ledger()
         self.events: list[str] = self._ledger.events  # warnings issued
         self.edges: list[EdgeRecord] = self._ledger.edges  # one record per measurement
         self._pending_stamp = 0.0  # stamp of the frame being added
         self._prev_stamp_bad = False  # the previous frame's stamp was not after its predecessor's
-        self._has_scale = False  # the wheel scale state exists
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -110,15 +87,7 @@ class SlidingWindowSmoother:
 
     def window_ids(self) -> list[int]:
         """Frame ids currently in the fixed-lag window (oldest first)."""
-        return list(self._window)
-
-    def _estimate(self, k: int) -> np.ndarray:
-        """(3, 3) current estimate of a frame in the window."""
-        return from_pose2(self._fls.calculateEstimatePose2(pose_key(k)))
-
-    def _current(self, k: int) -> np.ndarray:
-        """(3, 3) latest estimate of any frame: in the window, else when it left it."""
-        return self._final[k] if k in self._final else self._estimate(k)
+        return list(self._window.poses)
 
     def _check_stamp(self, k: int, t: float) -> bool:
         """Warn about a stamp not after the previous one and a gap in the frame ids.
@@ -141,27 +110,14 @@ class SlidingWindowSmoother:
             self._ledger.warn(f"frame {k}: frames {kp + 1}..{k - 1} are missing (gap in frame ids)")
         return stamp_ok
 
-    def _marginalise(self, n: int) -> None:
-        """Frames (and bias states) leaving the window at clock n: keep their final estimates."""
-        while self._window and self._seq[self._window[0]] < n - self._lag:
-            f = self._window.popleft()
-            self._final[f] = self._estimate(f)
-            if self.cfg.record_covariance:
-                self._cov_final[f] = self._marginal(f)
-        while self._bias_window and self._seq[self._bias_window[0]] < n - self._lag:
-            f = self._bias_window.popleft()
-            self._final_bias[f] = self._fls.calculateEstimateDouble(bias_key(f))
-
-    # ------------------------------------------------------------------ validation
-
     def _window_rejection(self, i: int, j: int, k: int, n: int) -> Rejection | None:
         """Visual edge (i, j) must end at the new frame k (clock n) and start in the window."""
         if j != k or i >= j:
             reason = f"edge ({i}, {j}) does not end at the new frame {k} from an earlier frame"
             return Rejection("rejected_index", reason)
-        if i not in self._seq:
+        if i not in self._window.seq:
             return Rejection("rejected_index", f"edge ({i}, {j}) starts at frame {i}, which was never added")
-        if i not in self._window or self._seq[i] < n - self._lag:
+        if not self._window.holds(i, n):
             reason = f"edge ({i}, {j}) starts at frame {i}, outside the {self.cfg.window}-frame window"
             return Rejection("rejected_outside_window", reason)
         return None
@@ -179,7 +135,7 @@ class SlidingWindowSmoother:
 
     def _current_velocity_step(self, k: int) -> np.ndarray:
         """:meth:`_velocity_step` from the latest estimates of the last two frames."""
-        return self._velocity_step({f: self._current(f) for f in self._ids[-2:]}, k)
+        return self._velocity_step({f: self._window.current(f) for f in self._ids[-2:]}, k)
 
     def _consensus_guess(self, k: int, edges: list[RelativePose], wheel: WheelIncrement | None) -> np.ndarray:
         """Initial X(k): the visual prediction that most other predictions agree with.
@@ -189,7 +145,7 @@ class SlidingWindowSmoother:
         become the linearisation point, from which a redescending kernel (Cauchy) could
         not recover.
         """
-        preds = [self._estimate(e.i) @ np.asarray(e.T_ij, dtype=np.float64) for e in edges]
+        preds = [self._window.estimate(e.i) @ np.asarray(e.T_ij, dtype=np.float64) for e in edges]
         if len(preds) == 1 and wheel is None:
             return preds[0]
         info = [np.linalg.inv(noise.visual_covariance(e, self.cfg.visual)) for e in edges]
@@ -197,9 +153,9 @@ class SlidingWindowSmoother:
         kp = self._ids[-1]
         if wheel is not None:
             cov = noise.wheel_covariance(wheel, self.cfg.wheel)
-            voters.append((self._estimate(kp) @ np.asarray(wheel.T_ij, dtype=np.float64), np.linalg.inv(cov)))
+            voters.append((self._window.estimate(kp) @ np.asarray(wheel.T_ij, dtype=np.float64), np.linalg.inv(cov)))
         if len(self._ids) >= 2:
-            T_cv = self._current(kp) @ self._current_velocity_step(k)
+            T_cv = self._window.current(kp) @ self._current_velocity_step(k)
             voters.append((T_cv, np.diag(1.0 / np.square(self.cfg.bridge_sigma))))
         return consensus(preds, voters)
 
@@ -240,24 +196,22 @@ class SlidingWindowSmoother:
         else:
             init = self._add_linked(new, k, n, visual, wheel, gyro)
         new.values.insert(pose_key(k), to_pose2(init))
-        if self._has_scale:
-            new.stamps[SCALE_KEY] = float(n)  # the one scale state never leaves the window
-        self._fls.update(new.graph, new.values, new.stamps)
-        self._all.push_back(new.graph)
-        self._batch = None
-        self._batch_marginals = None
-        self._ids.append(k)
-        self._stamps.append(t)
-        self._seq[k] = n
-        self._window.append(k)
+        self._window.update(new, k, t)
         self._ledger.stats.frames += 1
-        est = self._estimate(k)
+        est = self._window.estimate(k)
         self._online[k] = est
         if self.cfg.record_covariance:
-            self._cov_online[k] = self._marginal(k)
+            self._cov_online[k] = self._window.marginal(k)
         return est
 
-    def _add_first(self, new: FrameFactors, k: int, visual, wheel, gyro) -> np.ndarray:
+    def _add_first(
+        self,
+        new: FrameFactors,
+        k: int,
+        visual: Sequence[RelativePose],
+        wheel: WheelIncrement | None,
+        gyro: GyroIncrement | None,
+    ) -> np.ndarray:
         """The first frame: the prior, nothing else. Returns its initial pose T_w0."""
         factors.add_prior(new, k, self.T_w0, self.cfg.prior_sigma)
         self._ledger.record(k, k, "prior")
@@ -268,11 +222,19 @@ class SlidingWindowSmoother:
         self._raw[k] = self.T_w0.copy()
         return self.T_w0
 
-    def _add_linked(self, new: FrameFactors, k: int, n: int, visual, wheel, gyro) -> np.ndarray:
+    def _add_linked(
+        self,
+        new: FrameFactors,
+        k: int,
+        n: int,
+        visual: Sequence[RelativePose],
+        wheel: WheelIncrement | None,
+        gyro: GyroIncrement | None,
+    ) -> np.ndarray:
         """Factors tying frame k (clock n) to the window. Returns its initial pose."""
         kp = self._ids[-1]
         stamp_ok = self._check_stamp(k, self._pending_stamp)
-        self._marginalise(n)
+        self._window.marginalise(n)
         edges = checks.screen_visual(k, visual, lambda i, j: self._window_rejection(i, j, k, n), self.cfg, self._ledger)
         wheel = checks.screen_wheel(k, kp, wheel, self.cfg.wheel, stamp_ok, self._ledger)
         gyro = checks.screen_gyro(k, kp, gyro, self.cfg, stamp_ok, self._ledger)
@@ -288,7 +250,7 @@ class SlidingWindowSmoother:
         if use_wheel:
             self._add_wheel(new, k, kp, wheel, bridging=not edges)
             if init is None:
-                init = self._estimate(kp) @ np.asarray(wheel.T_ij, dtype=np.float64)
+                init = self._window.estimate(kp) @ np.asarray(wheel.T_ij, dtype=np.float64)
         if not edges and not use_wheel:
             init = self._add_bridge(new, k, kp)
         if gyro is not None:
@@ -297,7 +259,7 @@ class SlidingWindowSmoother:
         return init
 
     def _add_wheel(self, new: FrameFactors, k: int, kp: int, wheel: WheelIncrement, bridging: bool) -> None:
-        self._has_scale = factors.add_wheel(new, kp, k, wheel, self.cfg.wheel, self._has_scale)
+        self._window.has_scale = factors.add_wheel(new, kp, k, wheel, self.cfg.wheel, self._window.has_scale)
         self._ledger.record(kp, k, "wheel")
         self._ledger.stats.wheel_factors += 1
         if bridging and self.cfg.sensors.visual:
@@ -315,28 +277,20 @@ class SlidingWindowSmoother:
             f"frame {k}: no usable visual edge and no wheel increment; bridged from frame {kp} "
             f"with a constant-velocity guess (sigmas {', '.join(f'{x:.3g}' for x in sig)})"
         )
-        return self._estimate(kp) @ T_pk
+        return self._window.estimate(kp) @ T_pk
 
     def _add_gyro(self, new: FrameFactors, k: int, kp: int, n: int, gyro: GyroIncrement) -> None:
         gc = self.cfg.gyro
         dt = gyro.t1 - gyro.t0 if gyro.t1 > gyro.t0 else self._pending_stamp - self._stamps[-1]
         link = None
         if gc.bias_model is BiasModel.STATE:
-            link = self._bias_link(k, n)
-            self._bias_window.append(k)
+            link = self._window.bias_link(n, self._pending_stamp)
+            if link is None and self._window.final_bias:
+                self._ledger.warn(f"frame {k}: gyro bias chain restarted (no bias state left in the window)")
+            self._window.biases.append(k)
         factors.add_gyro(new, kp, k, gyro, dt, gc, link, float(n))
         self._ledger.record(kp, k, "gyro")
         self._ledger.stats.gyro_factors += 1
-
-    def _bias_link(self, k: int, n: int) -> BiasLink | None:
-        """The bias state B(k) chains to the latest one in the window, if any (else it restarts)."""
-        if self._bias_window and self._seq[self._bias_window[-1]] >= n - self._lag:
-            b_prev = self._bias_window[-1]
-            dt_b = self._pending_stamp - self._stamps[self._seq[b_prev]]
-            return BiasLink(b_prev, dt_b, self._fls.calculateEstimateDouble(bias_key(b_prev)))
-        if self._final_bias:
-            self._ledger.warn(f"frame {k}: gyro bias chain restarted (no bias state left in the window)")
-        return None
 
     def _raw_step(self, k: int, kp: int, edges: list[RelativePose], wheel: WheelIncrement | None) -> np.ndarray:
         """Raw chain: the consecutive visual edge (the paper baseline), else a fallback."""
@@ -353,82 +307,42 @@ class SlidingWindowSmoother:
 
     # ------------------------------------------------------------------ outputs
 
-    def _trajectory(self, poses: Iterable[np.ndarray]) -> Trajectory:
-        P = np.array(list(poses)).reshape(-1, 3, 3)
-        return Trajectory(np.asarray(self._stamps), P, np.asarray(self._ids, dtype=np.int64))
-
     def raw_chain(self) -> Trajectory:
         """Consecutive visual edges chained, no smoothing (the paper baseline).
 
         A frame without its consecutive edge uses the most recent skip edge, else the
         wheel increment, else a constant-velocity step (counted in ``stats.raw_fallbacks``).
         """
-        return self._trajectory(self._raw[k] for k in self._ids)
+        return self._window.trajectory(self._raw[k] for k in self._ids)
 
     def online(self) -> Trajectory:
         """Each frame's estimate at the moment it was added (causal)."""
-        return self._trajectory(self._online[k] for k in self._ids)
+        return self._window.trajectory(self._online[k] for k in self._ids)
 
     def smoothed(self) -> Trajectory:
         """Fixed-lag output: each frame's estimate when it left the window, the window's at the end."""
-        window = set(self._window)
-        return self._trajectory(self._estimate(k) if k in window else self._final[k] for k in self._ids)
-
-    def _batch_values(self) -> gtsam.Values:
-        if self._batch is not None and self._batch[0] == len(self._ids):
-            return self._batch[1]
-        if not self._ids:
-            raise GraphInputError("no frames added yet")
-        init = gtsam.Values()
-        window, bias_window = set(self._window), set(self._bias_window)
-        for k in self._ids:
-            init.insert(pose_key(k), to_pose2(self._estimate(k) if k in window else self._final[k]))
-        for k in self._bias_window:
-            init.insert(bias_key(k), self._fls.calculateEstimateDouble(bias_key(k)))
-        for k, b in self._final_bias.items():
-            if k not in bias_window:
-                init.insert(bias_key(k), b)
-        if self._has_scale:
-            init.insert(SCALE_KEY, self._fls.calculateEstimateDouble(SCALE_KEY))
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.cfg.batch_max_iterations)
-        result = gtsam.LevenbergMarquardtOptimizer(self._all, init, params).optimize()
-        self._batch = (len(self._ids), result)
-        return result
+        return self._window.trajectory(self._window.smoothed_poses())
 
     def batch(self) -> Trajectory:
         """Full-batch Levenberg-Marquardt over every factor of the sequence (offline best answer)."""
-        result = self._batch_values()
-        return self._trajectory(from_pose2(result.atPose2(pose_key(k))) for k in self._ids)
+        result = self._window.batch_values()
+        return self._window.trajectory(from_pose2(result.atPose2(pose_key(k))) for k in self._ids)
 
     def gyro_bias(self, which: str = "smoothed") -> dict[int, float]:
         """Estimated gyro bias (rad/s) per frame with a bias state (``bias_model: state``)."""
         if which == "batch":
-            result = self._batch_values()
-            return {k: result.atDouble(bias_key(k)) for k in sorted(set(self._final_bias) | set(self._bias_window))}
-        out = dict(self._final_bias)
-        out.update({k: self._fls.calculateEstimateDouble(bias_key(k)) for k in self._bias_window})
-        return out
+            result = self._window.batch_values()
+            frames = sorted(set(self._window.final_bias) | set(self._window.biases))
+            return {k: result.atDouble(bias_key(k)) for k in frames}
+        return self._window.smoothed_bias()
 
     def wheel_scale(self, which: str = "smoothed") -> float | None:
         """Estimated wheel scale ``1 + s`` (wheel distance / true distance), None without a scale state."""
-        if not self._has_scale:
+        if not self._window.has_scale:
             return None
         if which == "batch":
-            return 1.0 + self._batch_values().atDouble(SCALE_KEY)
-        return 1.0 + self._fls.calculateEstimateDouble(SCALE_KEY)
-
-    def _marginal(self, k: int) -> np.ndarray:
-        if self.cfg.smoother is SmootherKind.INCREMENTAL:
-            return np.asarray(self._fls.marginalCovariance(pose_key(k)))
-        window_factors = gtsam.NonlinearFactorGraph()
-        all_factors = self._fls.getFactors()
-        for idx in range(all_factors.size()):
-            f = all_factors.at(idx)
-            if f is not None:
-                window_factors.push_back(f)
-        marginals = gtsam.Marginals(window_factors, self._fls.calculateEstimate())
-        return np.asarray(marginals.marginalCovariance(pose_key(k)))
+            return 1.0 + self._window.batch_values().atDouble(SCALE_KEY)
+        return 1.0 + self._window.scale()
 
     def marginal_covariance(self, k: int, which: str = "smoothed") -> np.ndarray:
         """(3, 3) marginal covariance of X(k) in its local tangent (x, y, theta).
@@ -442,17 +356,15 @@ class SlidingWindowSmoother:
             GraphInputError: unknown frame, or a covariance that was not recorded.
         """
         k = int(k)
-        if k not in self._seq:
+        if k not in self._window.seq:
             raise GraphInputError(f"frame {k} was never added")
         if which == "batch":
-            if self._batch_marginals is None or self._batch_marginals[0] != len(self._ids):
-                self._batch_marginals = (len(self._ids), gtsam.Marginals(self._all, self._batch_values()))
-            return np.asarray(self._batch_marginals[1].marginalCovariance(pose_key(k)))
+            return self._window.batch_marginal(k)
         if which == "smoothed":
-            if k in self._window:
-                return self._marginal(k)
-            if k in self._cov_final:
-                return self._cov_final[k]
+            if k in self._window.poses:
+                return self._window.marginal(k)
+            if k in self._window.cov_final:
+                return self._window.cov_final[k]
         elif which == "online":
             if k in self._cov_online:
                 return self._cov_online[k]
