@@ -148,15 +148,15 @@ def add_wheel(new: FrameFactors, kp: int, k: int, wheel: WheelIncrement, wc: Whe
     Returns:
         whether the scale state S exists after this call.
     """
-    wheel_noise = noise.wheel_noise(wheel, wc)
+    model = noise.wheel_noise(wheel, wc)
     if wc.scale_model is not ScaleModel.STATE:
         T_pk = to_pose2(np.asarray(wheel.T_ij))
-        new.graph.add(gtsam.BetweenFactorPose2(pose_key(kp), pose_key(k), T_pk, wheel_noise))
+        new.graph.add(gtsam.BetweenFactorPose2(pose_key(kp), pose_key(k), T_pk, model))
         return has_scale
     if not has_scale:
         new.graph.add(gtsam.PriorFactorDouble(SCALE_KEY, 0.0, noise.scale_prior_noise(wc)))
         new.values.insert(SCALE_KEY, 0.0)
-    new.graph.add(_wheel_scale_factor(wheel_noise, [pose_key(kp), pose_key(k), SCALE_KEY], np.asarray(wheel.T_ij)))
+    new.graph.add(_wheel_scale_factor(model, [pose_key(kp), pose_key(k), SCALE_KEY], np.asarray(wheel.T_ij)))
     return True
 
 
