@@ -156,7 +156,7 @@ class SensorsConfig:
 
 @dataclass(frozen=True)
 class GraphConfig:
-    """The sliding-window Pose2 graph (issue 7). See docs/graph.md."""
+    """The sliding-window Pose2 graph. See docs/graph.md."""
 
     window: int = 20  # frames kept in the fixed-lag window (older frames are marginalised)
     max_visual_edges: int = 3  # K: visual edges per new frame, to the K most recent frames offered
