@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from network.checkpoint import model_from_checkpoint
 from network.export import ENCODER_FILE, MATCHER_FILE, export_onnx
 from network.onnx_runner import OnnxMaps, OnnxOdometry
-from network.train import model_from_checkpoint
 
 NAMES = ("w_pos", "w_valid", "desc")  # encoder outputs; the matcher's inputs are NAME_i, NAME_j
 

@@ -25,8 +25,8 @@ from bevfg.pipeline.run import DEFAULT_MODEL, RunOptions, resolve_frontend, reso
 
 def _reexported(model: Path, out: Path) -> Path:
     """A copy of the model directory with encoder.onnx / matcher.onnx written by the current export code."""
+    from network.checkpoint import model_from_checkpoint
     from network.export import export_onnx
-    from network.train import model_from_checkpoint
 
     shutil.copytree(model, out, ignore=shutil.ignore_patterns("*.onnx"))
     net, _ = model_from_checkpoint(out / "model.pt")

@@ -1,4 +1,4 @@
-"""Pose loss (METHOD.md §2.7) and the optional depth supervision.
+"""Pose loss (METHOD.md §2.7) and the optional match, depth and attitude supervision.
 
 ``L = |tx - tx*| + |ty - ty*| + alpha * |wrap(theta - theta*)|``, averaged over the batch,
 alpha = 10 (paper). We use the paper's written form (an angle difference) rather than
@@ -12,12 +12,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["attitude_loss", "depth_bin_targets", "depth_ce", "pose_loss", "se2_theta"]
+from network.config import NetworkConfig
+from network.keypoints import sample_bilinear
+from network.se2 import se2_theta, wrap_angle
 
-
-def se2_theta(T: torch.Tensor) -> torch.Tensor:
-    """Heading (B,) in radians of SE(2) matrices (B, 3, 3)."""
-    return torch.atan2(T[:, 1, 0], T[:, 0, 0])
+__all__ = ["attitude_loss", "depth_bin_targets", "depth_ce", "match_ce", "match_loss", "pose_loss"]
 
 
 def pose_loss(
@@ -38,9 +37,57 @@ def pose_loss(
     ex = (T_pred[:, 0, 2] - T_gt[:, 0, 2]).abs()
     ey = (T_pred[:, 1, 2] - T_gt[:, 1, 2]).abs()
     d = se2_theta(T_pred) - se2_theta(T_gt)
-    et = torch.atan2(torch.sin(d), torch.cos(d)).abs()
+    et = wrap_angle(d).abs()
     loss = (ex + ey + alpha * et).mean()
     return loss, {"tx": ex.mean().detach(), "ty": ey.mean().detach(), "theta": et.mean().detach()}
+
+
+# ----------------------------------------------------------------------------- match supervision
+
+
+def _true_matches(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where the true motion puts each keypoint of frame i in frame j (B, N, 2), and which count (B, N).
+
+    ``est.kpts_i``: (B, N, 2) keypoints of frame i, metres; ``T_gt``: (B, 3, 3) true ``T_ij``.
+    """
+    kp_i = est.kpts_i.float()
+    R_ij, t_ij = T_gt[:, :2, :2], T_gt[:, :2, 2]
+    q_true = torch.einsum("bji,bnj->bni", R_ij, kp_i - t_ij[:, None, :])  # R_ij^T (p - t_ij) = T_ji p
+    c = net_cfg.cell
+    lo = torch.tensor([net_cfg.x_min + c, net_cfg.y_min + c], device=kp_i.device)
+    hi = torch.tensor([net_cfg.x_max - c, net_cfg.y_max - c], device=kp_i.device)
+    inside = ((q_true > lo) & (q_true < hi)).all(-1)
+    inside &= ((q_true - kp_i).abs() < net_cfg.window_m - c).all(-1)
+    return q_true.detach(), inside
+
+
+def match_ce(est, T_gt: torch.Tensor, model) -> torch.Tensor:
+    """Mean -log p(true match) over the keypoints whose true match is in the grid and window.
+
+    ``est``: a :class:`network.model.PoseEstimate` with ``kpts_i`` (B, N, 2) and ``prob``
+    (B, N, rows * cols); ``T_gt``: (B, 3, 3) true ``T_ij``; ``model``: its ``cfg`` and ``grid``.
+    """
+    cfg = model.cfg
+    q_true, inside = _true_matches(est, T_gt, cfg)
+    B, N, _ = est.prob.shape
+    prob_maps = est.prob.float().reshape(B * N, 1, cfg.bev_rows, cfg.bev_cols)
+    p = sample_bilinear(prob_maps, q_true.reshape(B * N, 1, 2), model.grid).reshape(B, N)
+    ce = -torch.log(p.clamp(min=1e-12))
+    return (ce * inside).sum() / inside.sum().clamp(min=1)
+
+
+def match_loss(est, T_gt: torch.Tensor, net_cfg: NetworkConfig) -> torch.Tensor:
+    """Mean Huber distance (m) between soft matches and the true positions of the keypoints.
+
+    The true match of keypoint p (frame i, body metres) is ``T_ji p``; keypoints whose true
+    match leaves the grid or the search window are not counted. ``est``: a
+    :class:`network.model.PoseEstimate` with ``kpts_i``, ``kpts_j`` (B, N, 2); ``T_gt``: (B, 3, 3).
+    """
+    q_true, inside = _true_matches(est, T_gt, net_cfg)
+    c = net_cfg.cell
+    err = (est.kpts_j.float() - q_true).norm(dim=-1)
+    huber = torch.where(err < c, 0.5 * err**2 / c, err - 0.5 * c)
+    return (huber * inside).sum() / inside.sum().clamp(min=1)
 
 
 # ----------------------------------------------------------------------------- depth supervision

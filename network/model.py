@@ -24,14 +24,9 @@ from network.config import NetworkConfig
 from network.keypoints import block_soft_argmax, cell_centres, grid_of, sample_bilinear
 from network.lift_splat import LiftSplat
 from network.matcher import soft_match
-from network.procrustes import (
-    pitch_aware_translation,
-    procrustes_covariance,
-    se2_inverse,
-    se2_matrix,
-    weighted_procrustes,
-)
+from network.procrustes import pitch_aware_translation, procrustes_covariance, weighted_procrustes
 from network.regress import RegressHead
+from network.se2 import se2_from_xyt, se2_inverse, se2_matrix
 from network.unet import UNetHead
 
 __all__ = ["BEVMaps", "BEVOdometryNet", "PoseEstimate"]
@@ -234,7 +229,7 @@ class BEVOdometryNet(nn.Module):
             T_gct = se2_inverse(se2_matrix(gct.R, gct.t))
             cov = self._covariance(kp_i, m.xy, w, T_gct, sol.ok)
             # Predicted rotation, translation from the ground-truth-rotation solve.
-            T_ij = torch.cat([torch.cat([T_ij[:, :2, :2], T_gct[:, :2, 2:]], dim=-1), T_ij[:, 2:]], dim=1)
+            T_ij = se2_matrix(T_ij[:, :2, :2], T_gct[:, :2, 2])
         else:
             cov = self._covariance(kp_i, m.xy, w, T_ij, sol.ok)
         return PoseEstimate(T_ij, cov, sol.ok, kp_i, m.xy, w, m.score, m.prob)
@@ -252,9 +247,7 @@ class BEVOdometryNet(nn.Module):
         """The "BEV + CNNs + MLPs" baseline: T_ij and a diagonal covariance straight from the maps."""
         cfg = self.cfg
         xi, log_var = self.regressor(maps_i.desc, maps_j.desc)  # (B, 3) each: T_ij directly, no inversion
-        c, s = torch.cos(xi[:, 2]), torch.sin(xi[:, 2])
-        R = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
-        T_ij = se2_matrix(R, xi[:, :2])
+        T_ij = se2_from_xyt(xi)
         floor = torch.tensor([cfg.cov_floor_xy, cfg.cov_floor_xy, cfg.cov_floor_theta], dtype=xi.dtype) ** 2
         var = cfg.cov_scale * torch.exp(log_var) + floor.to(xi.device)
         cov = var.unsqueeze(-1) * torch.eye(3, dtype=xi.dtype, device=xi.device)  # diag (diag_embed has no ONNX form)

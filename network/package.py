@@ -17,8 +17,8 @@ import torch
 
 from bevfg.config import to_dict
 from bevfg.io import atomic_write_text
+from network.checkpoint import camera_to_dict, load_checkpoint, model_from_checkpoint
 from network.dataset import input_camera
-from network.train import camera_to_dict, load_checkpoint, model_from_checkpoint
 
 #: Model-card fields package_model writes itself (everything else is an extra field).
 _GENERATED = ("name", "created", "network", "network_config", "camera", "training", "validation", "parameters", "files")

@@ -29,13 +29,14 @@ from typing import NamedTuple
 
 import torch
 
+from network.se2 import se2_inverse, se2_matrix  # noqa: F401  (re-export: scripts import them from here)
+
 __all__ = [
     "DEGENERATE_STD",
     "ProcrustesResult",
     "inverse_3x3",
+    "pitch_aware_translation",
     "procrustes_covariance",
-    "se2_inverse",
-    "se2_matrix",
     "weighted_procrustes",
 ]
 
@@ -151,20 +152,6 @@ def pitch_aware_translation(
     delta = (s_rg - s_g * s_r) / det
     ty = (wn * r[..., 1]).sum(1)
     return torch.stack([tx, ty], dim=-1), delta
-
-
-def se2_matrix(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    """(B, 3, 3) SE(2) matrices from rotations (B, 2, 2) and translations (B, 2)."""
-    B = R.shape[0]
-    top = torch.cat([R, t.unsqueeze(-1)], dim=-1)  # (B, 2, 3)
-    bottom = torch.tensor([0.0, 0.0, 1.0], dtype=R.dtype, device=R.device).expand(B, 1, 3)
-    return torch.cat([top, bottom], dim=1)
-
-
-def se2_inverse(T: torch.Tensor) -> torch.Tensor:
-    """Inverse of SE(2) matrices (B, 3, 3) via R^T."""
-    R_t = T[:, :2, :2].transpose(1, 2)
-    return se2_matrix(R_t, -(R_t @ T[:, :2, 2:]).squeeze(-1))
 
 
 def inverse_3x3(M: torch.Tensor) -> torch.Tensor:

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from network.backbone import make_norm
+from network.se2 import wrap_angle
 
 __all__ = ["LOG_VAR_RANGE", "RegressHead", "regress_nll"]
 
@@ -71,5 +72,5 @@ def regress_nll(xi: torch.Tensor, log_var: torch.Tensor, xi_gt: torch.Tensor) ->
     Only ``log_var`` receives a gradient. The angle error is wrapped to (-pi, pi].
     """
     e = (xi - xi_gt).detach()
-    e = torch.cat([e[:, :2], torch.atan2(torch.sin(e[:, 2:]), torch.cos(e[:, 2:]))], dim=1)
+    e = torch.cat([e[:, :2], wrap_angle(e[:, 2:])], dim=1)
     return 0.5 * (e**2 * torch.exp(-log_var) + log_var).sum(dim=1).mean()

@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from network.train import load_train_config, train
+    from network.train import train
+    from network.train_config import load_train_config
 
     cfg = load_train_config(resolve_train_config(args.config), args.overrides)
     out = Path(cfg.out)

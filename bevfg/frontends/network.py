@@ -58,8 +58,8 @@ class NetworkFrontEnd:
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
         import torch
 
+        from network.checkpoint import model_from_checkpoint
         from network.dataset import input_camera, preprocess
-        from network.train import model_from_checkpoint
 
         model = Path(model)
         if not model.exists():

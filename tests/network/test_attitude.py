@@ -194,7 +194,7 @@ def test_a_given_attitude_model_exports_with_an_attitude_input(tmp_path):
 
 
 def test_a_new_attitude_head_keeps_its_init_when_fine_tuning():
-    from network.train import load_grown
+    from network.checkpoint import load_grown
 
     old, _ = _tiny_model("none")
     new, _ = _tiny_model("learned")
@@ -207,8 +207,9 @@ def test_a_new_attitude_head_keeps_its_init_when_fine_tuning():
 @pytest.mark.slow
 def test_training_the_attitude_head_lowers_its_error(tiny_sim_root, tmp_path):
     from bevfg.data import open_sequence
+    from network.checkpoint import model_from_checkpoint
     from network.heldout import predict_steps
-    from network.train import model_from_checkpoint, train
+    from network.train import train
     from tests.network.test_train import _cfg, _column
 
     cfg = _cfg(tiny_sim_root, tmp_path / "run", max_steps=40, attitude_weight=1.0)

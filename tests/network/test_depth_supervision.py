@@ -53,9 +53,9 @@ def test_depth_ce_gradient():
 def test_the_depth_head_fits_rendered_depth(tiny_sim_depth_root):
     """The depth cross-entropy alone, on two frames: its gradient reaches the depth head and fits it."""
     from bevfg.data import open_sequence
+    from network.checkpoint import build_model
     from network.config import load_network_config
     from network.dataset import FrameStore
-    from network.train import build_model
     from tests.conftest import TINY_NET
 
     torch.manual_seed(0)

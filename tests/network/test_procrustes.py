@@ -13,10 +13,10 @@ from network.procrustes import (
     inverse_3x3,
     pitch_aware_translation,
     procrustes_covariance,
-    se2_matrix,
     weighted_procrustes,
 )
-from network.procrustes import se2_inverse as se2_inverse_t
+from network.se2 import se2_inverse as se2_inverse_t
+from network.se2 import se2_matrix
 
 RNG_SEED = 7
 

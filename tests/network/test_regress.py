@@ -15,7 +15,8 @@ from network.export import export_onnx
 from network.model import BEVOdometryNet
 from network.onnx_runner import OnnxOdometry
 from network.regress import RegressHead, regress_nll
-from network.train import TrainConfig, train
+from network.train import train
+from network.train_config import TrainConfig
 from tests.conftest import TINY_NET
 
 REGRESS = ["bev_norm=mass", "input_highpass=true", "pose_head=regress"]
@@ -156,8 +157,8 @@ def test_regress_rejects_match_losses(tiny_sim_root, tmp_path):
 def test_frontends_refuse_the_other_head(tmp_path):
     from bevfg.config import to_dict
     from bevfg.frontends import make_frontend
+    from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
     from network.package import package_model
-    from network.train import CHECKPOINT_FORMAT, camera_to_dict
 
     net = _net()
     ckpt = tmp_path / "regress.ckpt"

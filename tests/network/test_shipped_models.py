@@ -17,8 +17,8 @@ SHIPPED = {"bevdwpvo-cpu": "none", "bevdwpvo-cpu-level": "given"}
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_a_shipped_model_is_what_its_card_says_and_both_backends_agree(name):
+    from network.checkpoint import model_from_checkpoint
     from network.onnx_runner import OnnxOdometry
-    from network.train import model_from_checkpoint
 
     d = MODELS / name
     card = json.loads((d / "model_card.json").read_text())

@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from bevfg.config import from_dict
-from network.train import TrainConfig, load_checkpoint, model_from_checkpoint, train
+from network.checkpoint import load_checkpoint, model_from_checkpoint
+from network.train import train
+from network.train_config import TrainConfig
 from tests.conftest import TINY_NET
 
 
@@ -88,7 +90,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(tiny_sim_root, tmp_path):
 def test_match_loss_zero_at_true_matches_and_grows_with_error():
     from bevfg.geometry import se2, transform_points
     from network.config import load_network_config
-    from network.train import match_loss
+    from network.losses import match_loss
 
     cfg = load_network_config("cpu")
     T_ij = se2(1.5, 0.2, 0.1)
@@ -109,7 +111,7 @@ def test_match_ce_small_at_confident_true_matches_large_elsewhere():
     from bevfg.geometry import se2, transform_points
     from network.config import load_network_config
     from network.keypoints import cell_centres, grid_of
-    from network.train import match_ce
+    from network.losses import match_ce
 
     cfg = load_network_config("cpu")
 
@@ -142,11 +144,11 @@ def test_match_ce_small_at_confident_true_matches_large_elsewhere():
 def test_ukvw_checkpoint_matches_without_validity(tmp_path):
     """A model trained with use_valid=false is evaluated, exported and run without validity weights."""
     from bevfg.config import to_dict
+    from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
     from network.config import load_camera, load_network_config
     from network.export import export_onnx
     from network.model import BEVOdometryNet
     from network.onnx_runner import OnnxOdometry
-    from network.train import CHECKPOINT_FORMAT, camera_to_dict
 
     cfg = load_network_config("cpu", TINY_NET)
     torch.manual_seed(0)
@@ -219,7 +221,7 @@ def test_mirrored_pairs_train_on_the_flipped_images_and_labels(tiny_sim_root, tm
 @pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "configs" / "train").glob("*.yaml")))
 def test_every_shipped_training_config_loads_strictly(path):
     from network.config import load_network_config
-    from network.train import load_train_config
+    from network.train_config import load_train_config
 
     cfg = load_train_config(path)
     load_network_config(cfg.network, cfg.network_overrides)

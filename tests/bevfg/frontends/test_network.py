@@ -13,10 +13,10 @@ from bevfg.data import open_sequence
 from bevfg.frontends import make_frontend
 from bevfg.geometry import nonholonomic_step
 from network.calibrate import gap_factor
+from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
 from network.config import load_network_config
 from network.model import BEVOdometryNet
 from network.package import package_model
-from network.train import CHECKPOINT_FORMAT, camera_to_dict
 from tests.conftest import TINY_NET
 
 
