@@ -174,7 +174,7 @@ def model_from_checkpoint(
     ``camera``: the camera of the images the model will see (a source camera: cropped and resized
     to the network's input, :func:`network.dataset.input_camera`); default the checkpoint's own.
     ``net_overrides``: ``key=value`` changes to its network config that keep the weights' shapes
-    (the input size or crop, the pitch-aware solve: test-time study rows); a change of the input
+    (the input size or crop, the pitch-aware solve: a model evaluated at test time); a change of the input
     needs ``camera``.
     """
     from network.dataset import input_camera

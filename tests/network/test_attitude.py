@@ -12,7 +12,8 @@ import torch
 from bevfg.types import Camera
 from network.config import NetworkConfig, load_camera
 from network.dataset import frame_attitude
-from network.lift_splat import LiftSplat, attitude_rotation, ground_log_prior_torch
+from network.frustum import attitude_rotation, ground_log_prior_torch
+from network.lift_splat import LiftSplat
 from tests.network.test_lift_splat import TINY
 
 CFG = dataclasses.replace(TINY, depth_prior="ground", depth_max=30.0, depth_bins=57)

@@ -12,7 +12,7 @@ from bevfg.frontends import make_frontend
 from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
 from network.config import load_camera, load_network_config
 from network.dataset import FrameStore, crop_rows, input_camera, preprocess
-from network.lift_splat import ground_depth
+from network.frustum import ground_depth
 from network.model import BEVOdometryNet
 from network.package import package_model
 from tests.conftest import TINY_NET, project_body_point

@@ -12,17 +12,8 @@ from bevfg.errors import ConfigError
 from bevfg.geometry import T_BODY_CAM_FORWARD
 from bevfg.types import Camera
 from network.config import NetworkConfig, load_camera
-from network.lift_splat import (
-    LiftSplat,
-    _voxel_pooling_rows,
-    create_frustum,
-    get_geometry,
-    ground_depth,
-    ground_log_prior,
-    voxel_indices,
-    voxel_pooling,
-    voxel_pooling_reference,
-)
+from network.frustum import create_frustum, get_geometry, ground_depth, ground_log_prior, voxel_indices
+from network.lift_splat import LiftSplat, _voxel_pooling_rows, voxel_pooling, voxel_pooling_reference
 
 TINY = NetworkConfig(
     name="tiny",

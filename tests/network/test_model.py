@@ -152,7 +152,7 @@ def test_every_named_config_loads_and_builds_indices():
         cfg = load_network_config(name)
         assert cfg.desc_dim == 248, name
         cam = load_camera("kitti" if cfg.backbone == "resnet50" else "sim", cfg)
-        from network.lift_splat import voxel_indices
+        from network.frustum import voxel_indices
 
         vi = voxel_indices(cam, cfg)
         assert len(vi.point) > 1000, f"{name}: almost nothing of the frustum lands in the grid"
