@@ -20,6 +20,8 @@ __all__ = ["DataConfig", "OptimConfig", "TrainConfig", "check_network_fits", "ch
 
 @dataclass(frozen=True)
 class DataConfig:
+    """Where the training and validation pairs come from, and how many per epoch."""
+
     train: tuple[str, ...] = ("data/sim/train",)  # dataset roots or sequence directories
     val: tuple[str, ...] = ("data/sim/val",)
     pairs: PairConfig = field(default_factory=PairConfig)
@@ -34,6 +36,8 @@ class DataConfig:
 
 @dataclass(frozen=True)
 class OptimConfig:
+    """Optimiser, schedule, stopping rule and the weights of the losses."""
+
     batch_size: int = 8  # pairs per optimiser step (over all ranks)
     lr: float = 1e-4  # Adam learning rate (paper)
     weight_decay: float = 1e-4  # paper
@@ -62,6 +66,8 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """A training run: the network, its data and optimiser, and the run directory's bookkeeping."""
+
     network: str = "cpu"  # network config name (configs/network/NAME.yaml) or path
     network_overrides: tuple[str, ...] = ()  # key=value overrides of the network config
     data: DataConfig = field(default_factory=DataConfig)
