@@ -223,9 +223,11 @@ class _Trainer:
         return TrainState()
 
     def done(self) -> bool:
+        """Whether the run has taken its steps or spent its time budget."""
         return self.state.step >= self.total or self.state.train_seconds >= self.budget_s
 
     def save(self, path: Path) -> None:
+        """Checkpoint the run to ``path`` (rank 0 only)."""
         if self.proc.main:
             save_checkpoint(path, cfg=self.cfg, net_cfg=self.net_cfg, camera=self.data.store.camera,
                             model=self.model, opt=self.opt, sched=self.sched, state=self.state,
