@@ -12,7 +12,8 @@ import torch
 from bevfg.types import Camera
 from network.config import NetworkConfig, load_camera
 from network.dataset import frame_attitude
-from network.lift_splat import LiftSplat, attitude_rotation, ground_log_prior_torch
+from network.frustum import attitude_rotation, ground_log_prior_torch
+from network.lift_splat import LiftSplat
 from tests.network.test_lift_splat import TINY
 
 CFG = dataclasses.replace(TINY, depth_prior="ground", depth_max=30.0, depth_bins=57)
@@ -194,7 +195,7 @@ def test_a_given_attitude_model_exports_with_an_attitude_input(tmp_path):
 
 
 def test_a_new_attitude_head_keeps_its_init_when_fine_tuning():
-    from network.train import load_grown
+    from network.checkpoint import load_grown
 
     old, _ = _tiny_model("none")
     new, _ = _tiny_model("learned")
@@ -207,8 +208,9 @@ def test_a_new_attitude_head_keeps_its_init_when_fine_tuning():
 @pytest.mark.slow
 def test_training_the_attitude_head_lowers_its_error(tiny_sim_root, tmp_path):
     from bevfg.data import open_sequence
+    from network.checkpoint import model_from_checkpoint
     from network.heldout import predict_steps
-    from network.train import model_from_checkpoint, train
+    from network.train import train
     from tests.network.test_train import _cfg, _column
 
     cfg = _cfg(tiny_sim_root, tmp_path / "run", max_steps=40, attitude_weight=1.0)
