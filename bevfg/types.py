@@ -6,6 +6,7 @@ Conventions are those of :mod:`bevfg.geometry`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -77,6 +78,16 @@ class Camera:
         return Camera(K, np.array(self.T_body_cam, dtype=np.float64), int(width), int(height))
 
 
+class MatchFailure(Enum):
+    """Why a front end's ``match`` gave no usable relative pose (``RelativePose.failure``)."""
+
+    TOO_FEW_MATCHES = "too_few_matches"  # fewer correspondences than the solver needs
+    TOO_FEW_INLIERS = "too_few_inliers"  # the robust fit kept too few of them
+    DEGENERATE = "degenerate"  # the solve is ill-conditioned (collinear points, no weight, ...)
+    LOW_PARALLAX = "low_parallax"  # the image moved too little for a monocular pair
+    ESSENTIAL_FAILED = "essential_failed"  # no essential matrix was found
+
+
 @dataclass(frozen=True)
 class RelativePose:
     """One relative-pose measurement between frames i and j (i before j).
@@ -89,6 +100,7 @@ class RelativePose:
         score: front-end confidence (larger is better), e.g. the sum of match weights.
         ok: False when the solver flagged the result as degenerate.
         diagnostics: free-form scalars for logging (``edges.csv``).
+        failure: why the match failed, when the front end says (never set with ``ok`` true).
     """
 
     i: int
@@ -98,6 +110,11 @@ class RelativePose:
     score: float = 1.0
     ok: bool = True
     diagnostics: dict[str, float] = field(default_factory=dict)
+    failure: MatchFailure | None = None
+
+    def __post_init__(self):
+        if self.ok and self.failure is not None:
+            raise ValueError(f"a relative pose with ok=True cannot carry failure {self.failure}")
 
 
 @dataclass(frozen=True)

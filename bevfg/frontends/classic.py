@@ -35,13 +35,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bevfg.errors import BevfgError
-from bevfg.frontends import FrameCode
+from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import camera_to_body, se2_xyt, se3, se3_inverse, se3_to_se2
-from bevfg.types import Camera, RelativePose
+from bevfg.types import Camera, MatchFailure, RelativePose
 
 __all__ = ["ClassicFrame", "ClassicFrontEnd", "camera_motion_to_body"]
-
-_FAIL = {"too_few_matches": 1.0, "low_parallax": 2.0, "essential_failed": 3.0, "too_few_inliers": 4.0}
 
 
 def camera_motion_to_body(R_ji: np.ndarray, t_ji: np.ndarray, T_body_cam: np.ndarray) -> np.ndarray:
@@ -99,7 +97,7 @@ class ClassicFrame:
         return out
 
 
-class ClassicFrontEnd:
+class ClassicFrontEnd(FrontEnd):
     """Monocular essential-matrix VO between two frames, projected to SE(2).
 
     Args:
@@ -115,6 +113,7 @@ class ClassicFrontEnd:
     """
 
     name = "classic"
+    description = "OpenCV monocular VO: KLT/ORB, five-point essential matrix in MAGSAC++, no metric scale"
     metric_scale = False
     has_covariance = False
 
@@ -150,7 +149,8 @@ class ClassicFrontEnd:
 
     # ------------------------------------------------------------------ encode
 
-    def encode(self, image: np.ndarray, k: int, t: float) -> FrameCode:
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        self.check_attitude(attitude)
         image = np.asarray(image)
         if image.ndim == 3 and image.shape[2] == 3:
             gray = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
@@ -202,9 +202,9 @@ class ClassicFrontEnd:
 
     # ------------------------------------------------------------------ match
 
-    def _failed(self, code_i: FrameCode, code_j: FrameCode, reason: str, diag: dict) -> RelativePose:
-        diag = {**diag, "fail_code": _FAIL[reason]}
-        return RelativePose(code_i.k, code_j.k, np.eye(3), None, 0.0, False, diag)
+    @staticmethod
+    def _failed(code_i: FrameCode, code_j: FrameCode, failure: MatchFailure, diag: dict) -> RelativePose:
+        return RelativePose(code_i.k, code_j.k, np.eye(3), None, 0.0, False, diag, failure)
 
     def _triangulate(self, R: np.ndarray, t: np.ndarray, p_i: np.ndarray, p_j: np.ndarray):
         """Unit-baseline triangulation: depths (N,) in camera i and in camera j, and a validity mask."""
@@ -224,21 +224,21 @@ class ClassicFrontEnd:
         valid = ok & (z_i > 0) & (z_j > 0) & (parallax > 0.5) & np.all(np.isfinite(X_i), axis=1)
         return z_i, z_j, valid
 
-    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
         """T_ij (pose of frame j seen from frame i) without metric scale; never raises on image content.
 
-        ``cov`` is None (no covariance). With ``scale="triangulated"`` this call stores the
+        ``cov`` is None (no covariance); ``prior`` is not used. With ``scale="triangulated"`` this call stores the
         triangulated structure of frame j (and of frame i if it has none) in their codes.
         """
         fi, fj = code_i.data, code_j.data
         p_i, p_j = self.correspondences(fi, fj)
         diag: dict[str, float] = {"n_matches": float(len(p_i))}
         if len(p_i) < self.min_matches:
-            return self._failed(code_i, code_j, "too_few_matches", diag)
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_MATCHES, diag)
         parallax = float(np.median(np.linalg.norm(p_j - p_i, axis=1)))
         diag["median_flow_px"] = parallax
         if parallax < self.min_parallax_px:
-            return self._failed(code_i, code_j, "low_parallax", diag)
+            return self._failed(code_i, code_j, MatchFailure.LOW_PARALLAX, diag)
         try:
             E, mask = cv2.findEssentialMat(
                 p_i, p_j, self.K, method=cv2.USAC_MAGSAC, prob=0.999, threshold=self.ransac_px
@@ -246,16 +246,16 @@ class ClassicFrontEnd:
         except cv2.error:
             E, mask = None, None
         if E is None or mask is None or E.ndim != 2 or E.shape[0] < 3 or E.shape[1] != 3:
-            return self._failed(code_i, code_j, "essential_failed", diag)
+            return self._failed(code_i, code_j, MatchFailure.ESSENTIAL_FAILED, diag)
         E = E[:3]  # several solutions come stacked (3k, 3); the first has the most support
         inl = mask.ravel().astype(bool)
         diag["n_essential_inliers"] = float(inl.sum())
         if inl.sum() < self.min_matches:
-            return self._failed(code_i, code_j, "too_few_inliers", diag)
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
         n_good, R, t, _ = cv2.recoverPose(E, p_i[inl], p_j[inl], self.K)
         diag["n_cheirality"] = float(n_good)
         if n_good < self.min_matches // 2:
-            return self._failed(code_i, code_j, "too_few_inliers", diag)
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
         t = t.reshape(3) / max(float(np.linalg.norm(t)), 1e-12)
         s, source = 1.0, 0.0
         if self.scale == "triangulated":

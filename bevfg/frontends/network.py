@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from bevfg.errors import BevfgError, MissingFileError
-from bevfg.frontends import FrameCode
-from bevfg.geometry import nonholonomic_step
-from bevfg.types import Camera, RelativePose
+from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.types import Camera, MatchFailure, RelativePose
 
 MODEL_FILES = ("model.pt", "encoder.onnx", "matcher.onnx", "model_card.json")
 
@@ -40,8 +39,15 @@ def _trained_max_m(ckpt: dict) -> float | None:
         return None
 
 
-class NetworkFrontEnd:
+class NetworkFrontEnd(FrontEnd):
     """Front end running a trained BEVOdometryNet.
+
+    ``needs_attitude``, ``recommended_stride`` and ``max_baseline_m`` come from the model: a
+    levelled network (``attitude: given``) lifts each frame at the body's pitch and roll; the model
+    card's stride is the one it was trained and evaluated for; the training pairs' largest distance
+    bounds the skip edges asked of it (a learned matcher asked for a motion beyond its training
+    range and search window returns confident nonsense). A solve the network flags degenerate
+    (``ok`` false) has ``failure`` DEGENERATE.
 
     Args:
         camera: the camera of the images that :meth:`encode` receives (native size).
@@ -51,8 +57,10 @@ class NetworkFrontEnd:
     """
 
     name = "bev-dwpvo"
+    description = "the BEV-DWPVO network: BEV keypoints, matching and weighted Procrustes (ONNX or torch)"
     metric_scale = True
     has_covariance = True
+    takes_model = True
     pose_head = "procrustes"  # the network config's pose_head this front end runs
 
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
@@ -78,8 +86,6 @@ class NetworkFrontEnd:
                 f"{model}: the model has a {cfg.pose_head!r} pose head, front end {self.name!r} runs "
                 f"{self.pose_head!r} models; use --frontend {other}"
             )
-        #: Whether :meth:`encode` needs each frame's body pitch and roll (a levelled model,
-        #: network ``attitude: given``; the pipeline integrates them from a three-axis gyro).
         self.needs_attitude = cfg.attitude == "given"
         self.input_size = (cfg.image_width, cfg.image_height)
         self.input_camera = input_camera(camera, cfg)
@@ -88,9 +94,7 @@ class NetworkFrontEnd:
         self.card = {}
         if model.is_dir() and (model / "model_card.json").is_file():
             self.card = json.loads((model / "model_card.json").read_text())
-        #: Frame stride the model was trained and evaluated for (bevfg run --stride 0 uses it).
         self.recommended_stride = int(self.card.get("recommended_stride", 1))
-        #: Largest motion (m) the model was trained on; the odometry loop does not ask for longer skip edges.
         self.max_baseline_m = _trained_max_m(self.ckpt)
         #: Per-frame-gap covariance factors from the model card ({"gaps": [...], "factors": [...]}), if any.
         self.gap_factors = self.card.get("calibration", {}).get("gap_factors")
@@ -167,7 +171,8 @@ class NetworkFrontEnd:
             maps = self.net.encode(torch.from_numpy(x).to(self.device), attitude=a)
         return FrameCode(k, t, maps)
 
-    def match(self, code_i: FrameCode, code_j: FrameCode) -> RelativePose:
+    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
+        """T_ij from the network's BEV keypoint matches (``prior`` is not used: ``takes_prior`` is false)."""
         if self._onnx is not None:
             est = self._onnx.match(code_i.data, code_j.data)
             T, cov, ok = np.asarray(est.T_ij)[0], np.asarray(est.cov)[0], bool(np.asarray(est.ok)[0])
@@ -190,7 +195,8 @@ class NetworkFrontEnd:
         w_sum = float(np.sum(w))
         n_eff = float(w_sum**2 / max(float(np.sum(w**2)), 1e-12))
         diag = {"weight_sum": w_sum, "n_eff": n_eff}
-        return RelativePose(code_i.k, code_j.k, T, cov, score=w_sum, ok=ok, diagnostics=diag)
+        failure = None if ok else MatchFailure.DEGENERATE
+        return RelativePose(code_i.k, code_j.k, T, cov, score=w_sum, ok=ok, diagnostics=diag, failure=failure)
 
     def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
         """The paper's figure: keypoints of frame i and their matches on the BEV maps."""
@@ -224,112 +230,15 @@ class RegressFrontEnd(NetworkFrontEnd):
     """
 
     name = "bev-regress"
+    description = "the paper's BEV + CNNs + MLPs baseline: the BEV encoder, T_ij regressed"
     pose_head = "regress"
 
 
-class GroundRefinedFrontEnd(NetworkFrontEnd):
-    """``bev-dwpvo-ground``: a levelled BEV-DWPVO model, each step's forward motion refined at ground resolution.
+def __getattr__(name: str):
+    # Transitional: network/study.py still imports GroundRefinedFrontEnd from here (it moves to
+    # experiments/); it lives in bevfg.frontends.ground_refined.
+    if name == "GroundRefinedFrontEnd":
+        from bevfg.frontends.ground_refined import GroundRefinedFrontEnd
 
-    Every frame is also warped onto its levelled ground at the same attitude
-    (:class:`bevfg.frontends.ipm.LevelledIpmFrontEnd`, 0.05 m per pixel, 3-25 m ahead); ``match``
-    runs the network, then tracks the ground corners from where a guess of the step puts them
-    (the network's step, or ``match``'s ``prior``: the pipeline's prediction for a skip edge,
-    ``takes_prior``), fits the matches that lie within ``ground_fit_x_max_m`` ahead in the later
-    frame, and takes the tracker's forward translation when its step lies within ``gate_m``
-    metres of the guess (:func:`bevfg.frontends.ipm.refine_forward`). The yaw moves
-    ``ground_yaw_weight`` of the way to that of the tracker's fit of its matches over the whole
-    reach (which resolves the heading) within the road corridor, ``ground_yaw_y_half_m`` either
-    side (the raised pavements beyond the kerbs, warped as if they were road, turned its heading
-    by +0.3–0.5° per step on the simulator's worlds; docs/training.md, conclusion 25), under the
-    same gate (:func:`bevfg.frontends.ipm.blend_yaw`). With ``nonholonomic`` the
-    lateral translation is then the one the forward motion and the yaw imply for a vehicle
-    rolling without side slip, its body origin ``rear_axle_m`` ahead of the rear axle
-    (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear axle, so 0),
-    else the network's. The covariance stays the network's (so the graph weighs a refined step
-    as conservatively as the network's own). On the simulator's test worlds this takes the
-    shipped levelled model's per-step error from 9.8 % to the figure in docs/training.md
-    (conclusions 22 and 25). Needs a levelled model (``attitude: given``): the attitude is what
-    makes the ground warp usable.
-
-    ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_yaw`` (1/0: blended),
-    ``ground_ok`` and ``ground_dx`` (the tracker's forward translation minus the network's, metres).
-    """
-
-    name = "bev-dwpvo-ground"
-    takes_prior = True
-
-    def __init__(
-        self,
-        camera: Camera,
-        model: str | Path,
-        backend: str = "onnx",
-        device: str = "cpu",
-        gate_m: float = 0.8,
-        ground_fit_x_max_m: float = 10.0,
-        ground_yaw_y_half_m: float = 1.5,
-        ground_yaw_weight: float = 0.5,
-        nonholonomic: bool = True,
-        rear_axle_m: float = 0.0,
-    ):
-        from bevfg.frontends.ipm import LevelledIpmFrontEnd
-
-        super().__init__(camera, model, backend, device)
-        if not self.needs_attitude:
-            raise BevfgError(
-                f"{self.model_path}: bev-dwpvo-ground refines a levelled model's steps (network attitude: given, "
-                f"e.g. models/bevdwpvo-cpu-level); this model takes images only (attitude {self.cfg.attitude!r})"
-            )
-        if not float(gate_m) > 0:
-            raise BevfgError(f"bev-dwpvo-ground: gate_m must be > 0, got {gate_m}")
-        if not float(ground_fit_x_max_m) > 3.0:
-            raise BevfgError(
-                f"bev-dwpvo-ground: ground_fit_x_max_m must lie beyond the ground BEV's near edge (3 m), "
-                f"got {ground_fit_x_max_m}"
-            )
-        if not float(ground_yaw_y_half_m) > 0:
-            raise BevfgError(f"bev-dwpvo-ground: ground_yaw_y_half_m must be > 0, got {ground_yaw_y_half_m}")
-        if not 0.0 <= float(ground_yaw_weight) <= 1.0:
-            raise BevfgError(f"bev-dwpvo-ground: ground_yaw_weight must be in [0, 1], got {ground_yaw_weight}")
-        self.gate_m, self.yaw_weight = float(gate_m), float(ground_yaw_weight)
-        self.nonholonomic, self.rear_axle_m = bool(nonholonomic), float(rear_axle_m)
-        self.yaw_y_half_m = float(ground_yaw_y_half_m)
-        self.ground = LevelledIpmFrontEnd(camera, fit_x_max=float(ground_fit_x_max_m))
-
-    def describe(self) -> dict:
-        return {**super().describe(), "name": self.name, "ground_refine_gate_m": self.gate_m,
-                "ground_fit_x_max_m": self.ground.fit_x_max, "ground_yaw_y_half_m": self.yaw_y_half_m,
-                "ground_yaw_weight": self.yaw_weight, "nonholonomic": self.nonholonomic,
-                "rear_axle_m": self.rear_axle_m}  # fmt: skip
-
-    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
-        net = super().encode(image, k, t, attitude)
-        return FrameCode(k, t, (net.data, self.ground.encode(image, k, t, attitude=attitude).data))
-
-    @staticmethod
-    def _part(code: FrameCode, n: int) -> FrameCode:
-        return FrameCode(code.k, code.t, code.data[n])
-
-    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
-        """The network's step refined as above. ``prior`` (3, 3), a guess of T_ij (the pipeline's
-        prediction for a skip edge), seeds and gates the tracker instead of the network's step."""
-        from dataclasses import replace
-
-        from bevfg.frontends.ipm import blend_yaw, refine_forward
-
-        rel = super().match(self._part(code_i, 0), self._part(code_j, 0))
-        seed = rel.T_ij if prior is None else np.asarray(prior, dtype=np.float64)
-        ground, whole = self.ground.match_fits(
-            self._part(code_i, 1), self._part(code_j, 1), prior=seed, whole_y_max=self.yaw_y_half_m
-        )
-        T, refined, turned = rel.T_ij, False, False
-        if rel.ok:
-            T, refined = refine_forward(T, ground, self.gate_m, reference=seed)
-            T, turned = blend_yaw(T, whole, self.yaw_weight, self.gate_m, reference=seed)
-            if self.nonholonomic:
-                T = nonholonomic_step(T, self.rear_axle_m)
-        diag = {**rel.diagnostics, "ground_refined": float(refined), "ground_yaw": float(turned),
-                "ground_ok": float(ground.ok), "ground_dx": float(ground.T_ij[0, 2] - rel.T_ij[0, 2])}  # fmt: skip
-        return replace(rel, T_ij=T, diagnostics=diag)
-
-    def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
-        return super().plot_matches(self._part(code_i, 0), self._part(code_j, 0), path)
+        return GroundRefinedFrontEnd
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

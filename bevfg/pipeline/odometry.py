@@ -43,17 +43,17 @@ class Odometry:
     smoothed and batch trajectories at the end (plus ``visual_smoothed`` and
     ``visual_batch`` with the visual baseline).
 
-    A front end may declare ``max_baseline_m`` (a learned one: the largest motion it was
-    trained on). Then an older frame is matched only when the motion from it to the new
+    A front end's ``max_baseline_m`` (a learned one: the largest motion it was trained on;
+    None = no limit) bounds the skip edges: an older frame is matched only when the motion from it to the new
     frame, predicted from the online poses and the new consecutive edge, is within that
     distance: a learned matcher asked for a motion beyond its training range (and its
     search window) returns confident nonsense. Frames not matched for this reason are
     counted in ``log.beyond_baseline``.
 
     A front end with ``takes_prior`` (``bev-dwpvo-ground``) gets, for each skip edge, the motion
-    predicted the same way as ``match(..., prior=T_ij)``: its ground tracker then starts from the
-    chained consecutive steps rather than from the network's own skip-edge guess, which is poor
-    for long edges.
+    predicted the same way as ``match(..., prior=T_ij)`` (every other call has ``prior=None``): its
+    ground tracker then starts from the chained consecutive steps rather than from the network's
+    own skip-edge guess, which is poor for long edges.
     """
 
     def __init__(
@@ -82,9 +82,8 @@ class Odometry:
         self._key = 0  # graph key of the next slot: consecutive over processed (and skipped) frames
         self._frame_of_key: dict[int, int] = {}
         self._online: dict[int, np.ndarray] = {}  # key -> online pose, for the baseline check
-        self.max_baseline_m = getattr(frontend, "max_baseline_m", None)
-        self._takes_prior = bool(getattr(frontend, "takes_prior", False))
-        self._tracks_online = bool(self.max_baseline_m or self._takes_prior)  # keep online poses to predict from
+        self.max_baseline_m = frontend.max_baseline_m
+        self._tracks_online = bool(self.max_baseline_m or frontend.takes_prior)  # keep online poses to predict from
         self._use_wheel = wheel is not None and (graph_cfg.sensors.wheel or graph_cfg.sensors.wheel_bridges_gaps)
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
 
@@ -115,10 +114,7 @@ class Odometry:
         key = self._key
         self._key += 1
         self._frame_of_key[key] = k
-        if attitude is None:
-            code = self.frontend.encode(image, k, float(t))
-        else:
-            code = self.frontend.encode(image, k, float(t), attitude=attitude)
+        code = self.frontend.encode(image, k, float(t), attitude=attitude)
         visual = []
         predicted = None  # the new frame's pose predicted from the consecutive edge
         for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads
@@ -126,8 +122,7 @@ class Odometry:
             if T_pred is not None and self.max_baseline_m and np.hypot(*T_pred[:2, 2]) > self.max_baseline_m:
                 self.log.beyond_baseline += 1
                 continue
-            prior = T_pred if self._takes_prior else None
-            rel = self.frontend.match(prev, code) if prior is None else self.frontend.match(prev, code, prior=prior)
+            rel = self.frontend.match(prev, code, prior=T_pred if self.frontend.takes_prior else None)
             self.log.edges.append(rel)
             visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
             if n == 0 and rel.ok and self._tracks_online and prev_key in self._online:

@@ -58,10 +58,8 @@ def write_plots(plot_dir: Path, gt, trajs: dict, results: dict, frontend, match_
         out.append(plots.plot_scale_along_path(gt, ests, plot_dir / "scale.png", by="time", tol=1e-3))
         if results:
             out.append(plots.plot_segment_errors(results, plot_dir / "segment_errors.png"))
-    draw = getattr(frontend, "plot_matches", None)
-    if draw is not None:
-        for k, (code_i, code_j) in match_codes.items():
-            out.append(draw(code_i, code_j, plot_dir / f"matches_{k:06d}.png"))
+    for k, (code_i, code_j) in match_codes.items():
+        out.append(frontend.plot_matches(code_i, code_j, plot_dir / f"matches_{k:06d}.png"))  # None: draws nothing
     return [p for p in out if p is not None]
 
 

@@ -85,8 +85,8 @@ def resolve_frontend(opts: RunOptions, imu=None) -> str:
     With ``imu`` (the log that gives a levelled front end its pitch and roll) of three axes and no
     ``opts.model``: ``bev-dwpvo-ground`` (the shipped levelled model, its steps' forward motion
     refined by the ground tracker and their lateral motion from the no-slip model; over 17
-    simulated worlds its chains and graphs drift less than the levelled network's alone,
-    docs/training.md, conclusion 24). Otherwise ``bev-dwpvo`` (with ``opts.model`` if given).
+    simulated worlds its chains and graphs drift less than the levelled network's alone).
+    Otherwise ``bev-dwpvo`` (with ``opts.model`` if given).
     """
     if opts.frontend != "auto":
         return opts.frontend
@@ -117,7 +117,7 @@ def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
     """
     from bevfg.attitude import BIAS_WINDOW_S, LEAK_S, frame_attitude_from_imu
 
-    if not getattr(frontend, "needs_attitude", False):
+    if not frontend.needs_attitude:
         return None, None
     if log is None:
         raise BevfgError(
@@ -139,7 +139,7 @@ def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
 def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None) -> str:
     diag_keys = sorted({k for e in edges for k in e.diagnostics})
     head = ["i", "j", "t_i", "t_j", "x", "y", "theta", "cov_xx", "cov_xy", "cov_xt", "cov_yy", "cov_yt", "cov_tt"]
-    head += ["score", "ok", *diag_keys]
+    head += ["score", "ok", "failure", *diag_keys]
     if gt is not None:
         head += ["gt_x", "gt_y", "gt_theta"]
     lines = [",".join(head)]
@@ -148,6 +148,7 @@ def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None
         cov = np.full((3, 3), np.nan) if e.cov is None else np.asarray(e.cov)
         vals = [e.i, e.j, stamps.get(e.i, np.nan), stamps.get(e.j, np.nan), x, y, th]
         vals += [cov[0, 0], cov[0, 1], cov[0, 2], cov[1, 1], cov[1, 2], cov[2, 2], e.score, int(e.ok)]
+        vals.append("" if e.failure is None else e.failure.value)
         vals += [e.diagnostics.get(k, np.nan) for k in diag_keys]
         if gt is not None:
             if e.i in gt and e.j in gt:
@@ -188,7 +189,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     model = resolve_model(opts, att_log)
     if frontend is None:
         frontend = make_frontend(opts.frontend, camera=seq.camera, model=model, backend=opts.backend)
-    stride = opts.stride or int(getattr(frontend, "recommended_stride", 1))
+    stride = opts.stride or int(frontend.recommended_stride)
     frames = list(range(opts.start, end, stride))
     if len(frames) < 2:
         raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
@@ -231,8 +232,9 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     result = RunResult(out, trajs, frames_per_s=n_used / max(elapsed, 1e-9), skipped=odo.log.skipped)
     results = {}
     if gt is not None:
-        metric = bool(getattr(frontend, "metric_scale", True))
-        result.metrics, result.table, results = evaluate_run(gt, trajs, lengths=opts.lengths, metric_scale=metric)
+        result.metrics, result.table, results = evaluate_run(
+            gt, trajs, lengths=opts.lengths, metric_scale=frontend.metric_scale
+        )
     info = {
         "sequence": str(seq.root),
         "frames": len(frames),
@@ -243,7 +245,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
         "edges": len(odo.log.edges),
         "edges_beyond_baseline": odo.log.beyond_baseline,
         "frames_per_s": round(result.frames_per_s, 2),
-        "frontend": getattr(frontend, "describe", lambda: {"name": opts.frontend})(),
+        "frontend": frontend.describe(),
         "fused": fused,
         **({"attitude": attitude_info} if attitude_info else {}),
     }

@@ -12,6 +12,7 @@ import pytest
 from bevfg.frontends import FrontEnd
 from bevfg.frontends.classic import ClassicFrontEnd, camera_motion_to_body
 from bevfg.geometry import T_BODY_CAM_FORWARD, se2, se2_xyt, se3_inverse, se3_to_se2
+from bevfg.types import MatchFailure
 from tests.bevfg.frontends import synth
 from tests.bevfg.frontends.conftest import MOTIONS
 
@@ -86,14 +87,14 @@ def test_classic_blank_image_is_not_ok(camera, pairs, fill):
     for a, b in ((fe.encode(blank, 1, 0.1), fe.encode(blank, 2, 0.2)), (good, fe.encode(blank, 1, 0.1))):
         rel = fe.match(a, b)
         assert not rel.ok and rel.cov is None
-        assert np.allclose(rel.T_ij, np.eye(3)) and rel.diagnostics["fail_code"] > 0
+        assert np.allclose(rel.T_ij, np.eye(3)) and rel.failure is not None
 
 
 def test_classic_static_camera_is_not_ok(camera, pairs):
     im0 = pairs["left"][0]
     fe = ClassicFrontEnd(camera)
     rel = fe.match(fe.encode(im0, 0, 0.0), fe.encode(im0.copy(), 1, 0.1))
-    assert not rel.ok and rel.diagnostics["fail_code"] == 2.0  # low parallax
+    assert not rel.ok and rel.failure is MatchFailure.LOW_PARALLAX
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""ipm: BEV geometry, weighted Procrustes, RANSAC, covariance, rendered pairs, bad input, KITTI."""
+"""ipm and ipm-level on rendered pairs: motion, bad input, the fit API, KITTI (also test_ground, test_procrustes)."""
 
 from __future__ import annotations
 
@@ -7,126 +7,13 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
 from bevfg.frontends import FrameCode, FrontEnd
-from bevfg.frontends.ipm import (
-    BevGrid,
-    IpmFrontEnd,
-    ground_homography,
-    ground_point_variance,
-    image_to_ground,
-    procrustes_covariance,
-    ransac_procrustes_2d,
-    weighted_procrustes_2d,
-)
-from bevfg.geometry import path_length, se2, se2_relative, se2_xyt, transform_points
+from bevfg.frontends.ipm import IpmFrontEnd
+from bevfg.geometry import path_length, se2, se2_relative, se2_xyt
+from bevfg.types import MatchFailure
 from tests.bevfg.frontends import synth
 from tests.bevfg.frontends.conftest import MOTIONS
-
-# ------------------------------------------------------------------ geometry
-
-
-def test_grid_round_trip_and_orientation():
-    g = BevGrid(res=0.1, x_min=2.0, x_max=12.0, y_min=-5.0, y_max=5.0)
-    assert g.shape == (100, 100)
-    xy = np.array([[2.05, 4.95], [11.95, -4.95], [7.0, 0.3]])
-    px = g.to_px(xy)
-    np.testing.assert_allclose(g.to_body(px), xy, atol=1e-12)
-    # Far-left corner is the top-left pixel centre (0, 0); forward is up, left is left.
-    np.testing.assert_allclose(g.to_px([[11.95, 4.95]]), [[0.0, 0.0]], atol=1e-9)
-    A = g.A_body_px
-    np.testing.assert_allclose((np.column_stack([px, np.ones(3)]) @ A.T)[:, :2], xy, atol=1e-12)
-
-
-def test_ground_homography_matches_pinhole_projection(camera):
-    H = ground_homography(camera)
-    xy = np.array([[5.0, 0.0], [10.0, 2.0], [20.0, -3.0]])
-    T_cam_body = np.linalg.inv(camera.T_body_cam)
-    p_cam = transform_points(T_cam_body, np.column_stack([xy, np.zeros(3)]))
-    pix = p_cam @ camera.K.T
-    pix = pix[:, :2] / pix[:, 2:]
-    h = np.column_stack([xy, np.ones(3)]) @ H.T
-    np.testing.assert_allclose(h[:, :2] / h[:, 2:], pix, atol=1e-9)
-    back, ok = image_to_ground(H, pix)
-    assert ok.all()
-    np.testing.assert_allclose(back, xy, atol=1e-9)
-
-
-def test_ground_point_variance_grows_with_range(camera):
-    H = ground_homography(camera)
-    var = ground_point_variance(H, [[5.0, 0.0], [10.0, 0.0], [20.0, 0.0]], sigma_px=1.0)
-    # Along the viewing direction the footprint is x^2 / (f h): variance ~ x^4.
-    f, h = camera.K[0, 0], 1.65
-    expected_along = (np.array([5.0, 10.0, 20.0]) ** 2 / (f * h)) ** 2
-    expected_across = (np.array([5.0, 10.0, 20.0]) / f) ** 2
-    np.testing.assert_allclose(var, (expected_along + expected_across) / 2, rtol=1e-6)
-
-
-# ------------------------------------------------------------------ Procrustes
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_weighted_procrustes_matches_brute_force(seed):
-    rng = np.random.default_rng(seed)
-    src = rng.uniform(-5, 5, (30, 2))
-    T_true = se2(*rng.uniform(-1, 1, 3))
-    dst = transform_points(T_true, src) + rng.normal(0, 0.3, (30, 2))
-    w = rng.uniform(0.1, 3.0, 30)  # non-binary weights: squaring them would change the optimum
-    fit = weighted_procrustes_2d(src, dst, w)
-    assert fit.ok
-
-    def cost(p):
-        return np.sum(w * np.sum((dst - transform_points(se2(*p), src)) ** 2, axis=1))
-
-    best = minimize(cost, se2_xyt(T_true), method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12})
-    np.testing.assert_allclose(se2_xyt(fit.T), best.x, atol=1e-5, err_msg=f"seed {seed}")
-    assert fit.cost == pytest.approx(best.fun, rel=1e-6)
-
-
-@pytest.mark.parametrize(
-    "src,w",
-    [
-        (np.zeros((5, 2)), np.ones(5)),  # all points identical
-        (np.random.default_rng(0).normal(size=(5, 2)), np.zeros(5)),  # zero weights
-        (np.ones((1, 2)), np.ones(1)),  # a single point
-    ],
-    ids=["coincident", "zero-weights", "single"],
-)
-def test_weighted_procrustes_degenerate_is_flagged_not_nan(src, w):
-    fit = weighted_procrustes_2d(src, src + 1.0, w)
-    assert not fit.ok
-    assert np.all(np.isfinite(fit.T))
-
-
-def test_ransac_rejects_outliers():
-    rng = np.random.default_rng(3)
-    src = rng.uniform([3, -6], [20, 6], (200, 2))
-    T = se2(1.2, -0.1, 0.05)
-    dst = transform_points(T, src) + rng.normal(0, 0.02, (200, 2))
-    bad = rng.random(200) < 0.4
-    dst[bad] += rng.uniform(-3, 3, (bad.sum(), 2))
-    rs = ransac_procrustes_2d(src, dst, np.full(200, 0.02**2), rng=np.random.default_rng(0))
-    assert rs.ok
-    assert np.mean(rs.inliers[~bad]) > 0.95 and np.mean(rs.inliers[bad]) < 0.05
-    np.testing.assert_allclose(se2_xyt(rs.T), se2_xyt(T), atol=0.015)
-
-
-def test_procrustes_covariance_matches_monte_carlo():
-    rng = np.random.default_rng(4)
-    src = rng.uniform([3, -6], [20, 6], (40, 2))
-    sigma = rng.uniform(0.02, 0.1, 40)
-    T = se2(1.0, 0.2, 0.03)
-    errs = []
-    for _ in range(400):
-        dst = transform_points(T, src) + rng.normal(0, 1, (40, 2)) * sigma[:, None]
-        fit = weighted_procrustes_2d(src, dst, 1 / sigma**2)
-        errs.append(se2_xyt(np.linalg.inv(T) @ fit.T))  # local (right) error
-    emp = np.cov(np.array(errs).T)
-    cov, s2, _ = procrustes_covariance(src, transform_points(T, src), 1 / sigma**2, T, s2_floor=1.0)
-    assert s2 == 1.0  # noise-free residuals: the floor
-    np.testing.assert_allclose(np.sqrt(np.diag(cov)), np.sqrt(np.diag(emp)), rtol=0.15)
-
 
 # ------------------------------------------------------------------ front end on rendered pairs
 
@@ -192,7 +79,7 @@ def test_ipm_blank_image_is_not_ok(camera, pairs, fill):
         rel = fe.match(a, b)
         assert not rel.ok
         assert np.all(np.isfinite(rel.T_ij)) and rel.cov is not None and np.all(np.diag(rel.cov) >= 1e2)
-        assert rel.diagnostics["fail_code"] > 0
+        assert rel.failure in (MatchFailure.TOO_FEW_MATCHES, MatchFailure.TOO_FEW_INLIERS)
 
 
 def test_ipm_rejects_wrong_image_size(camera):
@@ -282,7 +169,7 @@ def test_ipm_level_interface_and_errors(camera, pairs):
 
     fe = make_frontend("ipm-level", camera)
     assert fe.name == "ipm-level" and fe.needs_attitude and fe.metric_scale and isinstance(fe, FrontEnd)
-    assert not getattr(IpmFrontEnd(camera), "needs_attitude", False)
+    assert not IpmFrontEnd(camera).needs_attitude and not fe.takes_prior and fe.max_baseline_m is None
     im0 = pairs["left"][0]
     with pytest.raises(BevfgError, match="needs attitude"):
         fe.encode(im0, 0, 0.0)
@@ -315,41 +202,55 @@ def test_ipm_fit_x_max_fits_only_the_matches_near_in_the_later_frame(camera, pai
     assert near.describe()["fit_x_max_m"] == 10.0 and full.describe()["fit_x_max_m"] is None
     a = full.match(full.encode(im0, 0, 0.0), full.encode(im1, 1, 0.1))
     b = near.match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1))
-    uv_i, uv_j, _ = full.correspondences(full.encode(im0, 0, 0.0).data, full.encode(im1, 1, 0.1).data)
-    want = int((full.grid.to_body(uv_j)[:, 0] < 10.0).sum())
-    assert a.diagnostics["n_matches"] == len(uv_i) > b.diagnostics["n_matches"] == want > 0
+    corr = full.correspondences(full.encode(im0, 0, 0.0), full.encode(im1, 1, 0.1))
+    want = int((full.grid.to_body(corr.uv_j)[:, 0] < 10.0).sum())
+    assert a.diagnostics["n_matches"] == len(corr.uv_i) > b.diagnostics["n_matches"] == want > 0
     assert b.ok and b.diagnostics["fit_near"] == 1.0 and "fit_near" not in a.diagnostics
     err = se2_xyt(np.linalg.inv(T01) @ b.T_ij)
     assert np.all(np.abs(err[:2]) < 0.03) and abs(err[2]) < np.radians(0.3), err
     none_near = IpmFrontEnd(camera, fit_x_max=3.0).match(near.encode(im0, 0, 0.0), near.encode(im1, 1, 0.1))
     assert none_near.ok and none_near.diagnostics["fit_near"] == 0.0
-    assert none_near.diagnostics["n_matches"] == len(uv_i)
+    assert none_near.diagnostics["n_matches"] == len(corr.uv_i)
     np.testing.assert_allclose(none_near.T_ij, a.T_ij, atol=1e-9)  # the fit of all matches
 
 
-def test_ipm_match_fits_gives_the_near_fit_and_the_whole_fit_of_one_tracking(camera, pairs):
+def test_ipm_fit_and_fit_corridor_of_one_tracking(camera, pairs):
+    """``fit`` is match's fit of a pair's correspondences; ``fit_corridor`` fits all of them, or those
+    within a lateral band, whatever fit_x_max."""
     im0, im1, _ = pairs["left"]
     near_fe, full = IpmFrontEnd(camera, fit_x_max=10.0), IpmFrontEnd(camera)
     codes = near_fe.encode(im0, 0, 0.0), near_fe.encode(im1, 1, 0.1)
-    near, whole = near_fe.match_fits(*codes)
+    corr = near_fe.correspondences(*codes)
+    near, whole = near_fe.fit(*codes, corr), near_fe.fit_corridor(*codes, corr)
     np.testing.assert_allclose(near.T_ij, near_fe.match(*codes).T_ij, atol=1e-12)  # match's result
     np.testing.assert_allclose(whole.T_ij, full.match(*codes).T_ij, atol=1e-12)  # all matches
     assert near.diagnostics["n_matches"] < whole.diagnostics["n_matches"] and near.diagnostics["fit_near"] == 1.0
-    a, b = full.match_fits(*codes)
-    assert a is b  # no fit_x_max: one fit
-    failed, whole3 = IpmFrontEnd(camera, fit_x_max=3.0).match_fits(*codes)  # no near fit: the whole one
-    assert failed.diagnostics["fit_near"] == 0.0
-    np.testing.assert_allclose(failed.T_ij, whole3.T_ij, atol=1e-12)
-    _, uv_j, _ = full.correspondences(codes[0].data, codes[1].data)
-    inside = int((np.abs(full.grid.to_body(uv_j)[:, 1]) < 2.0).sum())
-    near2, corridor = near_fe.match_fits(*codes, whole_y_max=2.0)  # the whole fit within 2 m either side
-    np.testing.assert_allclose(near2.T_ij, near.T_ij, atol=1e-12)  # the near fit unchanged
-    assert corridor.diagnostics["n_matches"] == inside < whole.diagnostics["n_matches"]
+    assert "fit_near" not in whole.diagnostics
     nowhere = IpmFrontEnd(camera, fit_x_max=3.0)
-    fallback, _ = nowhere.match_fits(*codes, whole_y_max=2.0)  # no near fit: match's fit of all matches
-    np.testing.assert_allclose(fallback.T_ij, nowhere.match(*codes).T_ij, atol=1e-12)
-    assert (
-        fallback.diagnostics["fit_near"] == 0.0 and fallback.diagnostics["n_matches"] == whole.diagnostics["n_matches"]
-    )
-    a, b = full.match_fits(*codes, whole_y_max=2.0)
-    assert a.diagnostics["n_matches"] == whole.diagnostics["n_matches"] and b.diagnostics["n_matches"] == inside
+    failed = nowhere.fit(*codes, corr)  # no near fit: the fit of all matches
+    assert failed.diagnostics["fit_near"] == 0.0
+    assert failed.diagnostics["n_matches"] == whole.diagnostics["n_matches"]
+    np.testing.assert_allclose(failed.T_ij, whole.T_ij, atol=1e-12)
+    np.testing.assert_allclose(nowhere.fit_corridor(*codes, corr).T_ij, whole.T_ij, atol=1e-12)
+    inside = int((np.abs(full.grid.to_body(corr.uv_j)[:, 1]) < 2.0).sum())
+    corridor = near_fe.fit_corridor(*codes, corr, y_half_m=2.0)  # the whole fit within 2 m either side
+    assert corridor.diagnostics["n_matches"] == inside < whole.diagnostics["n_matches"]
+    assert full.fit_corridor(*codes, corr, y_half_m=2.0).diagnostics["n_matches"] == inside
+
+
+def test_ipm_failure_reasons(camera, pairs):
+    """Too few correspondences, and too few of them consistent, say so (an Enum, no float codes)."""
+    from bevfg.frontends.ipm import Correspondences
+
+    im0, im1, _ = pairs["left"]
+    fe = IpmFrontEnd(camera)
+    codes = fe.encode(im0, 0, 0.0), fe.encode(im1, 1, 0.1)
+    corr = fe.correspondences(*codes)
+    few = fe.fit(*codes, Correspondences(corr.uv_i[:5], corr.uv_j[:5], {}))
+    assert not few.ok and few.failure is MatchFailure.TOO_FEW_MATCHES and few.diagnostics["n_matches"] == 5
+    rng = np.random.default_rng(0)
+    n = 20  # enough to try a fit, too few for 12 to agree by chance
+    scrambled = Correspondences(corr.uv_i[:n], corr.uv_i[:n] + rng.uniform(-40, 40, (n, 2)), {})
+    bad = fe.fit(*codes, scrambled)
+    assert not bad.ok and bad.failure is MatchFailure.TOO_FEW_INLIERS
+    assert np.all(np.diag(bad.cov) >= 1e2) and np.array_equal(bad.T_ij, np.eye(3))

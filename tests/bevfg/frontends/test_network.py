@@ -183,18 +183,19 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
     assert rel.T_ij[1, 2] == pytest.approx(net.T_ij[1, 2], abs=1e-9)  # and lateral motion
     assert rel.diagnostics["ground_yaw"] == 0.0 and fe.describe()["ground_yaw_y_half_m"] == 1.5  # the road corridor
     ground_codes = [type(c)(c.k, c.t, c.data[1]) for c in codes]
-    ground = fe.ground.match(*ground_codes, prior=net.T_ij)
+    ground = fe.refiner.tracker.match(*ground_codes, prior=net.T_ij)
     want_x = ground.T_ij[0, 2] if rel.diagnostics["ground_refined"] else net.T_ij[0, 2]
     assert rel.T_ij[0, 2] == pytest.approx(want_x, abs=1e-9)
     assert rel.diagnostics["ground_dx"] == pytest.approx(ground.T_ij[0, 2] - net.T_ij[0, 2], abs=1e-9)
     rolling = make_frontend("bev-dwpvo-ground", seq.camera, model=model, backend="onnx", gate_m=5.0, rear_axle_m=1.2)
-    assert rolling.describe()["nonholonomic"] and rolling.ground.fit_x_max == 10.0
+    assert rolling.describe()["nonholonomic"] and rolling.refiner.tracker.fit_x_max == 10.0
     codes = [rolling.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)]
     truth = np.linalg.inv(seq.gt_se2[0]) @ seq.gt_se2[3]  # a good guess seeds the tracker (the weights are random)
     rel = rolling.match(*codes, prior=truth)
     got = rel.T_ij
     np.testing.assert_allclose(got, nonholonomic_step(got, 1.2), atol=1e-12)  # its lateral is the implied one
-    whole = rolling.ground.match_fits(*ground_codes, prior=truth, whole_y_max=1.5)[1]
+    tracker = rolling.refiner.tracker
+    whole = tracker.fit_corridor(*ground_codes, tracker.correspondences(*ground_codes, prior=truth), y_half_m=1.5)
     assert rel.diagnostics["ground_yaw"] == 1.0 and whole.ok
     yaw = [np.arctan2(T[1, 0], T[0, 0]) for T in (got, net.T_ij, whole.T_ij)]
     assert yaw[0] == pytest.approx(0.5 * (yaw[1] + yaw[2]), abs=1e-9)  # half way to the tracker's
@@ -202,16 +203,16 @@ def test_ground_refined_front_end_takes_the_trackers_forward_motion(levelled, pa
         make_frontend("bev-dwpvo-ground", packaged[0].camera, model=packaged[1])
     with pytest.raises(BevfgError, match="gate_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, gate_m=0.0)
-    with pytest.raises(BevfgError, match="ground_fit_x_max_m"):
+    with pytest.raises(BevfgError, match="fit_x_max_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_fit_x_max_m=2.0)
-    with pytest.raises(BevfgError, match="ground_yaw_weight"):
+    with pytest.raises(BevfgError, match="yaw_weight"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_yaw_weight=1.5)
-    with pytest.raises(BevfgError, match="ground_yaw_y_half_m"):
+    with pytest.raises(BevfgError, match="yaw_y_half_m"):
         make_frontend("bev-dwpvo-ground", seq.camera, model=model, ground_yaw_y_half_m=0.0)
 
 
 def test_blend_yaw_moves_the_heading_by_its_weight_within_the_gate():
-    from bevfg.frontends.ipm import blend_yaw
+    from bevfg.frontends.ground_refined import blend_yaw
     from bevfg.geometry import se2, se2_xyt
     from bevfg.types import RelativePose
 
@@ -236,7 +237,7 @@ def test_blend_yaw_moves_the_heading_by_its_weight_within_the_gate():
 
 
 def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
-    from bevfg.frontends.ipm import refine_forward
+    from bevfg.frontends.ground_refined import refine_forward
     from bevfg.geometry import se2
     from bevfg.types import RelativePose
 
@@ -253,7 +254,7 @@ def test_refine_forward_keeps_the_network_step_outside_the_gate_or_on_failure():
 
 
 def test_refine_forward_gates_against_a_reference_when_given():
-    from bevfg.frontends.ipm import refine_forward
+    from bevfg.frontends.ground_refined import refine_forward
     from bevfg.geometry import se2
     from bevfg.types import RelativePose
 

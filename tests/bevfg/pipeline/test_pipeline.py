@@ -11,7 +11,7 @@ import pytest
 
 from bevfg.data import open_sequence
 from bevfg.errors import BevfgError, InputFileError
-from bevfg.frontends import FrameCode
+from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import se2_exp, se2_relative
 from bevfg.io import read_kitti_poses, read_tum
 from bevfg.pipeline.batch import jobs_from_spec, run_batch
@@ -23,22 +23,22 @@ from graph.config import load_graph_config
 SIGMA = np.array([0.05, 0.03, 0.004])  # m, m, rad per edge
 
 
-class OracleFrontEnd:
+class OracleFrontEnd(FrontEnd):
     """Ground truth plus noise drawn from the stated covariance: a front end with known errors."""
 
     name = "oracle"
-    metric_scale = True
-    has_covariance = True
+    description = "ground truth plus noise of the stated covariance"
 
     def __init__(self, seq, seed=0):
         self.gt = seq.gt_se2
         self.rng = np.random.default_rng(seed)
 
-    def encode(self, image, k, t):
-        assert image.ndim == 3 and image.dtype == np.uint8
+    def encode(self, image, k, t, attitude=None):
+        assert image.ndim == 3 and image.dtype == np.uint8 and attitude is None
         return FrameCode(k, t, None)
 
-    def match(self, ci, cj):
+    def match(self, ci, cj, prior=None):
+        assert prior is None
         T = se2_relative(self.gt[ci.k], self.gt[cj.k]) @ se2_exp(self.rng.normal(size=3) * SIGMA)
         return RelativePose(ci.k, cj.k, T, np.diag(SIGMA**2), 1.0, True, {"noise": 1.0})
 
@@ -98,7 +98,7 @@ def test_skip_edges_beyond_the_front_ends_baseline_are_not_matched(seq_dir):
     fe.max_baseline_m = limit
     calls = []
     match = fe.match
-    fe.match = lambda ci, cj: calls.append((ci.k, cj.k)) or match(ci, cj)
+    fe.match = lambda ci, cj, prior=None: calls.append((ci.k, cj.k)) or match(ci, cj, prior)
     odo = Odometry(fe, load_graph_config("default"))
     for k in range(len(seq)):
         odo.step(seq.image(k), seq.stamps[k])
