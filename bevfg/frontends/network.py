@@ -103,33 +103,39 @@ class NetworkFrontEnd(FrontEnd):
             self.net.to(self.device)
             self._onnx = None
         elif backend == "onnx":
-            if not model.is_dir():
-                raise BevfgError(f"{model}: the onnx backend needs a model directory from 'bevfg export'")
-            from network.onnx_runner import OnnxOdometry
-
-            trained = self.net.camera
-            ok, why = _same_camera(self.input_camera, trained)
-            if not ok:
-                raise BevfgError(
-                    f"{model}: the model was exported for another camera ({why} at the network input "
-                    f"{cfg.image_width}x{cfg.image_height}); use --backend torch, or re-export the model "
-                    f"for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR'"
-                )
-            missing = [f for f in ("encoder.onnx", "matcher.onnx") if not (model / f).is_file()]
-            if missing:
-                raise BevfgError(
-                    f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
-                    f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
-                )
-            self._onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
-            if self._onnx.needs_attitude != self.needs_attitude:
-                raise BevfgError(
-                    f"{model}: encoder.onnx {'takes' if self._onnx.needs_attitude else 'lacks'} an attitude input "
-                    f"but model.pt has attitude {cfg.attitude!r}; "
-                    f"re-export with 'bevfg export {ckpt_path} --out {model}'"
-                )
+            self._onnx = self._open_onnx(model, ckpt_path)
         else:
             raise BevfgError(f"unknown backend {backend!r} (onnx or torch)")
+
+    def _open_onnx(self, model: Path, ckpt_path: Path):
+        """The ONNX pair of a model directory, checked against this camera and model.pt's attitude."""
+        cfg = self.cfg
+        if not model.is_dir():
+            raise BevfgError(f"{model}: the onnx backend needs a model directory from 'bevfg export'")
+        from network.onnx_runner import OnnxOdometry
+
+        trained = self.net.camera
+        ok, why = _same_camera(self.input_camera, trained)
+        if not ok:
+            raise BevfgError(
+                f"{model}: the model was exported for another camera ({why} at the network input "
+                f"{cfg.image_width}x{cfg.image_height}); use --backend torch, or re-export the model "
+                f"for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR'"
+            )
+        missing = [f for f in ("encoder.onnx", "matcher.onnx") if not (model / f).is_file()]
+        if missing:
+            raise BevfgError(
+                f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
+                f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
+            )
+        onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
+        if onnx.needs_attitude != self.needs_attitude:
+            raise BevfgError(
+                f"{model}: encoder.onnx {'takes' if onnx.needs_attitude else 'lacks'} an attitude input "
+                f"but model.pt has attitude {cfg.attitude!r}; "
+                f"re-export with 'bevfg export {ckpt_path} --out {model}'"
+            )
+        return onnx
 
     def describe(self) -> dict:
         return {

@@ -219,7 +219,12 @@ def ransac_procrustes(
             needed = int(np.ceil(np.log(1 - confidence) / np.log(max(1 - ratio**2, 1e-12))))
     if best_inl is None or best_inl.sum() < min_inliers:
         return RansacResult(np.eye(3), np.zeros(n, dtype=bool) if best_inl is None else best_inl, False, iters)
-    inl, T = best_inl, np.eye(3)
+    return _refine_consensus(p, q, w, best_inl, score, min_inliers, refine_iters, iters)
+
+
+def _refine_consensus(p, q, w, inl, score, min_inliers: int, refine_iters: int, iters: int) -> RansacResult:
+    """RANSAC's last stage: weighted Procrustes on the inliers, re-scored, until they stop changing."""
+    T = np.eye(3)
     for _ in range(max(refine_iters, 1)):
         fit = weighted_procrustes(p[inl], q[inl], w[inl])
         if not fit.ok:

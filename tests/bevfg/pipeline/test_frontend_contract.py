@@ -96,7 +96,7 @@ def test_registration_refuses_a_clash_and_non_front_ends(toy, tiny_sim_root):
         register_frontend("toy", "bevfg.frontends.ipm", "IpmFrontEnd")
     register_frontend("not-a-front-end", "bevfg.types", "RelativePose")
     try:
-        with pytest.raises(BevfgError, match="is not a bevfg.frontends.FrontEnd"):
+        with pytest.raises(BevfgError, match=r"is not a bevfg\.frontends\.FrontEnd"):
             make_frontend("not-a-front-end", open_sequence(tiny_sim_root / "sequences" / "00").camera)
     finally:
         del FRONTENDS["not-a-front-end"]
