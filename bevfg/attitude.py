@@ -1,4 +1,4 @@
-"""Body pitch and roll from a 3-axis gyro (for the network's levelled lift, METHOD.md §1 rotations).
+"""Body pitch and roll from a 3-axis gyro (for the network's levelled lift; rotation convention: docs/conventions.md).
 
 Rotations are ``R_wb = Rz(yaw) Ry(pitch) Rx(roll)`` (the simulator's order,
 :func:`bevfg.geometry.euler_zyx`; :func:`bevfg.geometry.zyx_angles` inverts it), body angular

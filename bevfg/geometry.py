@@ -1,6 +1,6 @@
 """SE(2) and SE(3) maths on numpy arrays: the one conventions module of bevfg.
 
-Conventions (METHOD.md §1), used everywhere in the project:
+Conventions (docs/conventions.md), used everywhere in the project:
 
 - Vehicle **body** frame: x forward, y left, z up (metres, radians). The body origin
   lies on the ground plane below the camera.

@@ -1,7 +1,7 @@
 """GraphConfig: every setting of the sliding-window back end, loaded from ``configs/graph/*.yaml``.
 
 Units: metres, radians, seconds. Sigmas are standard deviations; the tangent order of
-every (x, y, theta) triple is GTSAM's Pose2 order (METHOD.md §1).
+every (x, y, theta) triple is GTSAM's Pose2 order (docs/conventions.md).
 
 Example::
 

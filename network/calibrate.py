@@ -1,4 +1,4 @@
-"""Covariance calibration (METHOD.md §3): one scale factor on the Procrustes covariance,
+"""Covariance calibration (docs/network.md, "Procrustes and covariance"): one scale factor on the Procrustes covariance,
 fit on validation pairs, checked on held-out pairs; optionally one more factor per frame
 gap (:func:`gap_factor`), because pairs further apart (the graph's skip edges) err more
 than their Procrustes covariance says.

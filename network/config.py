@@ -42,7 +42,7 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "network"
 class NetworkConfig:
     """Every setting of :class:`network.model.BEVOdometryNet` (units in the comments).
 
-    BEV grid convention (one convention everywhere, METHOD.md §2): the map has
+    BEV grid convention (one convention everywhere, docs/network.md, "Conventions"): the map has
     ``bev_rows x bev_cols`` cells; row r spans body x in ``[x_min + r*cell, x_min + (r+1)*cell)``,
     column c spans body y in ``[y_min + c*cell, …)``; a cell's coordinate is its centre
     ``(x_min + (r + 0.5) * cell, y_min + (c + 0.5) * cell)`` in metres.

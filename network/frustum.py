@@ -1,4 +1,4 @@
-"""The lift's geometry (METHOD.md §2.1): frustum points, their body-frame positions and BEV cells.
+"""The lift's geometry (paper Sec. III-A): frustum points, their body-frame positions and BEV cells.
 
 Pure functions of the calibration and the grid, in numpy (computed once per camera and
 stored as buffers by :class:`network.lift_splat.LiftSplat`), and their torch forms where

@@ -1,4 +1,4 @@
-"""BEV cell coordinates, block soft-argmax keypoints and bilinear sampling (METHOD.md §2.3).
+"""BEV cell coordinates, block soft-argmax keypoints and bilinear sampling (paper Sec. III-B).
 
 One convention for cells, sampling and metres: a BEV map ``(B, C, rows, cols)`` has
 row r along body x and column c along body y; the cell's coordinate is its centre

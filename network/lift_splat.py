@@ -1,4 +1,4 @@
-"""PV -> BEV lifting (Lift-Splat-Shoot style, METHOD.md §2.1) with precomputed voxel indices.
+"""PV -> BEV lifting (Lift-Splat-Shoot style, paper Sec. III-A) with precomputed voxel indices.
 
 Stages, named after the paper's: :func:`network.frustum.create_frustum` (pixel centres x
 depth bins), :func:`network.frustum.get_geometry` (their body-frame 3-D points),

@@ -1,4 +1,4 @@
-"""Pose loss (METHOD.md §2.7) and the optional match, depth and attitude supervision.
+"""Pose loss (paper Sec. III-E) and the optional match, depth and attitude supervision.
 
 ``L = |tx - tx*| + |ty - ty*| + alpha * |wrap(theta - theta*)|``, averaged over the batch,
 alpha = 10 (paper). We use the paper's written form (an angle difference) rather than

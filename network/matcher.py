@@ -1,4 +1,4 @@
-"""Windowed soft matching of source keypoints against a dense target map (METHOD.md §2.4-2.5).
+"""Windowed soft matching of source keypoints against a dense target map (paper Sec. III-C).
 
 For each source keypoint: cosine similarity of its L2-normalised descriptor with every
 L2-normalised target cell descriptor, cells outside a square window (half-width

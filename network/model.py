@@ -4,7 +4,7 @@
 several other frames by ``match``, which is cheap. ``forward(img_i, img_j)`` is
 ``match(encode(img_i), encode(img_j))``.
 
-Frames and the one inversion (METHOD.md §1): keypoints ``p`` of frame i and their
+Frames and the one inversion (docs/conventions.md): keypoints ``p`` of frame i and their
 matches ``q`` in frame j are body-frame BEV metres. Procrustes solves ``q = R p + t``,
 which is ``T_ji``; :meth:`BEVOdometryNet.match` inverts it once (marked
 ``# THE inversion``) to return ``T_ij = inv(T_wi) @ T_wj``, the pose of j seen from i.

@@ -1,4 +1,4 @@
-"""Differentiable weighted 2-D Procrustes and its covariance (METHOD.md §2.6 and §3).
+"""Differentiable weighted 2-D Procrustes and its covariance (paper Sec. III-D; covariance: docs/network.md).
 
 :func:`weighted_procrustes` solves ``min_{R, t} sum_n w_n |q_n - (R p_n + t)|^2`` over
 proper rotations, for points ``p`` of frame i and their matches ``q`` in frame j, i.e.

@@ -1,6 +1,6 @@
 """SE(2) on batched torch tensors: the network's twin of :mod:`bevfg.geometry` (numpy).
 
-Conventions are :mod:`bevfg.geometry`'s (METHOD.md §1): a pose is a 3x3 homogeneous matrix,
+Conventions are :mod:`bevfg.geometry`'s (docs/conventions.md): a pose is a 3x3 homogeneous matrix,
 ``T_ab`` maps points of frame b into frame a, ``T_ij = inv(T_wi) @ T_wj`` is the pose of j
 seen from i, and tangent vectors are ordered ``(x, y, theta)`` (metres, radians).
 

@@ -1,4 +1,4 @@
-"""Training of the BEV-DWPVO front end (paper Sec. III-D, METHOD.md §2.7–2.9).
+"""Training of the BEV-DWPVO front end (paper Sec. III-E; docs/training.md).
 
 ``train(cfg)`` runs the whole loop: pair sampling per epoch (:mod:`network.pairs`),
 the pose loss with alpha = 10, the GKP / GCT schedules counted in optimiser steps and

@@ -1,4 +1,4 @@
-"""UNet keypoint head on the BEV map (METHOD.md §2.2, paper Sec. III-B).
+"""UNet keypoint head on the BEV map (paper Sec. III-B).
 
 Encoder: five levels of widths ``(8, 16, 32, 64, 128)`` (4 downsamplings, the last at
 H/16). Two decoders (``W_pos`` and ``W_valid``), each with four bilinear upsamplings and

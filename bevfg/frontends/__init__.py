@@ -1,4 +1,4 @@
-"""Front ends behind one interface (ARCHITECTURE.md): image in, relative poses out.
+"""Front ends behind one interface (docs/architecture.md): image in, relative poses out.
 
 A front end turns each frame into a :class:`FrameCode` once (``encode``) and any two codes
 into a :class:`bevfg.types.RelativePose` (``match``), so the pipeline can pair a frame with

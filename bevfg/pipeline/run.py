@@ -1,6 +1,6 @@
 """``bevfg run`` as a function: one recorded sequence in, trajectories, metrics and plots out.
 
-Outputs (one directory, ARCHITECTURE.md):
+Outputs (one directory; docs/architecture.md):
 ``raw.txt online.txt smoothed.txt batch.txt`` (KITTI format, SE(2) body poses lifted to
 z = 0), the same as ``.tum`` with timestamps, ``gt.txt``/``gt.tum`` when the sequence has
 ground truth, ``visual_smoothed.*``/``visual_batch.*`` (the graph without wheel/gyro)
@@ -15,6 +15,7 @@ import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -159,14 +160,29 @@ def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None
     return "\n".join(lines) + "\n"
 
 
-def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = True, frontend=None) -> RunResult:
-    """Run odometry over one sequence directory and write every output into ``out``."""
-    opts = opts or RunOptions()
+@dataclass(frozen=True)
+class _Setup:
+    """What a run resolved before its first frame: the sequence, frames, logs, graph and front end."""
+
+    seq: Any
+    opts: RunOptions  # with the front end resolved
+    model: str
+    frontend: Any
+    graph_cfg: Any
+    wheel: Any
+    imu: Any
+    fused: list[str]
+    frames: list[int]
+    stride: int
+    attitude: np.ndarray | None  # (M, 2) pitch and roll per frame, for a front end that needs them
+    attitude_info: dict | None
+
+
+def _setup(seq_dir, opts: RunOptions, frontend) -> _Setup:
+    """Open the sequence, check the frame range, load the logs, resolve the graph config, front end and model."""
     from bevfg.data import open_sequence
     from bevfg.frontends import make_frontend
     from bevfg.io import read_imu_csv, read_wheel_csv
-    from bevfg.pipeline.odometry import Odometry
-    from bevfg.pipeline.report import evaluate_run, write_plots, write_report
     from graph.config import load_graph_config
 
     seq = open_sequence(seq_dir)
@@ -177,11 +193,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
         raise BevfgError(f"bad frame range: start={opts.start} end={end} stride={opts.stride} ({len(seq)} frames)")
     wheel = _load_log(opts.wheel, seq.wheel, read_wheel_csv, "wheel")
     imu = _load_log(opts.imu, seq.imu, read_imu_csv, "imu")
-    fused = []
-    if wheel is not None:
-        fused.append("sensors.wheel=true")
-    if imu is not None:
-        fused.append("sensors.gyro=true")
+    fused = [f"sensors.{name}=true" for name, log in (("wheel", wheel), ("gyro", imu)) if log is not None]
     graph_cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *fused))
     # The gyro that gives a levelled front end its pitch and roll: --imu's, else the sequence's own.
     att_log, att_source = (imu, opts.imu) if opts.imu not in ("", "auto") else (seq.imu, f"{seq.root}: its IMU log")
@@ -194,65 +206,91 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     if len(frames) < 2:
         raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
     attitude, attitude_info = _frame_attitudes(frontend, seq.root, att_log, att_source, seq.stamps[frames])
-    out = Path(out)
-    (out / "plots").mkdir(parents=True, exist_ok=True)
+    return _Setup(seq, opts, model, frontend, graph_cfg, wheel, imu, fused, frames, stride, attitude, attitude_info)
 
-    # 1. The loop: encode once, match with the window, feed the graph(s).
-    odo = Odometry(frontend, graph_cfg, wheel=wheel, imu=imu)
+
+def _odometry_loop(s: _Setup, progress: bool):
+    """Encode each frame once, match it with the window, feed the graph(s).
+
+    Returns the :class:`~bevfg.pipeline.odometry.Odometry`, the code pairs kept for match
+    plots (frame -> codes) and the loop's wall time in seconds.
+    """
+    from bevfg.pipeline.odometry import Odometry
+
+    odo = Odometry(s.frontend, s.graph_cfg, wheel=s.wheel, imu=s.imu)
     codes_for_plots = {}
+    every = max(len(s.frames) // 4, 1)
     t0 = time.perf_counter()
-    for n, k in enumerate(tqdm(frames, desc=f"run {seq.name}", unit="frame", disable=not progress)):
+    for n, k in enumerate(tqdm(s.frames, desc=f"run {s.seq.name}", unit="frame", disable=not progress)):
         try:
-            image = seq.image(k)
+            image = s.seq.image(k)
         except InputFileError as e:
             odo.skip(k, str(e))
             continue
-        odo.step(image, seq.stamps[k], k, attitude=None if attitude is None else attitude[n])
-        if len(codes_for_plots) < opts.match_plots and len(odo.window) >= 2 and k % max(len(frames) // 4, 1) == 0:
+        odo.step(image, s.seq.stamps[k], k, attitude=None if s.attitude is None else s.attitude[n])
+        if len(codes_for_plots) < s.opts.match_plots and len(odo.window) >= 2 and k % every == 0:
             codes_for_plots[k] = odo.last_codes[-2:]
-    elapsed = time.perf_counter() - t0
-    n_used = len(frames) - len(odo.log.skipped)
+    return odo, codes_for_plots, time.perf_counter() - t0
 
-    # 2. Trajectories.
+
+def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory], Trajectory | None]:
+    """Write every trajectory (and ground truth, when the sequence has it) and ``edges.csv``.
+
+    Returns the estimated trajectories and the ground truth at the run's frames (or None).
+    """
     trajs = odo.trajectories()
-    gt = seq.gt_trajectory(se2=True)
+    gt = s.seq.gt_trajectory(se2=True)
     if gt is not None:
-        gt = gt.select(np.isin(gt.frame_ids, np.array(frames)))
-        trajs_out = {**trajs, "gt": gt}
-    else:
-        trajs_out = dict(trajs)
-    for name, tr in trajs_out.items():
+        gt = gt.select(np.isin(gt.frame_ids, np.array(s.frames)))
+    for name, tr in ({**trajs, "gt": gt} if gt is not None else trajs).items():
         write_kitti_poses(out / f"{name}.txt", tr.poses)
         write_tum(out / f"{name}.tum", tr)
-    stamps = {int(k): float(seq.stamps[k]) for k in frames}
+    stamps = {int(k): float(s.seq.stamps[k]) for k in s.frames}
     gt_poses = None if gt is None else {int(k): p for k, p in zip(gt.frame_ids, gt.poses, strict=True)}
     atomic_write_text(out / "edges.csv", _edges_csv(odo.log.edges, stamps, gt_poses))
+    return trajs, gt
 
-    # 3. Metrics, plots, config, report.
-    result = RunResult(out, trajs, frames_per_s=n_used / max(elapsed, 1e-9), skipped=odo.log.skipped)
-    results = {}
-    if gt is not None:
-        result.metrics, result.table, results = evaluate_run(
-            gt, trajs, lengths=opts.lengths, metric_scale=frontend.metric_scale
-        )
-    info = {
-        "sequence": str(seq.root),
-        "frames": len(frames),
-        "stride": stride,
-        "frames_used": n_used,
+
+def _run_info(s: _Setup, odo, frames_per_s: float) -> dict:
+    """The ``run`` section of ``metrics.json``: what was run and what happened."""
+    return {
+        "sequence": str(s.seq.root),
+        "frames": len(s.frames),
+        "stride": s.stride,
+        "frames_used": len(s.frames) - len(odo.log.skipped),
         "skipped": [{"frame": k, "reason": r} for k, r in odo.log.skipped],
         "sensor_notes": odo.log.sensor_notes,
         "edges": len(odo.log.edges),
         "edges_beyond_baseline": odo.log.beyond_baseline,
-        "frames_per_s": round(result.frames_per_s, 2),
-        "frontend": frontend.describe(),
-        "fused": fused,
-        **({"attitude": attitude_info} if attitude_info else {}),
+        "frames_per_s": round(frames_per_s, 2),
+        "frontend": s.frontend.describe(),
+        "fused": s.fused,
+        **({"attitude": s.attitude_info} if s.attitude_info else {}),
     }
+
+
+def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = True, frontend=None) -> RunResult:
+    """Run odometry over one sequence directory and write every output into ``out``."""
+    from bevfg.pipeline.report import evaluate_run, write_plots, write_report
+
+    s = _setup(seq_dir, opts or RunOptions(), frontend)
+    out = Path(out)
+    (out / "plots").mkdir(parents=True, exist_ok=True)
+    odo, codes_for_plots, elapsed = _odometry_loop(s, progress)
+    trajs, gt = _write_trajectories(out, s, odo)
+    n_used = len(s.frames) - len(odo.log.skipped)
+    result = RunResult(out, trajs, frames_per_s=n_used / max(elapsed, 1e-9), skipped=odo.log.skipped)
+    results = {}
+    if gt is not None:
+        result.metrics, result.table, results = evaluate_run(
+            gt, trajs, lengths=s.opts.lengths, metric_scale=s.frontend.metric_scale
+        )
+    info = _run_info(s, odo, result.frames_per_s)
     atomic_write_text(out / "metrics.json", json.dumps({"run": info, "metrics": result.metrics}, indent=2) + "\n")
     if result.table:
         atomic_write_text(out / "metrics.txt", result.table + "\n")
-    save_config({"options": to_dict(replace(opts, model=model)), "graph": to_dict(graph_cfg)}, out / "config.yaml")
-    plots = write_plots(out / "plots", gt, trajs, results, frontend, codes_for_plots) if opts.plots else []
-    write_report(out, seq, info, result, plots)
+    config = {"options": to_dict(replace(s.opts, model=s.model)), "graph": to_dict(s.graph_cfg)}
+    save_config(config, out / "config.yaml")
+    plots = write_plots(out / "plots", gt, trajs, results, s.frontend, codes_for_plots) if s.opts.plots else []
+    write_report(out, s.seq, info, result, plots)
     return result

@@ -1,6 +1,7 @@
 # CPU config: small ResNet-style backbone, 320x96 input (half the simulator's 640x192),
 # stride-4 lifting, 0.2 m depth bins over 2-28 m, ground-plane depth prior, 64x64 BEV at 0.4 m.
-# Chosen so forward motion is resolvable (METHOD.md "What a first CPU training run showed").
+# Chosen so forward motion is resolvable: 0.4 m cells, 0.2 m depth bins and a stride-4 lift resolve a
+# 10 Hz step that 0.8 m cells and bins do not (docs/network.md, "Configs").
 name: cpu
 backbone: small
 backbone_widths: [16, 24, 48, 64]
