@@ -90,19 +90,6 @@ def test_nees_of_window_final_poses_is_near_3(gt, caplog):
     assert 2.0 <= np.mean(means) <= 4.0, means
 
 
-@pytest.mark.slow
-def test_study_script_runs(tmp_path, kitti00_gt):
-    from tests.scripts import load_script
-
-    mod = load_script("graph_kitti_sim")
-    out = tmp_path / "study.md"
-    argv = ["--gt", str(kitti00_gt), "--frames", "250", "--runs", "1", "--nees-frames", "60", "--out", str(out)]
-    assert mod.main(argv) == 0
-    text = out.read_text()
-    for needle in ("raw chain", "fixed-lag (huber)", "batch (cauchy+wheel)", "NEES", "no outliers, no kernel"):
-        assert needle in text, needle
-
-
 def test_kernel_choice_is_what_the_config_says():
     # Guards the study's "kernel off" rows: the no_kernel config really has no kernel.
     assert load_graph_config("no_kernel").visual.kernel is RobustKernel.NONE

@@ -1,0 +1,30 @@
+# models/bevdwpvo-cpu-level, stage 4 of 5: stage 3's weights grown to the simulator's native 640x192
+# input (4x the pixels; the lift keeps stride 4, so 4x the frustum cells); 1000 steps at lr 2e-4
+# decaying 0.7 per 500-step epoch, frames lifted at the true attitude.
+#   bevfg train bevdwpvo-cpu-level_stage4
+init_from: runs/bevdwpvo-cpu-level_stage3/final.ckpt
+network: cpu
+network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true, attitude=given, image_width=640, image_height=192]
+data:
+  train: ["data/sim/sequences/0?", "data/sim/sequences/1?"]
+  val: ["data/sim/sequences/2?"]
+  pairs: {min_m: 0.5, max_m: 6.0, max_gap: 16, rot_min_deg: 6.0, rot_max_m: 6.0, rot_prob: 0.4}
+  pairs_per_epoch: 2000
+  val_pairs: 64
+  augment: true
+optim:
+  batch_size: 4
+  lr: 0.0002
+  weight_decay: 0.0001
+  lr_decay: 0.7
+  grad_clip: 5.0
+  epochs: 1000
+  max_steps: 1000
+  alpha: 10.0
+  gkp_steps: 0
+  gct_steps: 0
+  match_ce_weight: 0.5
+seed: 0
+out: runs/bevdwpvo-cpu-level_stage4
+checkpoint_every: 100
+val_every: 0

@@ -1,0 +1,1 @@
+"""The forward-motion study: its variants, runner, recipes and notes."""

@@ -1,0 +1,32 @@
+# Attitude lever, self-contained form: shipped_ft3.yaml's stage with an attitude head that
+# regresses each frame's body pitch and roll from the image (network attitude: learned, trained against
+# the ground truth with optim.attitude_weight; the lift uses the true attitude while training and the
+# head's estimate at test). Control: cpu_v3_ft3; oracle: bevdwpvo-cpu-level_stage2 (cpu_v3_level).
+#   bevfg train bevdwpvo-cpu-level_stage1 && bevfg train experiments/forward_motion/configs/train/attitude_ft.yaml
+init_from: runs/bevdwpvo-cpu-level_stage1/final.ckpt
+network: cpu
+network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true, attitude=learned]
+data:
+  train: ["data/sim/sequences/0?", "data/sim/sequences/1?"]
+  val: ["data/sim/sequences/2?"]
+  pairs: {min_m: 0.5, max_m: 6.0, max_gap: 16, rot_min_deg: 6.0, rot_max_m: 6.0, rot_prob: 0.4}
+  pairs_per_epoch: 2000
+  val_pairs: 64
+  augment: true
+optim:
+  batch_size: 4
+  lr: 0.0003
+  weight_decay: 0.0001
+  lr_decay: 0.7
+  grad_clip: 5.0
+  epochs: 1000
+  max_steps: 1500
+  alpha: 10.0
+  gkp_steps: 0
+  gct_steps: 0
+  match_ce_weight: 0.5
+  attitude_weight: 1.0
+seed: 0
+out: runs/attitude_ft
+checkpoint_every: 100
+val_every: 0
