@@ -18,7 +18,7 @@ long window their rates average to nearly nothing and the mean rate is the bias.
 in a sustained turn while pitched: the body x rate then has a mean ``-sin(pitch) yaw'``, which
 the window takes for bias; a full circle per 20 s on a 3 % grade would be 0.002 rad/s.) The lift
 is insensitive to an offset common to the two frames of a step and sensitive to the
-difference (docs/training.md, the attitude study), which is what a gyro measures well.
+difference (experiments/forward_motion/NOTES.md §11), which is what a gyro measures well.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ __all__ = [
     "remove_rate_bias",
 ]
 
-#: What the pipeline integrates with (docs/attitude_sensitivity.md, "The pipeline's gyro
+#: What the pipeline integrates with (experiments/diagnoses/attitude_sensitivity.md, "The pipeline's gyro
 #: attitude"): the x and y rates less their mean over a centred 20 s window (a bounded pitch and
 #: roll average to no rate, a gyro bias does not), then a 10 s leak.
 LEAK_S = 10.0

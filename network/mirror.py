@@ -2,7 +2,7 @@
 
 Every simulated training world keeps its traffic on the right, so the network only ever sees
 the road to its left and the verge to its right; a systematic turn per step that depends on
-the world (docs/training.md, conclusion 22) is what the chained trajectories drift with. A
+the world (experiments/forward_motion/NOTES.md §22) is what the chained trajectories drift with. A
 mirrored pair is a valid, unseen pair: flipping both images left-right shows the world
 reflected by ``S = diag(1, -1, 1)`` in the body frame, provided the camera is its own mirror
 image (:func:`check_mirror_symmetric`). Its motion is ``S T_ij S`` (x, -y, -θ), its attitude

@@ -1,7 +1,7 @@
 """Train the BEV-DWPVO front end.
 
 CONFIG is a training config (configs/train/NAME.yaml, or a bare NAME); any value can be
-overridden as key=value, e.g. `bevfg train cpu_sim optim.max_steps=200 out=runs/try`.
+overridden as key=value, e.g. `bevfg train bevdwpvo-cpu_stage1 optim.max_steps=200 out=runs/try`.
 The run directory (`out`) receives config.yaml, network.yaml, log.csv, val.csv,
 last.ckpt (every `checkpoint_every` steps) and final.ckpt. Rerunning the same command
 resumes exactly from last.ckpt (use --fresh to start over). Under torchrun the same

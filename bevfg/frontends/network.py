@@ -218,7 +218,7 @@ class NetworkFrontEnd:
 class RegressFrontEnd(NetworkFrontEnd):
     """The paper's "BEV + CNNs + MLPs" baseline: the same BEV encoder, T_ij regressed by a CNN+MLP.
 
-    Models come from ``bevfg train bev_regress`` (network config ``pose_head=regress``);
+    Models come from ``bevfg train bevregress-cpu`` (network config ``pose_head=regress``);
     the covariance is the regressor's predicted diagonal (network/regress.py). Same options
     as :class:`NetworkFrontEnd`.
     """
@@ -240,7 +240,7 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     ``ground_yaw_weight`` of the way to that of the tracker's fit of its matches over the whole
     reach (which resolves the heading) within the road corridor, ``ground_yaw_y_half_m`` either
     side (the raised pavements beyond the kerbs, warped as if they were road, turned its heading
-    by +0.3–0.5° per step on the simulator's worlds; docs/training.md, conclusion 25), under the
+    by +0.3–0.5° per step on the simulator's worlds; experiments/forward_motion/NOTES.md §25), under the
     same gate (:func:`bevfg.frontends.ipm.blend_yaw`). With ``nonholonomic`` the
     lateral translation is then the one the forward motion and the yaw imply for a vehicle
     rolling without side slip, its body origin ``rear_axle_m`` ahead of the rear axle
@@ -248,8 +248,8 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
     else the network's. The covariance stays the network's (so the graph weighs a refined step
     as conservatively as the network's own). On the simulator's test worlds this takes the
     shipped levelled model's per-step error from 9.8 % to the figure in docs/training.md
-    (conclusions 22 and 25). Needs a levelled model (``attitude: given``): the attitude is what
-    makes the ground warp usable.
+    (experiments/forward_motion/NOTES.md §§22 and 25). Needs a levelled model
+    (``attitude: given``): the attitude is what makes the ground warp usable.
 
     ``diagnostics``: the network's, plus ``ground_refined`` (1/0), ``ground_yaw`` (1/0: blended),
     ``ground_ok`` and ``ground_dx`` (the tracker's forward translation minus the network's, metres).

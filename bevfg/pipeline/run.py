@@ -86,7 +86,7 @@ def resolve_frontend(opts: RunOptions, imu=None) -> str:
     ``opts.model``: ``bev-dwpvo-ground`` (the shipped levelled model, its steps' forward motion
     refined by the ground tracker and their lateral motion from the no-slip model; over 17
     simulated worlds its chains and graphs drift less than the levelled network's alone,
-    docs/training.md, conclusion 24). Otherwise ``bev-dwpvo`` (with ``opts.model`` if given).
+    experiments/forward_motion/NOTES.md §24). Otherwise ``bev-dwpvo`` (with ``opts.model`` if given).
     """
     if opts.frontend != "auto":
         return opts.frontend

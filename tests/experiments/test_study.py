@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bevfg.data import open_sequence
+
+
+def study_configs() -> list[Path]:
+    from experiments.forward_motion.study import CONFIG_DIR
+
+    return sorted(CONFIG_DIR.glob("*.yaml"))
 
 
 @pytest.mark.slow
@@ -208,3 +215,43 @@ def test_the_ground_rows_run_the_bev_dwpvo_ground_front_ends_defaults():
     assert BEV_DWPVO_GROUND["nonholonomic"] == defaults["nonholonomic"] and defaults["rear_axle_m"] == 0.0
     assert BEV_DWPVO_GROUND["refine_yaw_y_half_m"] == defaults["ground_yaw_y_half_m"]
     assert BEV_DWPVO_GROUND["refine_yaw_weight"] == defaults["ground_yaw_weight"]
+
+
+@pytest.mark.parametrize("path", sorted(study_configs()), ids=lambda p: p.stem)
+def test_every_study_recipe_loads_strictly(path):
+    from network.config import load_network_config
+    from network.train import load_train_config
+
+    cfg = load_train_config(path)
+    load_network_config(cfg.network, cfg.network_overrides)
+
+
+def test_every_trained_variant_names_a_recipe_that_loads_with_its_overrides():
+    from bevfg.commands.train import resolve_train_config
+    from experiments.forward_motion.study import VARIANTS, recipe
+    from network.config import load_network_config
+    from network.train import load_train_config
+
+    trained = [v for v in VARIANTS if not v.checkpoint_of]
+    assert trained and all(v.config for v in trained)
+    for v in trained:
+        cfg = load_train_config(resolve_train_config(recipe(v.config)), v.overrides)
+        load_network_config(cfg.network, cfg.network_overrides)
+    # the stages of the shipped models run the product's recipes, the levers the study's own
+    assert recipe("bevdwpvo-cpu_stage2") == "bevdwpvo-cpu_stage2"
+    assert recipe("crop_mirror").endswith("experiments/forward_motion/configs/train/crop_mirror.yaml")
+
+
+def test_the_shipped_models_are_linked_as_their_variants(tmp_path):
+    from experiments.forward_motion.study import SHIPPED, VARIANTS, link_shipped, variant_checkpoint
+
+    repo = Path(__file__).resolve().parents[2]
+    out = link_shipped(tmp_path / "shipped", repo)
+    names = {v.name for v in VARIANTS}
+    assert set(SHIPPED) <= names
+    for name, model in SHIPPED.items():
+        link = out / name / "final.ckpt"
+        assert link.is_symlink() and link.resolve() == (repo / model).resolve()
+    link_shipped(out, repo)  # again: the links stay
+    on_shipped = [v.name for v in VARIANTS if variant_checkpoint(v, out).exists()]
+    assert {"cpu_v3_ft", "cpu_v3_crop_imu_ground", "bev_regress"} <= set(on_shipped)

@@ -5,8 +5,8 @@
 # visual only, and with the wheel and the gyro's yaw rate fused. Every 3rd frame.
 #   bevfg sim --preset test --out data/sim_extra preset.seed0=4000 preset.name0=40 preset.count=12
 #   bevfg sim --preset test --out data/sim && bevfg sim --preset demo --out data/sim
-#   bevfg batch configs/batch/sim_default_choice.yaml --workers 2
-# The table is docs/training.md's (conclusion 24).
+#   bevfg batch experiments/forward_motion/configs/batch/sim_default_choice.yaml --workers 2
+# The table is experiments/forward_motion/NOTES.md's (§§24-25).
 out: runs/sim_default_choice
 sequences:
   - data/sim_extra/sequences/40
