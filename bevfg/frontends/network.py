@@ -230,7 +230,7 @@ class NetworkFrontEnd(FrontEnd):
 class RegressFrontEnd(NetworkFrontEnd):
     """The paper's "BEV + CNNs + MLPs" baseline: the same BEV encoder, T_ij regressed by a CNN+MLP.
 
-    Models come from ``bevfg train bev_regress`` (network config ``pose_head=regress``);
+    Models come from ``bevfg train bevregress-cpu`` (network config ``pose_head=regress``);
     the covariance is the regressor's predicted diagonal (network/regress.py). Same options
     as :class:`NetworkFrontEnd`.
     """
