@@ -29,8 +29,6 @@ from typing import NamedTuple
 
 import torch
 
-from network.se2 import se2_inverse, se2_matrix  # noqa: F401  (re-export: scripts import them from here)
-
 __all__ = [
     "DEGENERATE_STD",
     "ProcrustesResult",

@@ -28,8 +28,6 @@ from tqdm import tqdm
 
 from bevfg.config import save_config
 from network.checkpoint import TrainState, build_model, init_from_checkpoint, resume_from_checkpoint, save_checkpoint
-from network.checkpoint import load_checkpoint as load_checkpoint  # re-export: study.py and scripts import it here
-from network.checkpoint import model_from_checkpoint as model_from_checkpoint  # re-export, as load_checkpoint
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
 from network.losses import attitude_loss, depth_ce, match_ce, match_loss, pose_loss
@@ -38,7 +36,6 @@ from network.pairs import PairPools, build_pools, pair_targets, sample_epoch
 from network.regress import regress_nll
 from network.se2 import se2_xyt
 from network.train_config import TrainConfig, check_network_fits, check_train_config
-from network.train_config import load_train_config as load_train_config  # re-export, as load_checkpoint
 
 __all__ = ["TrainingData", "open_training_data", "train", "validate"]
 

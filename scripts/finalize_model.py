@@ -27,10 +27,11 @@ import torch
 from bevfg.config import to_dict
 from bevfg.data import open_sequence
 from network.calibrate import consistency, fit_scale, nees, pair_predictions
+from network.checkpoint import load_checkpoint, model_from_checkpoint
 from network.dataset import FrameStore
 from network.package import package_model
 from network.pairs import build_pools, pair_targets, sample_epoch
-from network.train import load_checkpoint, load_train_config, model_from_checkpoint
+from network.train_config import load_train_config
 
 
 def _pairs_of(seqs, stride):

@@ -352,17 +352,3 @@ class LevelledIpmFrontEnd(IpmFrontEnd):
 
     def describe(self) -> dict:
         return {**super().describe(), "attitude": "per frame (pitch, roll)"}
-
-
-# Transitional: network/study.py and scripts/ (being moved to experiments/) still import
-# ``ransac_procrustes_2d``, ``refine_forward``, ``blend_yaw`` from here and call ``match_fits``;
-# remove this with those imports (bevfg.frontends._transitional says what replaces each).
-from bevfg.frontends._transitional import ransac_procrustes_2d  # noqa: E402, F401
-
-
-def __getattr__(name: str):
-    if name in ("refine_forward", "blend_yaw"):
-        from bevfg.frontends import ground_refined
-
-        return getattr(ground_refined, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

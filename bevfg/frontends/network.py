@@ -238,13 +238,3 @@ class RegressFrontEnd(NetworkFrontEnd):
     name = "bev-regress"
     description = "the paper's BEV + CNNs + MLPs baseline: the BEV encoder, T_ij regressed"
     pose_head = "regress"
-
-
-def __getattr__(name: str):
-    # Transitional: network/study.py still imports GroundRefinedFrontEnd from here (it moves to
-    # experiments/); it lives in bevfg.frontends.ground_refined.
-    if name == "GroundRefinedFrontEnd":
-        from bevfg.frontends.ground_refined import GroundRefinedFrontEnd
-
-        return GroundRefinedFrontEnd
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

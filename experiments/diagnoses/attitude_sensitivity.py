@@ -26,9 +26,9 @@ import torch
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, step_errors
 from experiments.forward_motion.study import pool_errors
+from network.checkpoint import model_from_checkpoint
 from network.dataset import frame_attitude, gyro_attitude, input_camera
 from network.heldout import consecutive_steps, encode_frames
-from network.train import model_from_checkpoint
 
 
 def main(argv=None) -> None:

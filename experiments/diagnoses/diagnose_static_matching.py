@@ -17,8 +17,8 @@ import torch.nn.functional as F
 
 from bevfg.data import open_sequence
 from bevfg.geometry import se2_xyt
+from network.checkpoint import model_from_checkpoint
 from network.dataset import FrameStore
-from network.train import model_from_checkpoint
 
 
 def main() -> int:

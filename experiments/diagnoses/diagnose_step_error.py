@@ -35,12 +35,13 @@ import torch.nn.functional as F
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, se2_xyt
+from network.checkpoint import model_from_checkpoint
 from network.dataset import FrameStore, frame_attitude, input_camera, to_tensor
 from network.heldout import encode_frames
 from network.keypoints import block_soft_argmax, sample_bilinear
 from network.model import BEVMaps
-from network.procrustes import se2_inverse, se2_matrix, weighted_procrustes
-from network.train import model_from_checkpoint
+from network.procrustes import weighted_procrustes
+from network.se2 import se2_inverse, se2_matrix
 
 VARIANTS = {
     "the model's matching": {},

@@ -9,7 +9,7 @@ images:
 
 - ``klt``: GFTT corners of frame i's BEV tracked into frame j's by pyramidal Lucas-Kanade
   (seeded by phase correlation, forward-backward check), metric weighted Procrustes in
-  RANSAC (``bevfg.frontends.ipm.ransac_procrustes_2d``, 5 cm per match);
+  RANSAC (``bevfg.frontends.procrustes.ransac_procrustes``, 5 cm per match);
 - ``ecc``: the ``klt`` motion refined by dense ECC alignment of the two BEV images
   (``cv2.findTransformECC``, Euclidean), every ground pixel of the window at once.
 
@@ -45,7 +45,8 @@ import numpy as np
 
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps, step_errors
-from bevfg.frontends.ipm import BevGrid, bev_homography, ransac_procrustes_2d
+from bevfg.frontends.ground import BevGrid, bev_homography
+from bevfg.frontends.procrustes import ransac_procrustes
 from bevfg.geometry import se2_inverse, se2_xyt, se3_inverse
 
 GRID = BevGrid(res=0.05, x_min=7.0, x_max=24.0, y_min=-4.5, y_max=4.5)
@@ -98,8 +99,8 @@ def klt_step(bev_i, bev_j, vis_j, rng) -> tuple[np.ndarray, bool, int]:
     good &= (ui >= 0) & (ui < cols) & (vi >= 0) & (vi < rows)
     good[good] &= vis_j[vi[good], ui[good]] > 0
     p_i, q_j = GRID.to_body(p0[good]), GRID.to_body(p1[good])  # the same ground point in frames i and j
-    res = ransac_procrustes_2d(q_j, p_i, np.full(len(p_i), MATCH_SIGMA_M**2), rng=rng)
-    return res.T, res.ok, int(res.inliers.sum())
+    res = ransac_procrustes(p_i, q_j, np.full(len(p_i), MATCH_SIGMA_M**2), rng=rng)
+    return res.T_ij, res.ok, int(res.inliers.sum())
 
 
 def ecc_step(bev_i, bev_j, vis_j, T_ij: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -150,8 +151,8 @@ def compare_network(ckpt: str, seqs, klt_runs, stride: int) -> list[str]:
     """Markdown lines: the network's forward errors against the native klt ones, step by step."""
     import torch
 
+    from network.checkpoint import model_from_checkpoint
     from network.heldout import predict_steps
-    from network.train import model_from_checkpoint
 
     model, _ = model_from_checkpoint(ckpt)
     lines = [

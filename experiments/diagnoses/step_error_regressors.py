@@ -20,9 +20,9 @@ import torch
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps
 from bevfg.io import atomic_write_text
+from network.checkpoint import model_from_checkpoint
 from network.dataset import frame_attitude
 from network.heldout import predict_steps
-from network.train import model_from_checkpoint
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@
 Steps 3 frames apart; the network's (``predict_steps``, each frame lifted at the sequence's own
 gyro attitude) and those of ``ipm-level`` warped at the same attitude, seeded with the
 network's step (as ``bev-dwpvo-ground`` seeds it) and fitted over its whole reach, for each
-lateral half-width of the fitted matches given (``--y-half``: ``IpmFrontEnd.match_fits``'
+lateral half-width of the fitted matches given (``--y-half``: ``IpmFrontEnd.fit_corridor``'
 ``whole_y_max``). For each world: the mean yaw error per step (estimate minus truth, degrees: the
 bias that a chain integrates) and its RMS; for the tracker also the mean lateral error and the
 share of steps it was ok and within 0.8 m of the network (the others are left out of its figures).
@@ -27,8 +27,8 @@ import torch
 from bevfg.data import open_sequence
 from bevfg.eval.steps import gt_steps
 from experiments.forward_motion.study import ground_codes
+from network.checkpoint import model_from_checkpoint
 from network.heldout import predict_steps
-from network.train import model_from_checkpoint
 
 
 def yaw_deg(T: np.ndarray) -> np.ndarray:
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
         cells = [seq.name, f"{e_net.mean():+.3f}", f"{np.sqrt(np.mean(e_net**2)):.3f}"]
         fe, codes = ground_codes(seq, frames)
         for w in args.y_half:
-            fits = [fe.match_fits(ci, cj, prior=steps[n], whole_y_max=w)[1]
+            fits = [fe.fit_corridor(ci, cj, fe.correspondences(ci, cj, prior=steps[n]), y_half_m=w)
                     for n, (ci, cj) in enumerate(itertools.pairwise(codes))]  # fmt: skip
             G = np.array([f.T_ij for f in fits])
             used = np.array(

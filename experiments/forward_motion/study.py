@@ -56,9 +56,9 @@ class Variant:
     # the refining tracker's BEV reaches this far either side, metres (ipm-level's y_range)
     refine_y_half_m: float = 6.0
     # > 0: each refined step's yaw moves this share of the way to the tracker's fit of its
-    # matches over the whole reach (bevfg.frontends.ipm.blend_yaw) ...
+    # matches over the whole reach (bevfg.frontends.ground_refined.blend_yaw) ...
     refine_yaw_weight: float = 0.0
-    # ... of those within this many metres either side (0: all; match_fits' whole_y_max)
+    # ... of those within this many metres either side (0: all; GroundRefineConfig's yaw_y_half_m)
     refine_yaw_y_half_m: float = 0.0
 
     def test_time(self) -> dict:
@@ -544,7 +544,7 @@ def _lifts_at_true_attitude(ckpt: Path, attitude: str) -> bool:
     """Whether a variant's test frames are lifted at their ground-truth attitude."""
     if attitude != "auto":
         return attitude == "true"
-    from network.train import load_checkpoint
+    from network.checkpoint import load_checkpoint
 
     return (load_checkpoint(ckpt)["network_config"] or {}).get("attitude") == "given"
 
@@ -583,8 +583,8 @@ def evaluate_study(
     """
     import torch
 
+    from network.checkpoint import load_checkpoint, model_from_checkpoint
     from network.heldout import predict_steps
-    from network.train import load_checkpoint, model_from_checkpoint
 
     lengths = tuple(lengths) or None
     rows = []
@@ -698,31 +698,36 @@ def refined_steps(
 ) -> tuple[np.ndarray, dict]:
     """Network steps (M-1, 3, 3) between ``frames`` (M,), their forward motion refined at ground resolution.
 
-    ``ipm-level`` (frames warped at the sequence's gyro attitude, ``network.dataset.imu_attitude``)
-    tracks its corners from where the network's step puts them and fits its own step; its forward
-    translation replaces the network's when the match is ok and its translation lies within
-    ``gate_m`` metres of the network's (the network keeps the step where the tracker fails or
-    disagrees). The lateral translation and the yaw stay the network's: the tracker's forward
-    errors are a third of the network's, its yaw errors twice (NOTES.md §19;
-    replacing the whole step was worse on the validation worlds). ``x_max_m``: the tracker's
-    BEV reaches from 3 m to this far ahead; ``fit_x_max_m``: it fits only the matches within this
-    far ahead in the later frame (``ipm``'s ``fit_x_max``); ``y_half_m``: its BEV's lateral reach
-    either side; ``yaw_weight`` > 0: the yaw moves this share of the way to the tracker's fit of
-    its matches (``blend_yaw``, same gate), those within ``yaw_y_half_m`` either side if > 0
-    (``match_fits``' ``whole_y_max``). Returns the steps and
+    The product's :class:`bevfg.frontends.ground_refined.GroundRefiner` (the ``bev-dwpvo-ground``
+    front end's refinement) with this variant's settings, each frame warped at the sequence's gyro
+    attitude (``network.dataset.imu_attitude``): the tracker starts from the network's step, and its
+    forward translation replaces the network's when its fit is ok and within ``gate_m`` metres
+    (NOTES.md §19: its forward errors are a third of the network's, its yaw errors twice).
+    ``x_max_m``, ``y_half_m``: the tracker BEV's reach; ``fit_x_max_m``: the forward fit's reach
+    (None: all matches); ``yaw_weight`` > 0: the yaw moves this share of the way to the tracker's
+    heading fit, over the matches within ``yaw_y_half_m`` either side (0: the whole reach). The
+    no-slip lateral motion is left to the caller (``evaluate_study`` applies it to every variant
+    that asks, refined or not). Returns the steps and
     ``{"refined_fraction": ..., "yaw_blended_fraction": ...}``.
     """
-    from bevfg.frontends.ipm import blend_yaw, refine_forward
+    from bevfg.frontends.ground_refined import GroundRefineConfig, GroundRefiner
+    from network.dataset import imu_attitude
 
     if not gate_m > 0:
         raise ValueError(f"gate_m must be > 0, got {gate_m}")
-    fe, codes = ground_codes(seq, frames, x_max_m, fit_x_max_m, y_half_m)
+    cfg = GroundRefineConfig(
+        gate_m=gate_m, fit_x_max_m=fit_x_max_m, yaw_y_half_m=yaw_y_half_m or None, yaw_weight=yaw_weight,
+        nonholonomic=False, x_max_m=x_max_m, y_half_m=y_half_m,
+    )  # fmt: skip
+    refiner = GroundRefiner(seq.camera, cfg)
+    att = imu_attitude(seq, frames)
+    codes = [
+        refiner.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), a) for k, a in zip(frames, att, strict=True)
+    ]
     out, used, turned = np.array(steps, dtype=np.float64), 0, 0
     for n, (ci, cj) in enumerate(itertools.pairwise(codes)):
-        near, whole = fe.match_fits(ci, cj, prior=steps[n], whole_y_max=yaw_y_half_m or None)
-        out[n], refined = refine_forward(steps[n], near, gate_m)
-        out[n], blended = blend_yaw(out[n], whole, yaw_weight, gate_m, reference=steps[n])
-        used, turned = used + refined, turned + blended
+        step = refiner.refine(steps[n], ci, cj, prior=steps[n])
+        out[n], used, turned = step.T_ij, used + step.refined, turned + step.yaw_blended
     n = max(len(steps), 1)
     return out, {"refined_fraction": used / n, "yaw_blended_fraction": turned / n}
 

@@ -66,7 +66,8 @@ def test_a_true_attitude_row_of_a_checkpoint_is_its_own_row_and_cache(tiny_sim_r
 @pytest.mark.slow
 def test_a_cropped_row_of_a_checkpoint_encodes_the_crop(tiny_sim_root, tmp_path):
     from experiments.forward_motion import study
-    from network.train import model_from_checkpoint, train
+    from network.checkpoint import model_from_checkpoint
+    from network.train import train
     from tests.network.test_train import _cfg
 
     final = train(_cfg(tiny_sim_root, tmp_path / "v", max_steps=2), progress=False)
@@ -155,6 +156,33 @@ def test_refined_steps_blend_the_yaw_toward_the_trackers_whole_fit(tiny_sim_root
     np.testing.assert_allclose(se2_xyt(plain)[:, 2], se2_xyt(turned)[:, 2], atol=1e-12)
 
 
+def test_the_default_row_refines_exactly_as_the_product_front_end(tiny_sim_root):
+    """The study's bev-dwpvo-ground row (its settings, then the no-slip pass) is the product's refinement."""
+    from bevfg.eval.steps import gt_steps
+    from bevfg.frontends.ground_refined import GroundRefiner
+    from bevfg.geometry import nonholonomic_step, se2
+    from experiments.forward_motion import study
+    from network.dataset import imu_attitude
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    frames = np.arange(0, len(seq), 3)
+    net = gt_steps(seq.gt_se2, frames) @ se2(0.15, 0.02, np.radians(0.5))  # a network off in x, y and yaw
+    g = study.BEV_DWPVO_GROUND
+    out, _ = study.refined_steps(
+        seq, frames, net, gate_m=g["refine_gate_m"], fit_x_max_m=g["refine_fit_x_max_m"],
+        yaw_weight=g["refine_yaw_weight"], yaw_y_half_m=g["refine_yaw_y_half_m"],
+    )  # fmt: skip
+    study_steps = np.stack([nonholonomic_step(T) for T in out])
+    refiner = GroundRefiner(seq.camera)  # the front end's defaults
+    att = imu_attitude(seq, frames)
+    codes = [
+        refiner.encode(seq.image(int(k)), int(k), float(seq.stamps[k]), a) for k, a in zip(frames, att, strict=True)
+    ]
+    product = np.stack([refiner.refine(T, ci, cj).T_ij for T, ci, cj in zip(net, codes[:-1], codes[1:], strict=True)])
+    np.testing.assert_array_equal(study_steps, product)
+    assert not np.allclose(product, net)  # the refinement did something
+
+
 def test_a_variants_test_time_processing_names_only_what_it_changes():
     from experiments.forward_motion.study import VARIANTS, Variant
 
@@ -204,23 +232,21 @@ def test_a_nonholonomic_row_and_a_tagged_evaluation_have_their_own_caches(tiny_s
 
 
 def test_the_ground_rows_run_the_bev_dwpvo_ground_front_ends_defaults():
-    import inspect
-
-    from bevfg.frontends.network import GroundRefinedFrontEnd
+    from bevfg.frontends.ground_refined import GroundRefineConfig
     from experiments.forward_motion.study import BEV_DWPVO_GROUND
 
-    defaults = {k: p.default for k, p in inspect.signature(GroundRefinedFrontEnd).parameters.items()}
-    assert BEV_DWPVO_GROUND["refine_gate_m"] == defaults["gate_m"]
-    assert BEV_DWPVO_GROUND["refine_fit_x_max_m"] == defaults["ground_fit_x_max_m"]
-    assert BEV_DWPVO_GROUND["nonholonomic"] == defaults["nonholonomic"] and defaults["rear_axle_m"] == 0.0
-    assert BEV_DWPVO_GROUND["refine_yaw_y_half_m"] == defaults["ground_yaw_y_half_m"]
-    assert BEV_DWPVO_GROUND["refine_yaw_weight"] == defaults["ground_yaw_weight"]
+    cfg = GroundRefineConfig()
+    assert BEV_DWPVO_GROUND["refine_gate_m"] == cfg.gate_m
+    assert BEV_DWPVO_GROUND["refine_fit_x_max_m"] == cfg.fit_x_max_m
+    assert BEV_DWPVO_GROUND["nonholonomic"] == cfg.nonholonomic and cfg.rear_axle_m == 0.0
+    assert BEV_DWPVO_GROUND["refine_yaw_y_half_m"] == cfg.yaw_y_half_m
+    assert BEV_DWPVO_GROUND["refine_yaw_weight"] == cfg.yaw_weight
 
 
 @pytest.mark.parametrize("path", sorted(study_configs()), ids=lambda p: p.stem)
 def test_every_study_recipe_loads_strictly(path):
     from network.config import load_network_config
-    from network.train import load_train_config
+    from network.train_config import load_train_config
 
     cfg = load_train_config(path)
     load_network_config(cfg.network, cfg.network_overrides)
@@ -230,7 +256,7 @@ def test_every_trained_variant_names_a_recipe_that_loads_with_its_overrides():
     from bevfg.commands.train import resolve_train_config
     from experiments.forward_motion.study import VARIANTS, recipe
     from network.config import load_network_config
-    from network.train import load_train_config
+    from network.train_config import load_train_config
 
     trained = [v for v in VARIANTS if not v.checkpoint_of]
     assert trained and all(v.config for v in trained)

@@ -81,8 +81,8 @@ def test_the_argument_order_and_directions_are_the_torch_solvers():
     both covariances are of T_ij with the model p = T_ij q."""
     torch = pytest.importorskip("torch")
     from network.procrustes import procrustes_covariance as torch_cov
-    from network.procrustes import se2_matrix
     from network.procrustes import weighted_procrustes as torch_procrustes
+    from network.se2 import se2_matrix
 
     rng = np.random.default_rng(5)
     p = rng.uniform([3, -6], [20, 6], (25, 2))
