@@ -1,7 +1,8 @@
 """Evaluate trajectories against ground truth: RTE, RRE, ATE (SE3/Sim3), log2(SE3/Sim3), D_scale.
 
 Inputs are KITTI (12 numbers a line) or TUM (t x y z qx qy qz qw) files, or run directories
-written by 'bevfg run' (raw/online/smoothed/batch .txt/.tum, and gt.txt/gt.tum when known).
+written by 'bevfg run' (raw/online/smoothed/batch and, when present, visual_smoothed/
+visual_batch .txt/.tum; gt.txt/gt.tum when known).
 
   bevfg eval GT EST [EST ...]   the first file is the ground truth of every estimate; an
                                 EST that is a run directory adds each of its variants

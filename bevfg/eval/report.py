@@ -1,7 +1,8 @@
 """Files around an evaluation: run directories in, ``metrics.json`` and PNG plots out.
 
 A run directory (written by ``bevfg run``) holds the variants ``raw``, ``online``,
-``smoothed``, ``batch`` as KITTI (``NAME.txt``) and/or TUM (``NAME.tum``) files of body
+``smoothed``, ``batch`` (and ``visual_smoothed``, ``visual_batch`` when other sensors were
+fused) as KITTI (``NAME.txt``) and/or TUM (``NAME.tum``) files of body
 poses, and ``gt.txt`` / ``gt.tum`` (body-frame ground truth) when known.
 """
 
@@ -20,8 +21,8 @@ from bevfg.eval.metrics import ate
 from bevfg.io import atomic_write_text, read_trajectory
 from bevfg.types import Trajectory
 
-#: The trajectory variants of a run directory, in table order.
-RUN_VARIANTS: tuple[str, ...] = ("raw", "online", "smoothed", "batch")
+#: The trajectory variants of a run directory, in table order (the order ``bevfg run`` prints).
+RUN_VARIANTS: tuple[str, ...] = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
 
 
 @dataclass(frozen=True)

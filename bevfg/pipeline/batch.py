@@ -36,8 +36,8 @@ from bevfg.pipeline.run import RunOptions
 SUMMARY_COLUMNS = (
     ("rte_pct", "RTE %", "{:.2f}"),
     ("rre_deg_per_100m", "RRE deg/100m", "{:.2f}"),
-    ("ate_se3_mean_m", "ATE SE3 m", "{:.2f}"),
-    ("ate_sim3_mean_m", "ATE Sim3 m", "{:.2f}"),
+    ("ate_se3_rmse_m", "ATE SE3 rmse m", "{:.2f}"),
+    ("ate_sim3_rmse_m", "ATE Sim3 rmse m", "{:.2f}"),
     ("log2_se3_sim3", "log2 ratio", "{:.2f}"),
     ("d_scale", "D_scale", "{:.3f}"),
 )

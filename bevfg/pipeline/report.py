@@ -5,11 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from bevfg.errors import BevfgError
+from bevfg.eval.report import RUN_VARIANTS as VARIANT_ORDER  # the order `bevfg eval RUNDIR` reads
 from bevfg.io import atomic_write_text
 from bevfg.types import Trajectory
-
-#: Order of the trajectory variants in tables and plots.
-VARIANT_ORDER = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
 
 
 def evaluate_run(

@@ -10,7 +10,7 @@ import pytest
 from bevfg import cli
 from bevfg.eval import evaluate
 from bevfg.eval.plots import plot_scale_along_path, plot_segment_errors, plot_trajectories
-from bevfg.eval.report import read_run_dir
+from bevfg.eval.report import RUN_VARIANTS, read_run_dir
 from bevfg.geometry import se3_exp, se3_inverse
 from bevfg.io import read_kitti_poses, write_kitti_poses, write_tum
 from bevfg.types import Trajectory
@@ -36,7 +36,7 @@ def run_dir(tmp_path):
     gt = curvy_path(400, seed=1)
     d = tmp_path / "run"
     write_tum(d / "gt.tum", gt)
-    for k, name in enumerate(("raw", "online", "smoothed", "batch")):
+    for k, name in enumerate(RUN_VARIANTS):
         est = Trajectory(gt.stamps, _noisy(gt.poses, seed=k, scale=1.0 + 0.02 * (k == 0)))
         write_kitti_poses(d / f"{name}.txt", est.poses)
         write_tum(d / f"{name}.tum", est)
@@ -54,9 +54,11 @@ def test_eval_run_directory_writes_table_json_and_plots(run_dir, tmp_path, capsy
     text = capsys.readouterr().out
     lines = text.splitlines()
     header = next(i for i, line in enumerate(lines) if line.startswith("estimate"))
-    assert [line.split()[0] for line in lines[header + 2 : header + 6]] == ["raw", "online", "smoothed", "batch"]
+    # every trajectory a run writes, in the order the run prints them
+    names = ["raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch"]
+    assert [line.split()[0] for line in lines[header + 2 : header + 8]] == names
     doc = json.loads((out / "metrics.json").read_text())
-    assert list(doc["estimates"]) == ["raw", "online", "smoothed", "batch"]
+    assert list(doc["estimates"]) == names
     raw = doc["estimates"]["raw"]
     assert raw["lengths_source"] == "kitti" and raw["lengths_m"] == [100.0, 200.0, 300.0]
     assert raw["row"]["d_scale"] > doc["estimates"]["batch"]["row"]["d_scale"]  # raw was scaled by 1.02

@@ -14,7 +14,7 @@ from bevfg.errors import BevfgError, InputFileError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import se2_exp, se2_relative
 from bevfg.io import read_kitti_poses, read_tum
-from bevfg.pipeline.batch import jobs_from_spec, run_batch
+from bevfg.pipeline.batch import jobs_from_spec, run_batch, summarize
 from bevfg.pipeline.odometry import Odometry
 from bevfg.pipeline.run import RunOptions, run_sequence
 from bevfg.types import RelativePose
@@ -189,6 +189,16 @@ def test_batch_resumes_after_interrupt(tiny_sim_root, tmp_path, monkeypatch):
     assert (out / "default" / "00" / "metrics.json").stat().st_mtime_ns == mtime
     assert not summary["failed"] and "default/mean (3)" in table
     assert (out / "summary.txt").is_file() and json.loads((out / "summary.json").read_text())["means"]
+
+
+def test_batch_summary_leads_with_the_ate_rmse_as_the_run_tables_do():
+    row = {"rte_pct": 1.0, "ate_se3_rmse_m": 2.5, "ate_se3_mean_m": 2.0, "ate_sim3_rmse_m": 1.5, "ate_sim3_mean_m": 1.0}
+    table, summary = summarize({"v/00": {"status": "done", "metrics": {"batch": row}}})
+    header, _, job_line, mean_line = table.splitlines()
+    assert "ATE SE3 rmse m" in header and "ATE Sim3 rmse m" in header
+    assert job_line.split()[2:] == ["1.00", "-", "2.50", "1.50", "-", "-"]
+    assert mean_line.split()[-6:] == job_line.split()[-6:]  # the mean of one job is that job
+    assert summary["means"]["v/batch"]["ate_se3_rmse_m"] == 2.5 and "ate_se3_mean_m" not in summary["means"]["v/batch"]
 
 
 def test_batch_yaml_variants(tiny_sim_root, tmp_path):
