@@ -48,7 +48,7 @@ def write_plots(plot_dir: Path, gt, trajs: dict, results: dict, frontend, match_
     from bevfg.pipeline.plots import plot_trajectories_no_gt
 
     plot_dir = Path(plot_dir)
-    ests = {n: trajs[n] for n in VARIANT_ORDER if n in trajs and n != "online"}
+    ests = {n: trajs[n] for n in VARIANT_ORDER if n in trajs}
     if gt is None:
         out = [plot_trajectories_no_gt(ests, plot_dir / "trajectories.png")]
     else:

@@ -6,10 +6,17 @@ import json
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from bevfg import cli
 from bevfg.eval import evaluate
-from bevfg.eval.plots import plot_scale_along_path, plot_segment_errors, plot_trajectories
+from bevfg.eval.plots import (
+    plot_scale_along_path,
+    plot_segment_errors,
+    plot_trajectories,
+    segment_errors_figure,
+    trajectories_figure,
+)
 from bevfg.eval.report import RUN_VARIANTS, read_run_dir
 from bevfg.geometry import se3_exp, se3_inverse
 from bevfg.io import read_kitti_poses, write_kitti_poses, write_tum
@@ -127,3 +134,54 @@ def test_plot_functions_write_pngs(tmp_path):
     assert _is_png(plot_scale_along_path(gt, ests, tmp_path / "d.png"))
     still = Trajectory(gt.stamps, np.repeat(gt.poses[:1], len(gt), axis=0))  # infinite D_scale: no crash
     assert _is_png(plot_scale_along_path(gt, {"still": still, **results}, tmp_path / "d2.png"))
+
+
+def _demo_like(n: int = 200) -> Trajectory:
+    """A long, nearly straight planar path: ~200 m along x, a few metres across."""
+    x = np.arange(n, dtype=float)
+    P = np.repeat(np.eye(4)[None], n, axis=0)
+    P[:, 0, 3], P[:, 1, 3] = x, 3.0 * np.sin(x / 60.0)
+    return Trajectory(x * 0.1, P)
+
+
+def test_trajectory_plot_is_an_equal_aspect_view_that_fits_the_data_and_shows_every_line():
+    gt = _demo_like()
+    est = Trajectory(gt.stamps, _noisy(gt.poses, 0, sigma=0.002))
+    names = ["raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch"]
+    ests = {n: (gt if n.startswith("visual") else est) for n in names}  # two identical pairs
+    fig = trajectories_figure(gt, ests)
+    FigureCanvasAgg(fig).draw()  # the aspect is applied at drawing time
+    ax = fig.axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert set(names) | {"ground truth"} <= set(lines)
+    xy = np.concatenate([gt.poses[:, :2, 3], est.poses[:, :2, 3]])
+    span = np.ptp(xy, axis=0).max()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert x0 <= xy[:, 0].min() and x1 >= xy[:, 0].max() and y0 <= xy[:, 1].min() and y1 >= xy[:, 1].max()
+    assert max(xy[:, 0].min() - x0, x1 - xy[:, 0].max(), xy[:, 1].min() - y0, y1 - xy[:, 1].max()) <= 0.1 * span
+    assert ax.get_aspect() == 1.0
+    bbox = ax.get_window_extent()
+    assert bbox.width / bbox.height == pytest.approx((x1 - x0) / (y1 - y0), rel=0.02)  # equal scales
+    looks = [(str(lines[n].get_linestyle()), lines[n].get_linewidth(), lines[n].get_marker()) for n in names]
+    assert len(set(looks)) == len(names)  # identical trajectories do not hide each other
+
+
+def test_segment_error_plot_has_one_legend_entry_per_estimate_outside_the_lines():
+    from bevfg.geometry import se2_to_se3
+
+    g = curvy_path(80, se3=False)
+    gt = Trajectory(g.stamps, se2_to_se3(g.poses))
+    names = ["raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch"]
+    results = {n: evaluate(gt, Trajectory(gt.stamps, _noisy(gt.poses, k))) for k, n in enumerate(names)}
+    assert all(r.rte2d is not None for r in results.values())  # a short planar run: 3-D and SE(2) lines
+    fig = segment_errors_figure(results)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert len(legends) == 1
+    labels = [t.get_text() for t in legends[0].get_texts()]
+    assert labels == names
+    box = legends[0].get_window_extent(renderer)
+    for ax in fig.axes:
+        assert not box.overlaps(ax.get_window_extent(renderer))
+        top = max(np.nanmax(line.get_ydata()) for line in ax.get_lines())
+        assert ax.get_ylim()[1] >= 1.1 * top  # the highest marker is not clipped
