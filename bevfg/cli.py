@@ -8,14 +8,19 @@ A subcommand lives in ``bevfg/commands/<name>.py`` and defines
 and its module docstring's first paragraph is its ``--help`` description. Modules are
 imported only when their command runs (``bevfg --help`` stays fast and does not import
 torch or GTSAM). Errors bevfg raises on purpose (:class:`bevfg.errors.BevfgError`) are
-printed as one clear line with exit status 2, not as a traceback.
+printed as one clear line with exit status 2, not as a traceback; warnings (UserWarning and
+the ``graph`` logger's) as one plain line each, ``bevfg COMMAND: warning: ...``, without the
+source location.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import logging
 import sys
+import warnings
 
 from bevfg import __version__
 from bevfg.errors import BevfgError
@@ -56,6 +61,42 @@ def _load(name: str):
         raise
 
 
+def _write_line(text: str, file=None) -> None:
+    """One line on stderr (or ``file``) that does not break a progress bar."""
+    from tqdm import tqdm
+
+    tqdm.write(text, file=file or sys.stderr)
+
+
+class _LineHandler(logging.Handler):
+    def emit(self, record: logging.LogRecord) -> None:
+        _write_line(self.format(record))
+
+
+@contextlib.contextmanager
+def _plain_warnings(command: str):
+    """Within the block, print UserWarnings and the ``graph`` logger's warnings as
+    ``bevfg COMMAND: warning: MESSAGE`` lines on stderr (other warnings as usual)."""
+    prefix = f"bevfg {command}: warning: "
+    handler = _LineHandler()
+    handler.setFormatter(logging.Formatter(prefix + "%(message)s"))
+    graph_log = logging.getLogger("graph")
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if not issubclass(category, UserWarning):
+                return shown(message, category, filename, lineno, file, line)
+            _write_line(prefix + str(message), file)
+
+        warnings.showwarning = show
+        graph_log.addHandler(handler)
+        try:
+            yield
+        finally:
+            graph_log.removeHandler(handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     top = _top_parser()
@@ -77,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     module.add_arguments(parser)
     args = parser.parse_args(rest)
     try:
-        return int(module.run(args) or 0)
+        with _plain_warnings(name):
+            return int(module.run(args) or 0)
     except BevfgError as e:
         print(f"bevfg {name}: error: {e}", file=sys.stderr)
         return 2

@@ -1,6 +1,7 @@
 """What the smoother did with each measurement: counters, warnings and edge records.
 
-Warnings go to the logger ``graph.smoother`` as well as to :attr:`Ledger.events`.
+Warnings go to the logger ``graph.smoother`` (unless :attr:`Ledger.log` is False) as well
+as to :attr:`Ledger.events`.
 """
 
 from __future__ import annotations
@@ -86,16 +87,19 @@ class Rejection:
 
 @dataclass
 class Ledger:
-    """The counters, the warnings issued and one :class:`EdgeRecord` per measurement."""
+    """The counters, the warnings issued and one :class:`EdgeRecord` per measurement;
+    ``log``: whether warnings also go to the logger."""
 
     stats: SmootherStats = field(default_factory=SmootherStats)
     events: list[str] = field(default_factory=list)
     edges: list[EdgeRecord] = field(default_factory=list)
+    log: bool = True
 
     def warn(self, message: str) -> None:
-        """Keep a warning and log it."""
+        """Keep a warning and log it (when :attr:`log`)."""
         self.events.append(message)
-        log.warning(message)
+        if self.log:
+            log.warning(message)
 
     def record(self, i: int, j: int, kind: str, reason: str = "") -> None:
         """Record measurement (i, j) of ``kind``: used, or rejected when ``reason`` is given."""

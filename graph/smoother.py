@@ -26,7 +26,7 @@ and keeps the raw chain and the online estimates.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -50,6 +50,10 @@ class SlidingWindowSmoother:
     Args:
         cfg: the graph settings.
         T_w0: (3, 3) SE(2) world pose of the first frame (identity by default).
+        frame_label: how the gap and timestamp warnings name frame id k (default: k), e.g. the
+            caller's frame number when its frame ids count something else.
+        log_warnings: False keeps the warnings in :attr:`events` only (not the logger), e.g.
+            for a second smoother over the same frames, whose warnings repeat the first's.
 
     Call :meth:`add_frame` once per frame in increasing frame id; read the outputs with
     :meth:`raw_chain`, :meth:`online`, :meth:`smoothed`, :meth:`batch` and
@@ -57,7 +61,14 @@ class SlidingWindowSmoother:
     and :attr:`events` holds the warnings issued.
     """
 
-    def __init__(self, cfg: GraphConfig | None = None, T_w0: np.ndarray | None = None):
+    def __init__(
+        self,
+        cfg: GraphConfig | None = None,
+        T_w0: np.ndarray | None = None,
+        *,
+        frame_label: Callable[[int], int] | None = None,
+        log_warnings: bool = True,
+    ):
         self.cfg = cfg if cfg is not None else GraphConfig()
         self.T_w0 = np.eye(3) if T_w0 is None else np.asarray(T_w0, dtype=np.float64)
         if not checks.is_se2(self.T_w0):
@@ -67,7 +78,8 @@ class SlidingWindowSmoother:
         self._raw: dict[int, np.ndarray] = {}
         self._online: dict[int, np.ndarray] = {}
         self._cov_online: dict[int, np.ndarray] = {}
-        self._ledger = Ledger()
+        self._ledger = Ledger(log=log_warnings)
+        self._label = frame_label or (lambda k: k)
         self.events: list[str] = self._ledger.events  # warnings issued
         self.edges: list[EdgeRecord] = self._ledger.edges  # one record per measurement
         self._pending_stamp = 0.0  # stamp of the frame being added
@@ -98,16 +110,18 @@ class SlidingWindowSmoother:
         """
         kp, tp = self._ids[-1], self._stamps[-1]
         stamp_ok = t > tp and not self._prev_stamp_bad
+        name = self._label
         if t <= tp:
             self._ledger.stats.bad_stamps += 1
             self._ledger.warn(
-                f"frame {k}: timestamp {t:.6f} s is not after frame {kp}'s {tp:.6f} s; "
+                f"frame {name(k)}: timestamp {t:.6f} s is not after frame {name(kp)}'s {tp:.6f} s; "
                 "the wheel/gyro increments into this frame and the next are ignored"
             )
         self._prev_stamp_bad = t <= tp
         if k != kp + 1:
             self._ledger.stats.frame_gaps += 1
-            self._ledger.warn(f"frame {k}: frames {kp + 1}..{k - 1} are missing (gap in frame ids)")
+            gap = f"frame {name(kp + 1)} is" if k == kp + 2 else f"frames {name(kp + 1)}..{name(k - 1)} are"
+            self._ledger.warn(f"frame {name(k)}: {gap} missing (gap in frame ids)")
         return stamp_ok
 
     def _window_rejection(self, i: int, j: int, k: int, n: int) -> Rejection | None:

@@ -68,19 +68,23 @@ class Odometry:
 
         self.frontend = frontend
         self.cfg = graph_cfg
-        self.smoother = SlidingWindowSmoother(graph_cfg)
+        self._frame_of_key: dict[int, int] = {}  # graph key -> frame index, skipped frames included
+        label = self._frame_label
+        self.smoother = SlidingWindowSmoother(graph_cfg, frame_label=label)  # its warnings name frames
         self.fusing = (wheel is not None and graph_cfg.sensors.wheel) or (imu is not None and graph_cfg.sensors.gyro)
         self.visual_only = None
         if self.fusing and visual_baseline:
             sensors = replace(graph_cfg.sensors, wheel=False, gyro=False)
-            self.visual_only = SlidingWindowSmoother(replace(graph_cfg, sensors=sensors))
+            # Same frames, same gaps: its warnings would repeat the main smoother's (kept in .events).
+            self.visual_only = SlidingWindowSmoother(
+                replace(graph_cfg, sensors=sensors), frame_label=label, log_warnings=False
+            )
         self.window: deque[tuple[int, FrameCode]] = deque(maxlen=graph_cfg.max_visual_edges)
         self.wheel = wheel
         self.imu = imu
         self.log = OdometryLog()
         self._next_k = 0  # frame index of the next frame when step() is called without one
         self._key = 0  # graph key of the next slot: consecutive over processed (and skipped) frames
-        self._frame_of_key: dict[int, int] = {}
         self._online: dict[int, np.ndarray] = {}  # key -> online pose, for the baseline check
         self.max_baseline_m = frontend.max_baseline_m
         self._tracks_online = bool(self.max_baseline_m or frontend.takes_prior)  # keep online poses to predict from
@@ -148,10 +152,15 @@ class Odometry:
             return None
         return se2_inverse(self._online[prev_key]) @ predicted
 
+    def _frame_label(self, key: int) -> int:
+        """The frame index of graph key ``key`` (the key itself when unknown)."""
+        return self._frame_of_key.get(key, key)
+
     def skip(self, k: int, reason: str) -> None:
         """Record that frame k could not be used (e.g. a corrupt image); the next frame links past it."""
         self.log.skipped.append((int(k), reason))
         self._next_k = int(k) + 1
+        self._frame_of_key[self._key] = int(k)  # the graph's gap warning names this frame
         self._key += 1  # leave a gap: the graph bridges it and says so
         warnings.warn(f"frame {k} skipped: {reason}", stacklevel=2)
 

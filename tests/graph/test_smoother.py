@@ -250,7 +250,7 @@ def test_missing_frame_is_bridged_by_wheel_or_constant_velocity(caplog):
         s.add_frame(k, stamps[k], edges[k])
     st = s.stats
     assert st.frame_gaps == 1 and st.velocity_bridged == 1 and st.wheel_bridged == 0
-    assert any("frames 15..15 are missing" in m for m in s.events)
+    assert any("frame 16: frame 15 is missing" in m for m in s.events)
     assert any("frame 25" in m and "constant-velocity" in m for m in s.events)
     assert "constant-velocity" in caplog.text
     for name in OUTPUTS:

@@ -134,6 +134,21 @@ def test_corrupt_frame_is_skipped_and_reported(seq_dir, tmp_path):
     assert "skipped frames (1)" in report and "000017.png" in report
 
 
+def test_a_skipped_frame_is_reported_once_by_its_frame_number(seq_dir, tmp_path, caplog):
+    """With a stride the graph counts in keys, not frames; with wheel fusion two smoothers run.
+    The skip warning and the gap warning name the corrupt frame, and the gap is told once."""
+    seq = open_sequence(seq_dir)
+    (seq_dir / "image_2" / "000018.png").write_bytes(b"not a png")
+    opts = RunOptions(stride=3, wheel="auto", plots=False)
+    with pytest.warns(UserWarning) as caught:
+        res = run_sequence(seq_dir, tmp_path / "r", opts, False, OracleFrontEnd(seq))
+    assert "visual_batch" in res.trajectories  # the visual-only smoother ran too
+    skips = [str(w.message) for w in caught if "skipped" in str(w.message)]
+    assert len(skips) == 1 and skips[0].startswith("frame 18 skipped:") and "000018.png" in skips[0]
+    gaps = [r.getMessage() for r in caplog.records if "missing" in r.getMessage()]
+    assert gaps == ["frame 21: frame 18 is missing (gap in frame ids)"]
+
+
 def test_bad_sequence_dirs(seq_dir, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
