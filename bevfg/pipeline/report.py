@@ -5,11 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from bevfg.errors import BevfgError
+from bevfg.eval.report import RUN_VARIANTS as VARIANT_ORDER  # the order `bevfg eval RUNDIR` reads
 from bevfg.io import atomic_write_text
 from bevfg.types import Trajectory
-
-#: Order of the trajectory variants in tables and plots.
-VARIANT_ORDER = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
 
 
 def evaluate_run(
@@ -50,7 +48,7 @@ def write_plots(plot_dir: Path, gt, trajs: dict, results: dict, frontend, match_
     from bevfg.pipeline.plots import plot_trajectories_no_gt
 
     plot_dir = Path(plot_dir)
-    ests = {n: trajs[n] for n in VARIANT_ORDER if n in trajs and n != "online"}
+    ests = {n: trajs[n] for n in VARIANT_ORDER if n in trajs}
     if gt is None:
         out = [plot_trajectories_no_gt(ests, plot_dir / "trajectories.png")]
     else:

@@ -14,7 +14,7 @@ from bevfg.errors import BevfgError, InputFileError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import se2_exp, se2_relative
 from bevfg.io import read_kitti_poses, read_tum
-from bevfg.pipeline.batch import jobs_from_spec, run_batch
+from bevfg.pipeline.batch import jobs_from_spec, run_batch, summarize
 from bevfg.pipeline.odometry import Odometry
 from bevfg.pipeline.run import RunOptions, run_sequence
 from bevfg.types import RelativePose
@@ -134,6 +134,21 @@ def test_corrupt_frame_is_skipped_and_reported(seq_dir, tmp_path):
     assert "skipped frames (1)" in report and "000017.png" in report
 
 
+def test_a_skipped_frame_is_reported_once_by_its_frame_number(seq_dir, tmp_path, caplog):
+    """With a stride the graph counts in keys, not frames; with wheel fusion two smoothers run.
+    The skip warning and the gap warning name the corrupt frame, and the gap is told once."""
+    seq = open_sequence(seq_dir)
+    (seq_dir / "image_2" / "000018.png").write_bytes(b"not a png")
+    opts = RunOptions(stride=3, wheel="auto", plots=False)
+    with pytest.warns(UserWarning) as caught:
+        res = run_sequence(seq_dir, tmp_path / "r", opts, False, OracleFrontEnd(seq))
+    assert "visual_batch" in res.trajectories  # the visual-only smoother ran too
+    skips = [str(w.message) for w in caught if "skipped" in str(w.message)]
+    assert len(skips) == 1 and skips[0].startswith("frame 18 skipped:") and "000018.png" in skips[0]
+    gaps = [r.getMessage() for r in caplog.records if "missing" in r.getMessage()]
+    assert gaps == ["frame 21: frame 18 is missing (gap in frame ids)"]
+
+
 def test_bad_sequence_dirs(seq_dir, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -189,6 +204,16 @@ def test_batch_resumes_after_interrupt(tiny_sim_root, tmp_path, monkeypatch):
     assert (out / "default" / "00" / "metrics.json").stat().st_mtime_ns == mtime
     assert not summary["failed"] and "default/mean (3)" in table
     assert (out / "summary.txt").is_file() and json.loads((out / "summary.json").read_text())["means"]
+
+
+def test_batch_summary_leads_with_the_ate_rmse_as_the_run_tables_do():
+    row = {"rte_pct": 1.0, "ate_se3_rmse_m": 2.5, "ate_se3_mean_m": 2.0, "ate_sim3_rmse_m": 1.5, "ate_sim3_mean_m": 1.0}
+    table, summary = summarize({"v/00": {"status": "done", "metrics": {"batch": row}}})
+    header, _, job_line, mean_line = table.splitlines()
+    assert "ATE SE3 rmse m" in header and "ATE Sim3 rmse m" in header
+    assert job_line.split()[2:] == ["1.00", "-", "2.50", "1.50", "-", "-"]
+    assert mean_line.split()[-6:] == job_line.split()[-6:]  # the mean of one job is that job
+    assert summary["means"]["v/batch"]["ate_se3_rmse_m"] == 2.5 and "ate_se3_mean_m" not in summary["means"]["v/batch"]
 
 
 def test_batch_yaml_variants(tiny_sim_root, tmp_path):
