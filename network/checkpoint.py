@@ -10,6 +10,7 @@ run always leaves a readable ``last.ckpt``.
 from __future__ import annotations
 
 import os
+import pickle
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -105,15 +106,35 @@ def save_checkpoint(path: Path, *, cfg, net_cfg: NetworkConfig, camera: Camera, 
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
-    """Read a training checkpoint, checking its format."""
+    """Read a training checkpoint, checking its format.
+
+    The file is unpickled with ``weights_only=True``: a checkpoint holds only tensors and plain
+    data, so one that carries anything else (a pickled function or object, which could run code
+    as it loads) is refused before any of it runs.
+    """
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path, "checkpoint")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
+        raise BevfgError(
+            f"{path}: refused to load: besides tensors and plain data it holds {_unsafe_globals(path)}, "
+            "which could run code as it loads (a bevfg checkpoint never does; open only files you trust)"
+        ) from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise BevfgError(f"{path}: not a bevfg checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
     return ckpt
+
+
+def _unsafe_globals(path: Path) -> str:
+    """The pickled callables and classes of ``path`` that the safe unpickler refuses, for a message."""
+    try:
+        names = torch.serialization.get_unsafe_globals_in_checkpoint(path)
+    except Exception:  # a damaged file: the refusal itself is what matters
+        names = []
+    return ", ".join(names[:5]) if names else "objects of other types"
 
 
 def resume_from_checkpoint(path: Path, model, opt, sched, device) -> TrainState:
