@@ -31,7 +31,7 @@ from tqdm import tqdm
 from bevfg.config import from_dict, load_yaml
 from bevfg.errors import BevfgError, ConfigError
 from bevfg.io import atomic_write_text
-from bevfg.pipeline.run import RunOptions
+from bevfg.pipeline.run import RunOptions, check_run_options
 
 SUMMARY_COLUMNS = (
     ("rte_pct", "RTE %", "{:.2f}"),
@@ -80,7 +80,11 @@ def expand_sequences(specs) -> list[Path]:
 
 
 def jobs_from_spec(spec: str | Path, base: RunOptions | None = None) -> tuple[list[BatchJob], str | None]:
-    """Jobs of a batch spec (directory or YAML) -> (jobs, the YAML's ``out`` if any)."""
+    """Jobs of a batch spec (directory or YAML) -> (jobs, the YAML's ``out`` if any).
+
+    Every variant's options are checked (:func:`check_run_options`) before any job is made, so a
+    bad front end, graph config or override fails the batch once, up front, naming the variant.
+    """
     base = base or RunOptions()
     spec = Path(spec)
     variants = {"default": {}}
@@ -105,7 +109,9 @@ def jobs_from_spec(spec: str | Path, base: RunOptions | None = None) -> tuple[li
     for vname, vopts in variants.items():
         if not isinstance(vopts, dict):
             raise ConfigError(f"{spec}: variant {vname!r} must be a mapping of run options")
+        where = f"{spec}:variants.{vname}" if spec.is_file() else ""
         opts = from_dict(RunOptions, {**base_dict, **vopts}, f"{spec}:variants.{vname}")
+        check_run_options(opts, where)
         jobs += [BatchJob(str(vname), str(d), n, opts) for d, n in zip(dirs, names, strict=True)]
     return jobs, out
 

@@ -21,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bevfg.config import save_config, to_dict
-from bevfg.errors import BevfgError, InputFileError
+from bevfg.errors import BevfgError, ConfigError, InputFileError, MissingFileError
 from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.io import atomic_write_text, write_kitti_poses, write_tum
 from bevfg.types import Trajectory
@@ -78,6 +78,30 @@ def _load_log(spec: str, own, reader, what: str):
             raise BevfgError(f"--{what} auto: the sequence has no {what} log")
         return own
     return reader(spec)
+
+
+def check_run_options(opts: RunOptions, where: str = "") -> None:
+    """Raise on what is wrong with ``opts`` before any sequence is opened.
+
+    Checks the front end name, the inference backend, the graph config and its overrides
+    (loaded once, so an unknown key is an error here rather than in every job of a batch) and
+    that the files named by ``model``, ``wheel`` and ``imu`` exist. ``where`` prefixes messages.
+    """
+    from bevfg.frontends import FRONTENDS
+    from graph.config import load_graph_config
+
+    pre = f"{where}: " if where else ""
+    if opts.frontend != "auto" and opts.frontend not in FRONTENDS:
+        raise ConfigError(f"{pre}unknown front end {opts.frontend!r} (choose from auto, {', '.join(FRONTENDS)})")
+    if opts.backend not in ("onnx", "torch"):
+        raise ConfigError(f"{pre}unknown inference backend {opts.backend!r} (onnx or torch)")
+    try:
+        load_graph_config(opts.graph, opts.graph_overrides)
+    except BevfgError as e:
+        raise ConfigError(f"{pre}{e}") from None
+    for what, spec in (("model", opts.model), ("wheel", opts.wheel), ("imu", opts.imu)):
+        if spec not in ("", "auto") and not Path(spec).exists():
+            raise MissingFileError(spec, f"{what} file" + (f" of {where}" if where else ""))
 
 
 def resolve_frontend(opts: RunOptions, imu=None) -> str:

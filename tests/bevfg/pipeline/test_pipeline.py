@@ -297,3 +297,32 @@ def test_a_front_end_that_takes_a_prior_gets_the_predicted_motion_of_each_skip_e
     for (i, j), p in skips.items():
         want = np.linalg.inv(online[i]) @ online[j - 1] @ edges[(j - 1, j)]
         np.testing.assert_allclose(p, want, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "flags, named",
+    [
+        (["--set", "nosuchkey=1"], "nosuchkey"),
+        (["--graph", "nosuchgraph"], "nosuchgraph"),
+        (["--frontend", "nosuchfrontend"], "nosuchfrontend"),
+        (["--model", "no/such/model.pt"], "no/such/model.pt"),
+    ],
+)
+def test_batch_refuses_bad_options_before_any_job_runs(tiny_sim_root, tmp_path, monkeypatch, capsys, flags, named):
+    from bevfg import cli
+    from bevfg.pipeline import run as run_mod
+
+    calls = []
+    monkeypatch.setattr(run_mod, "run_sequence", lambda *a, **k: calls.append(a))
+    out = tmp_path / "out"
+    assert cli.main(["batch", str(tiny_sim_root), "--out", str(out), "--no-progress", *flags]) == 2
+    err = capsys.readouterr().err
+    assert named in err and "Traceback" not in err, err
+    assert calls == [] and not out.exists()  # stopped before the first job, not once per job
+
+
+def test_batch_yaml_names_the_variant_with_a_bad_override(tiny_sim_root, tmp_path):
+    spec = tmp_path / "batch.yaml"
+    spec.write_text(f"sequences: [{tiny_sim_root}]\nvariants:\n  ok: {{}}\n  odd: {{graph_overrides: [nosuchkey=1]}}\n")
+    with pytest.raises(BevfgError, match=r"variants\.odd.*nosuchkey"):
+        jobs_from_spec(spec)
