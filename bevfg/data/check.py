@@ -11,18 +11,32 @@ import numpy as np
 
 from bevfg.data.base import Sequence
 from bevfg.data.detect import list_sequences, open_sequence
-from bevfg.errors import BevfgError
+from bevfg.errors import BevfgError, InputFileError
 from bevfg.geometry import path_length
 
-__all__ = ["ImageCheck", "SequenceReport", "check_path", "check_sequence", "format_report"]
+__all__ = [
+    "SAMPLE_DECODES",
+    "ImageCheck",
+    "SequenceReport",
+    "check_path",
+    "check_sequence",
+    "format_image_counts",
+    "format_report",
+    "read_image_header",
+]
 
 
 class ImageCheck(enum.Enum):
-    """How many images ``check`` decodes."""
+    """Which images ``check`` looks at."""
 
     NONE = "none"
-    ENDS = "ends"  # the first and the last
-    ALL = "all"
+    ENDS = "ends"  # decode the first and the last
+    SAMPLE = "sample"  # read every image's header (format, size, PNG checksums); decode SAMPLE_DECODES spread out
+    ALL = "all"  # decode every image
+
+
+#: Images ``ImageCheck.SAMPLE`` decodes, evenly spread from the first to the last.
+SAMPLE_DECODES = 10
 
 
 @dataclass
@@ -46,7 +60,10 @@ class SequenceReport:
     wheel: dict | None = None
     imu: dict | None = None
     depth: bool = False
-    images_checked: int = 0
+    image_check: str = ImageCheck.SAMPLE.value
+    headers_checked: int = 0  # images whose header was read (ImageCheck.SAMPLE: all of them)
+    images_checked: int = 0  # images decoded
+    images_looked_at: int = 0  # distinct images examined either way; the rest were not checked
     bad_images: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -63,8 +80,75 @@ def _log_summary(t: np.ndarray, stamps: np.ndarray) -> dict:
     }
 
 
-def check_sequence(seq: Sequence, images: ImageCheck = ImageCheck.ENDS) -> SequenceReport:
-    """Summarise an opened sequence; decodes the images ``images`` asks for."""
+def _decode_ids(n: int, images: ImageCheck) -> list[int]:
+    """The frames ``images`` decodes out of ``n``."""
+    if n == 0 or images is ImageCheck.NONE:
+        return []
+    if images is ImageCheck.ALL:
+        return list(range(n))
+    if images is ImageCheck.ENDS:
+        return sorted({0, n - 1})
+    return sorted({int(k) for k in np.linspace(0, n - 1, min(n, SAMPLE_DECODES)).round()})
+
+
+def read_image_header(path: Path) -> tuple[int, int]:
+    """``(width, height)`` of an image file from its header, without decoding the pixels.
+
+    PNG chunk checksums are verified too, so a truncated or damaged PNG is caught. Raises
+    InputFileError naming the file when it is missing or not a readable image.
+    """
+    from PIL import Image  # Pillow: a dependency of matplotlib
+
+    if not path.is_file():
+        raise InputFileError(path, "image file is missing")
+    try:
+        with Image.open(path) as im:
+            size = im.size
+            im.verify()
+    except Exception:  # Pillow raises OSError, SyntaxError, ValueError... for damaged files
+        raise InputFileError(path, "image header unreadable (corrupt, truncated or not an image)") from None
+    return size
+
+
+def _progress(ids, what: str):
+    from tqdm import tqdm
+
+    return tqdm(ids, desc=what, leave=False, disable=len(ids) < 200)
+
+
+def _check_images(seq: Sequence, images: ImageCheck, rep: SequenceReport) -> None:
+    """Read the headers and decode the frames ``images`` asks for, recording the unreadable ones in ``rep``."""
+    n = len(seq)
+    rep.image_check = images.value
+    bad: dict[int, str] = {}
+    header_ids = list(range(n)) if images is ImageCheck.SAMPLE else []
+    first_size = None
+    for k in _progress(header_ids, f"headers {seq.name}"):
+        path = seq.image_path(k)
+        try:
+            size = read_image_header(path)
+        except BevfgError as e:
+            bad[k] = str(e)
+            continue
+        first_size = first_size or size
+        if size != first_size:
+            bad[k] = (
+                f"{path}: image is {size[0]}x{size[1]}, the sequence's other images are {first_size[0]}x{first_size[1]}"
+            )
+    decode_ids = [k for k in _decode_ids(n, images) if k not in bad]
+    for k in _progress(decode_ids, f"images {seq.name}"):
+        try:
+            seq.image(k)
+        except BevfgError as e:
+            bad[k] = str(e)
+    rep.headers_checked = len(header_ids)
+    rep.images_checked = len(decode_ids)
+    rep.images_looked_at = len(set(header_ids) | set(decode_ids))
+    rep.bad_images = [bad[k] for k in sorted(bad)]
+
+
+def check_sequence(seq: Sequence, images: ImageCheck = ImageCheck.SAMPLE) -> SequenceReport:
+    """Summarise an opened sequence; reads and decodes the images ``images`` asks for."""
     n = len(seq)
     rep = SequenceReport(path=str(seq.root), ok=True, kind=seq.kind, name=seq.name, frames=n)
     if n:
@@ -100,31 +184,14 @@ def check_sequence(seq: Sequence, images: ImageCheck = ImageCheck.ENDS) -> Seque
     rep.depth = seq.depth_paths is not None
     if seq.kind == "sim" and not rep.depth:
         rep.missing.append("depth maps (depth_2/)")
-    if images is ImageCheck.ALL:
-        ids = range(n)
-    elif images is ImageCheck.ENDS:
-        ids = sorted({0, n - 1}) if n else []
-    else:
-        ids = []
-    try:
-        from tqdm import tqdm
-
-        it = tqdm(ids, desc=f"images {seq.name}", leave=False, disable=len(ids) < 200)
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        it = ids
-    for k in it:
-        try:
-            seq.image(k)
-        except BevfgError as e:
-            rep.bad_images.append(str(e))
-        rep.images_checked += 1
+    _check_images(seq, images, rep)
     if rep.bad_images:
         rep.ok = False
     rep.notes = list(seq.notes)
     return rep
 
 
-def check_path(path: str | Path, images: ImageCheck = ImageCheck.ENDS, **kw) -> list[SequenceReport]:
+def check_path(path: str | Path, images: ImageCheck = ImageCheck.SAMPLE, **kw) -> list[SequenceReport]:
     """Check a sequence directory, or every sequence under a dataset root.
 
     A directory holding no recognisable sequence gives one failed report saying so.
@@ -180,12 +247,25 @@ def format_report(rep: SequenceReport) -> str:
     lines.append(_fmt_log("wheel", rep.wheel))
     lines.append(_fmt_log("imu", rep.imu))
     lines.append(f"  depth maps    {'yes' if rep.depth else 'no'}")
-    lines.append(f"  images        {rep.images_checked} decoded, {len(rep.bad_images)} unreadable")
+    lines.append(f"  images        {format_image_counts(rep)}")
     lines += [f"    BAD: {b}" for b in rep.bad_images]
     if rep.missing:
         lines.append(f"  missing       {', '.join(rep.missing)}")
     lines += [f"  note: {n}" for n in rep.notes]
     return "\n".join(lines)
+
+
+def format_image_counts(rep: SequenceReport) -> str:
+    """How many of a sequence's images were looked at, and how, and what was found."""
+    if rep.image_check == ImageCheck.NONE.value:
+        return "not checked (--images none)"
+    how = [f"headers of {rep.headers_checked}"] if rep.headers_checked else []
+    how.append(f"{rep.images_checked} decoded")
+    bad = len(rep.bad_images)
+    return (
+        f"{rep.images_looked_at} of {rep.frames} looked at ({', '.join(how)}): "
+        f"{rep.images_looked_at - bad} OK, {bad} unreadable"
+    )
 
 
 def report_dict(rep: SequenceReport) -> dict:
