@@ -11,12 +11,16 @@ inputs, so the values do not depend on the split or on the number of helpers.
 
 Helpers are started with ``spawn`` (forking a process that already runs Open3D/TBB threads is
 unsafe) and stopped by :meth:`AlbedoWorkers.close`, when the owner is garbage collected, or at
-interpreter exit (they are daemons and also leave when their pipe closes).
+interpreter exit (they are daemons and also leave when their pipe closes). They ignore SIGINT:
+Ctrl-C reaches the whole process group, and the renderer's process, not each helper, answers it
+(a helper interrupted mid-wait would print its own traceback).
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import signal
 import time
 import traceback
 import weakref
@@ -76,6 +80,7 @@ def _shade_chunks(materials: Materials, v: dict[str, np.ndarray], bounds: list[i
 
 def _serve(conn, world: World, raw: dict, capacity: int, counter) -> None:
     """Helper process: answer each list of chunk bounds with ("done", CPU seconds) or ("error", traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the renderer's to handle; it stops us
     tune_malloc()
     materials = Materials(world)
     v = _views(raw, capacity)
@@ -91,6 +96,23 @@ def _serve(conn, world: World, raw: dict, capacity: int, counter) -> None:
             conn.send(("done", time.process_time()))
         except Exception:
             conn.send(("error", traceback.format_exc()))
+
+
+@contextlib.contextmanager
+def _sigint_blocked():
+    """Block SIGINT in this thread meanwhile (a Ctrl-C waits, it is not lost).
+
+    A process started meanwhile inherits the blocked signal, so a helper that is still starting
+    up, before :func:`_serve` ignores SIGINT, is not interrupted either.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # Windows: no signal masks
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _stop(procs: list, conns: list) -> None:
@@ -135,7 +157,8 @@ class AlbedoWorkers:
             p = ctx.Process(
                 target=_serve, args=(child, world, raw, capacity, self._counter), name=f"bevfg-albedo-{k}", daemon=True
             )
-            p.start()
+            with _sigint_blocked():
+                p.start()
             child.close()
             self._conns.append(parent)
             self._procs.append(p)
