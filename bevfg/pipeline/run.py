@@ -275,13 +275,13 @@ def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory
     return trajs, gt
 
 
-def _run_info(s: _Setup, odo, frames_per_s: float) -> dict:
+def _run_info(s: _Setup, odo, frames_used: int, frames_per_s: float) -> dict:
     """The ``run`` section of ``metrics.json``: what was run and what happened."""
     return {
         "sequence": str(s.seq.root),
         "frames": len(s.frames),
         "stride": s.stride,
-        "frames_used": len(s.frames) - len(odo.log.skipped),
+        "frames_used": frames_used,
         "skipped": [{"frame": k, "reason": r} for k, r in odo.log.skipped],
         "sensor_notes": odo.log.sensor_notes,
         "edges": len(odo.log.edges),
@@ -309,7 +309,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
         result.metrics, result.table, results = evaluate_run(
             gt, trajs, lengths=s.opts.lengths, metric_scale=s.frontend.metric_scale
         )
-    info = _run_info(s, odo, result.frames_per_s)
+    info = _run_info(s, odo, n_used, result.frames_per_s)
     atomic_write_text(out / "metrics.json", json.dumps({"run": info, "metrics": result.metrics}, indent=2) + "\n")
     if result.table:
         atomic_write_text(out / "metrics.txt", result.table + "\n")
