@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,21 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def onnx_cache_root(tmp_path_factory) -> Iterator[Path]:
+    """ONNX pairs exported for a test's camera go to a temporary cache, not the user's (``BEVFG_CACHE``)."""
+    import os
+
+    root = tmp_path_factory.mktemp("bevfg_cache")
+    old = os.environ.get("BEVFG_CACHE")
+    os.environ["BEVFG_CACHE"] = str(root)
+    yield root
+    if old is None:
+        os.environ.pop("BEVFG_CACHE", None)
+    else:
+        os.environ["BEVFG_CACHE"] = old
 
 
 @pytest.fixture(scope="session")

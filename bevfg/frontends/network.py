@@ -3,8 +3,9 @@
 A model is a directory written by ``bevfg export`` (``model.pt``, ``encoder.onnx``,
 ``matcher.onnx``, ``model_card.json``) or, for the torch backend, any training
 checkpoint. Images are cropped (the network's ``crop_top``) and resized to its input size,
-and the intrinsics changed with them; the sequence's camera must then match the camera the ONNX graphs were
-exported for (their voxel indices are baked in), otherwise the error says how to fix it.
+and the intrinsics changed with them. The ONNX graphs bake in the voxel indices of the camera they
+were exported for: for a sequence with another camera, the onnx backend exports a pair for its
+camera from the directory's model.pt on first use and caches it (:mod:`network.onnx_cache`).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bevfg.errors import BevfgError, MissingFileError
+from bevfg.errors import BevfgError, InputFileError, MissingFileError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.types import Camera, MatchFailure, RelativePose
 
@@ -37,6 +38,35 @@ def _trained_max_m(ckpt: dict) -> float | None:
         return float(ckpt["train_config"]["data"]["pairs"]["max_m"])
     except (KeyError, TypeError, ValueError):
         return None
+
+
+def _missing_checkpoint(model: Path, ckpt_path: Path, camera: Camera, backend: str) -> BevfgError:
+    """The error for a model without model.pt; says so when its ONNX pair was exported for another camera."""
+    missing = MissingFileError(ckpt_path, "model checkpoint (model.pt) of the model directory")
+    meta_path = model / "network.json"
+    if backend != "onnx" or not meta_path.is_file():
+        return missing
+    from bevfg.config import from_dict
+    from network.checkpoint import camera_from_dict
+    from network.config import NetworkConfig
+    from network.dataset import input_camera
+
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        cfg = from_dict(NetworkConfig, meta["config"], f"{meta_path}:config")
+        exported = camera_from_dict(meta["camera"])
+    except (ValueError, KeyError, TypeError) as e:
+        return InputFileError(meta_path, f"not an ONNX export's network.json ({e})")
+    ok, why = _same_camera(input_camera(camera, cfg), exported)
+    if ok:
+        return missing
+    return BevfgError(
+        f"{model}: the ONNX pair was exported for another camera ({why} at the network input "
+        f"{cfg.image_width}x{cfg.image_height}) and there is no model.pt to export one for this camera from; "
+        f"copy the model's model.pt into {model} (a pair for this camera is then exported and cached on first "
+        f"use), or export a model directory for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR "
+        f"--out DIR'"
+    )
 
 
 class NetworkFrontEnd(FrontEnd):
@@ -74,7 +104,7 @@ class NetworkFrontEnd(FrontEnd):
             raise MissingFileError(model, "model directory or checkpoint")
         ckpt_path = model / "model.pt" if model.is_dir() else model
         if not ckpt_path.is_file():
-            raise MissingFileError(ckpt_path, "model checkpoint (model.pt) of the model directory")
+            raise _missing_checkpoint(model, ckpt_path, camera, backend)
         self.backend = backend
         self.device = torch.device(device)
         self.net, self.ckpt = model_from_checkpoint(ckpt_path)
@@ -102,36 +132,36 @@ class NetworkFrontEnd(FrontEnd):
             self.net.set_camera(self.input_camera)
             self.net.to(self.device)
             self._onnx = None
+            self.onnx_dir = None
         elif backend == "onnx":
             self._onnx = self._open_onnx(model, ckpt_path)
         else:
             raise BevfgError(f"unknown backend {backend!r} (onnx or torch)")
 
     def _open_onnx(self, model: Path, ckpt_path: Path):
-        """The ONNX pair of a model directory, checked against this camera and model.pt's attitude."""
+        """The ONNX pair for this camera: the model directory's own, or one exported and cached for it."""
         cfg = self.cfg
         if not model.is_dir():
             raise BevfgError(f"{model}: the onnx backend needs a model directory from 'bevfg export'")
         from network.onnx_runner import OnnxOdometry
 
-        trained = self.net.camera
-        ok, why = _same_camera(self.input_camera, trained)
-        if not ok:
-            raise BevfgError(
-                f"{model}: the model was exported for another camera ({why} at the network input "
-                f"{cfg.image_width}x{cfg.image_height}); use --backend torch, or re-export the model "
-                f"for this camera with 'bevfg export CHECKPOINT --camera SEQUENCE_DIR'"
-            )
-        missing = [f for f in ("encoder.onnx", "matcher.onnx") if not (model / f).is_file()]
-        if missing:
-            raise BevfgError(
-                f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
-                f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
-            )
-        onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
+        ok, _ = _same_camera(self.input_camera, self.net.camera)
+        if ok:
+            missing = [f for f in ("encoder.onnx", "matcher.onnx") if not (model / f).is_file()]
+            if missing:
+                raise BevfgError(
+                    f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
+                    f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
+                )
+            self.onnx_dir = model
+        else:  # graphs baked for another camera: a pair for this one, from the cache (exported on first use)
+            from network.onnx_cache import cached_onnx_pair, file_sha256
+
+            self.onnx_dir = cached_onnx_pair(self.net, self.input_camera, file_sha256(ckpt_path)).directory
+        onnx = OnnxOdometry.from_dir(self.onnx_dir)
         if onnx.needs_attitude != self.needs_attitude:
             raise BevfgError(
-                f"{model}: encoder.onnx {'takes' if onnx.needs_attitude else 'lacks'} an attitude input "
+                f"{self.onnx_dir}: encoder.onnx {'takes' if onnx.needs_attitude else 'lacks'} an attitude input "
                 f"but model.pt has attitude {cfg.attitude!r}; "
                 f"re-export with 'bevfg export {ckpt_path} --out {model}'"
             )
@@ -142,6 +172,7 @@ class NetworkFrontEnd(FrontEnd):
             "name": self.name,
             "model": str(self.model_path),
             "backend": self.backend,
+            "onnx_dir": None if self.onnx_dir is None else str(self.onnx_dir),
             "network": self.cfg.name,
             "input": f"{self.input_size[0]}x{self.input_size[1]}",
             "trained_steps": self.ckpt.get("state", {}).get("step"),
