@@ -2,6 +2,12 @@
 
     .venv/bin/python bench/bench_onnx.py [--model models/bevdwpvo-cpu] [--threads 1 2] [--profile]
     .venv/bin/python bench/bench_onnx.py --model models/bevdwpvo-cpu-level   # the levelled model
+    .venv/bin/python bench/bench_onnx.py --camera SEQUENCE_DIR   # lifted for that sequence's camera
+
+``--camera SEQUENCE_DIR`` lifts both backends for the sequence's camera (what ``bevfg run``
+does there: torch rebuilds its voxel indices, the ONNX pair is exported for the camera) and
+feeds them the sequence's first two frames, cropped and resized as the front end does;
+the model directory's own graphs are then not timed (they are baked for another camera).
 
 The checkpoint is exported with the current network/export.py to a temporary directory
 ("ort"); the ONNX files in the model directory are timed beside it ("ort shipped") when
@@ -80,6 +86,22 @@ def _node_profile(path: Path, feeds: dict, runs: int, top: int) -> None:
         print(f"    {node[:56]:56s} {op:16s} {us / runs / 1e3:7.2f} ms")
 
 
+def _sequence_frames(net, sequence: str) -> list[np.ndarray]:
+    """Lift ``net`` for the sequence's camera; its first two frames as (1, 3, H, W) network inputs."""
+    from bevfg.data import open_sequence
+    from network.dataset import input_camera, preprocess
+
+    seq = open_sequence(sequence)
+    cam = input_camera(seq.camera, net.cfg)
+    net.set_camera(cam)
+    size = (net.cfg.image_width, net.cfg.image_height)
+    print(f"{sequence}: camera {seq.camera.width}x{seq.camera.height}, at the network input fx {cam.K[0, 0]:.1f} px")
+    return [
+        (preprocess(seq.image(k), size, net.cfg.crop_top).astype(np.float32) / 255.0).transpose(2, 0, 1)[None].copy()
+        for k in (0, 1)
+    ]
+
+
 def _attitude(net) -> np.ndarray | None:
     """A small (1, 2) pitch, roll for a levelled model (network ``attitude: given``), else None."""
     return np.array([[0.004, -0.002]], dtype=np.float32) if net.cfg.attitude == "given" else None
@@ -111,6 +133,11 @@ def _print_split(threads: int, t_enc: dict, t_mat: dict) -> None:
             (w, c), (w0, c0) = t[k], t["torch"]
             cells.append(f"{1e3 * w:6.1f} / {1e3 * c:6.1f}  ({w / w0:4.2f} / {c / c0:4.2f})")
         print(f"  {k:12s} encode {cells[0]}   match {cells[1]}")
+    w0 = t_enc["torch"][0] + t_mat["torch"][0]
+    for k in t_enc:
+        if k != "torch":
+            w = t_enc[k][0] + t_mat[k][0]
+            print(f"  encode + match, wall: torch {1e3 * w0:.1f} ms, {k} {1e3 * w:.1f} ms; torch / {k} = {w0 / w:.2f}")
 
 
 def main() -> int:
@@ -120,17 +147,21 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5, help="alternating rounds (median taken)")
     ap.add_argument("--calls", type=int, default=8, help="encoder calls per round (the matcher gets 2x)")
     ap.add_argument("--profile", action="store_true", help="ONNX Runtime per-node profile of each export")
+    ap.add_argument("--camera", default=None, help="sequence directory: lift for its camera, time on its frames")
     args = ap.parse_args()
     model = Path(args.model)
     net, _ = model_from_checkpoint(model / "model.pt")
     net.eval()
     cfg = net.cfg
-    rng = np.random.default_rng(0)
-    imgs = [rng.random((1, 3, cfg.image_height, cfg.image_width), dtype=np.float32) for _ in range(2)]
+    if args.camera:
+        imgs = _sequence_frames(net, args.camera)
+    else:
+        rng = np.random.default_rng(0)
+        imgs = [rng.random((1, 3, cfg.image_height, cfg.image_width), dtype=np.float32) for _ in range(2)]
     with tempfile.TemporaryDirectory() as tmp:
         export_onnx(net, tmp)
         dirs = {"ort": Path(tmp)}
-        if (model / ENCODER_FILE).is_file() and (model / MATCHER_FILE).is_file():
+        if not args.camera and (model / ENCODER_FILE).is_file() and (model / MATCHER_FILE).is_file():
             dirs["ort shipped"] = model
         for threads in args.threads:
             _print_split(threads, *_time_split(net, dirs, imgs, threads, args.rounds, args.calls))

@@ -1,6 +1,7 @@
 """End-to-end throughput of bevfg run (encode + K matches + graph per frame): ONNX Runtime vs torch.
 
     .venv/bin/python bench/bench_pipeline.py [--sequence data/sim/sequences/90] [--frames 60] [--reexport] [--threads N]
+    .venv/bin/python bench/bench_pipeline.py --sequence SEQ --wheel '' --frames 16   # a sequence without a wheel log
 
 Runs the shipped model over the same frames with each backend, alternating twice (A B A B)
 so load changes hit both, and prints frames/s and the ratio. Plots are off; the table and
@@ -44,7 +45,7 @@ def _frontend(args, opts: RunOptions):
 
     model = resolve_model(opts)
     fe = make_frontend(resolve_frontend(opts), camera=open_sequence(args.sequence).camera, model=model, backend="onnx")
-    fe._onnx = OnnxOdometry.from_dir(model, threads=args.threads)  # the same runner, with N threads
+    fe._onnx = OnnxOdometry.from_dir(fe.onnx_dir, threads=args.threads)  # the same pair, with N threads
     return fe
 
 
@@ -56,6 +57,7 @@ def main() -> int:
     ap.add_argument("--model", default=str(DEFAULT_MODEL), help="model directory")
     ap.add_argument("--reexport", action="store_true", help="also run onnx on graphs exported by the current code")
     ap.add_argument("--threads", type=int, default=0, help="threads of both backends (0: the libraries' defaults)")
+    ap.add_argument("--wheel", default="auto", help="wheel log to fuse ('auto': the sequence's; '' = none)")
     args = ap.parse_args()
     if args.threads:
         import torch
@@ -70,7 +72,8 @@ def main() -> int:
         rates: dict[str, list[float]] = {k: [] for k in models}
         for _ in range(2):
             for name, (backend, model) in models.items():
-                opts = RunOptions(backend=backend, model=model, stride=args.stride, end=end, plots=False, wheel="auto")
+                kw = {"stride": args.stride, "end": end, "plots": False, "wheel": args.wheel}
+                opts = RunOptions(backend=backend, model=model, **kw)
                 with tempfile.TemporaryDirectory() as out:
                     t0, c0 = time.perf_counter(), time.process_time()
                     res = run_sequence(args.sequence, out, opts, progress=False, frontend=_frontend(args, opts))
