@@ -14,22 +14,23 @@ __all__ = ["LAYOUTS", "detect_layout", "list_sequences", "open_sequence"]
 
 
 def _layouts() -> dict[str, tuple[Callable[[Path], bool], Callable[..., Sequence]]]:
-    from bevfg.data import nclt, oxford
+    from bevfg.data import kitti_raw, nclt, oxford
 
     # Order matters: the first test that accepts a directory wins (sim before KITTI).
     return {
         "sim": (kitti.is_sim_dir, kitti.open_kitti),
         "kitti": (kitti.is_kitti_dir, kitti.open_kitti),
+        "kitti_raw": (kitti_raw.is_kitti_raw_dir, kitti_raw.open_kitti_raw),
         "nclt": (nclt.is_nclt_dir, nclt.open_nclt),
         "oxford": (oxford.is_oxford_dir, oxford.open_oxford),
     }
 
 
-LAYOUTS = ("sim", "kitti", "nclt", "oxford")
+LAYOUTS = ("sim", "kitti", "kitti_raw", "nclt", "oxford")
 
 
 def detect_layout(path: str | Path) -> str | None:
-    """Which reader a sequence directory needs ("sim", "kitti", "nclt", "oxford"), or None."""
+    """Which reader a sequence directory needs ("sim", "kitti", "kitti_raw", "nclt", "oxford"), or None."""
     path = Path(path)
     if not path.is_dir():
         return None
@@ -42,7 +43,9 @@ def detect_layout(path: str | Path) -> str | None:
 def open_sequence(path: str | Path, layout: str | None = None, **kw) -> Sequence:
     """Open one sequence directory, detecting its layout (or forcing ``layout``).
 
-    Keyword arguments go to the reader (``crop``, ``resize`` for all; see each reader).
+    A KITTI raw date directory holding one drive opens that drive; one holding several is
+    an error naming them. Keyword arguments go to the reader (``crop``, ``resize`` for all;
+    see each reader).
     """
     path = Path(path)
     if not path.exists():
@@ -51,12 +54,18 @@ def open_sequence(path: str | Path, layout: str | None = None, **kw) -> Sequence
         raise InputFileError(path, "expected a sequence directory, got a file")
     layouts = _layouts()
     name = layout or detect_layout(path)
+    if name is None and layout is None:
+        from bevfg.data.kitti_raw import resolve_drive
+
+        drive = resolve_drive(path)  # a date directory: its only drive, or an error naming them
+        name, path = ("kitti_raw", drive) if drive is not None else (None, path)
     if name is None:
         found = sorted(p.name for p in path.iterdir())[:12]
         raise InputFileError(
             path,
             "not a recognised sequence directory. Expected one of: KITTI/sim (image_2/ or image_0/ with "
-            "calib.txt or meta.yaml), NCLT (lb3/Cam1..5/), Oxford RobotCar (mono_rear/, mono_left/, "
+            "calib.txt or meta.yaml), KITTI raw (a drive with image_00..03/data/ or oxts/data/, or its date "
+            "directory), NCLT (lb3/Cam1..5/), Oxford RobotCar (mono_rear/, mono_left/, "
             f"mono_right/ or stereo/centre/ with *.timestamps); found: {', '.join(found) or 'nothing'}",
         )
     if name not in layouts:
