@@ -1,4 +1,4 @@
-"""Inspect datasets on disk: KITTI odometry, the simulator's output, NCLT, Oxford RobotCar.
+"""Inspect datasets on disk: KITTI odometry and raw, the simulator's output, NCLT, Oxford RobotCar.
 
   bevfg data check DIR    DIR is one sequence or a dataset root (every sequence under it,
                           e.g. OUT/sequences/*, an NCLT root, an Oxford root). Reports frames,
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "list":
         dirs = list_sequences(args.dir)
         if not dirs:
-            raise BevfgError(f"{args.dir}: no sequence found (KITTI/sim, NCLT or Oxford layout)")
+            raise BevfgError(f"{args.dir}: no sequence found (KITTI/sim, KITTI raw, NCLT or Oxford layout)")
         for d in dirs:
             print(f"{detect_layout(d):<7} {d}")
         return 0

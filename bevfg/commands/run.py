@@ -1,8 +1,8 @@
 """Run odometry over one recorded sequence.
 
-SEQUENCE_DIR is a sequence in any supported layout (simulator output, KITTI odometry,
-NCLT, Oxford RobotCar; see `bevfg data check`). Each frame is encoded once and matched
-with up to K previous frames (the graph config's max_visual_edges); the relative poses
+SEQUENCE_DIR is a sequence in any supported layout (simulator output, KITTI odometry, a KITTI
+raw drive or its date directory, NCLT, Oxford RobotCar; see `bevfg data check`). Each frame
+is encoded once and matched with up to K previous frames (the graph config's max_visual_edges); the relative poses
 feed the GTSAM sliding-window graph. OUT receives raw/online/smoothed/batch trajectories
 (KITTI and TUM), edges.csv, metrics.json and a printed table when ground truth exists,
 plots, the resolved config and report.md.

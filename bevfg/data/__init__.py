@@ -1,4 +1,4 @@
-"""Dataset readers: KITTI odometry, our simulator, NCLT and Oxford Radar RobotCar.
+"""Dataset readers: KITTI odometry, KITTI raw, our simulator, NCLT and Oxford Radar RobotCar.
 
 Every reader yields the same :class:`Sequence` (see ``docs/data.md``)::
 
@@ -21,6 +21,7 @@ from bevfg.data.base import (
 )
 from bevfg.data.detect import LAYOUTS, detect_layout, list_sequences, open_sequence
 from bevfg.data.kitti import open_kitti, read_oxts
+from bevfg.data.kitti_raw import open_kitti_raw
 
 __all__ = [
     "LAYOUTS",
@@ -31,6 +32,7 @@ __all__ = [
     "detect_layout",
     "list_sequences",
     "open_kitti",
+    "open_kitti_raw",
     "open_sequence",
     "read_image_rgb",
     "read_oxts",

@@ -222,7 +222,7 @@ class Sequence:
     Attributes:
         name: short name (e.g. "06", "2012-01-08", "2019-01-10-14-36-48").
         root: the sequence directory.
-        kind: which reader produced it: "kitti", "sim", "nclt" or "oxford".
+        kind: which reader produced it: "kitti", "kitti_raw", "sim", "nclt" or "oxford".
         stamps: (N,) frame times, seconds (dataset clock; KITTI/sim start at 0).
         camera: intrinsics, ``T_body_cam`` and size of the images :meth:`image` returns.
         gt_poses: (N, 4, 4) body poses T_Wb (NaN rows where ``gt_valid`` is False), or None.

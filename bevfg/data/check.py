@@ -199,7 +199,8 @@ def check_path(path: str | Path, images: ImageCheck = ImageCheck.SAMPLE, **kw) -
     path = Path(path)
     dirs = list_sequences(path)
     if not dirs:
-        return [SequenceReport(path=str(path), ok=False, error="no sequence found (KITTI/sim, NCLT or Oxford layout)")]
+        error = "no sequence found (KITTI/sim, KITTI raw, NCLT or Oxford layout)"
+        return [SequenceReport(path=str(path), ok=False, error=error)]
     reports = []
     for d in dirs:
         with warnings.catch_warnings():

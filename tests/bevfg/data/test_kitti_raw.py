@@ -147,6 +147,7 @@ def test_shared_drive_imu_and_speed(raw_date):
 
 
 def test_date_dir_opens_its_drive(raw_date, capsys):
+    """`bevfg run` (open_sequence), `data check`/`data list` and `train` take the date directory."""
     assert detect_layout(raw_date / DRIVE) == "kitti_raw"
     assert list_sequences(raw_date) == [raw_date / DRIVE]
     assert open_sequence(raw_date).root == raw_date / DRIVE
@@ -154,6 +155,10 @@ def test_date_dir_opens_its_drive(raw_date, capsys):
     assert rep.ok and rep.kind == "kitti_raw" and rep.frames == 108 and rep.imu["samples"] == 108
     assert main(["data", "list", str(raw_date)]) == 0
     assert "kitti_raw" in capsys.readouterr().out
+    from network.dataset import open_training_sequences  # what `bevfg train` opens its data with
+
+    (seq,) = open_training_sequences([raw_date], "train")
+    assert seq.kind == "kitti_raw" and seq.gt_se2 is not None
 
 
 # ---------------------------------------------------------------------- malformed copies
