@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
+from bevfg.attitude import pitch_roll_from_gyro
 from bevfg.cli import main
 from bevfg.data import detect_layout, list_sequences, open_sequence
 from bevfg.data.check import ImageCheck, check_path
@@ -134,6 +135,12 @@ def test_shared_drive_imu_and_speed(raw_date):
     oxts_yaw = seq.extras["oxts"]["yaw"]
     assert turned == pytest.approx(np.rad2deg(oxts_yaw[-1] - oxts_yaw[0]), abs=0.5)
     assert turned == pytest.approx(np.rad2deg(_yaw(seq.gt_poses[-1])), abs=0.5)
+    # x and y axes: the rates integrated into pitch and roll (y left: positive pitch nose down)
+    # follow the ground truth's attitude (range ~0.9 and ~1.4 deg; with x, y negated the error is 0.9 / 1.8 deg).
+    roll, pitch, _ = zyx_angles(seq.gt_poses)
+    pr = pitch_roll_from_gyro(imu.t, imu.rates())
+    assert np.rad2deg(np.abs(pr[:, 0] - pitch).max()) < 0.3 and np.rad2deg(np.abs(pr[:, 1] - roll).max()) < 0.3
+    assert np.corrcoef(pr[:, 0], pitch)[0, 1] > 0.9 and np.corrcoef(pr[:, 1], roll)[0, 1] > 0.9
     # The OXTS-to-body rotation is a fraction of a degree: rates keep their axes.
     R_bi = T_BODY_CAM_FORWARD[:3, :3] @ seq.extras["calib"].T_rect0_imu[:3, :3]
     assert np.rad2deg(np.abs(np.array(zyx_angles(R_bi[None])))).max() < 1.0
