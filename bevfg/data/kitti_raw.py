@@ -20,7 +20,9 @@ What the sequence holds:
   ``timestamps.txt``. ``K`` = ``P_rect_0N[:, :3]``, size ``S_rect_0N`` (checked against the
   first image). The rectified cameras share camera 0's orientation; camera N sits at
   ``-K^-1 P_rect_0N[:, 3]`` in rectified camera 0, which is mounted as in the odometry reader:
-  ``T_body_cam0 = bevfg.geometry.T_BODY_CAM_FORWARD`` (level, 1.65 m above the ground).
+  ``T_body_cam0 = bevfg.geometry.T_BODY_CAM_FORWARD`` (level, 1.65 m above the ground), or
+  with ``body="imu"`` in the OXTS unit's axes at the calibration's tilt
+  (:meth:`RawCalib.T_body_cam0`).
 - Clock: seconds since the first image of the chosen camera. The OXTS packets' stamps are on
   the same clock (both are the recording computer's), a few ms from the frames'; the raw
   packets, with their own times, are in ``extras["oxts"]``.
@@ -69,6 +71,8 @@ __all__ = [
 #: Camera folders of a drive: grey left, grey right, colour left, colour right.
 CAMERAS = ("image_00", "image_01", "image_02", "image_03")
 CALIB_FILES = ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt")
+#: Height of camera 0 above the ground, m (the KITTI rig's, as ``T_BODY_CAM_FORWARD``).
+CAMERA_HEIGHT_M = float(T_BODY_CAM_FORWARD[2, 3])
 #: Largest time, seconds, a frame may lie outside the OXTS packets' span and keep ground truth.
 GT_TOLERANCE_S = 0.05
 
@@ -167,13 +171,25 @@ class RawCalib:
     T_rect0_imu: np.ndarray
     files: tuple[Path, ...]
 
-    def camera(self, folder: str) -> Camera:
+    def T_body_cam0(self, body: str) -> np.ndarray:
+        """(4, 4) rectified camera 0 in the body: ``body`` "camera" (level, as KITTI odometry) or "imu".
+
+        "imu": the body's axes are the OXTS unit's (x forward, y left, z up), its origin
+        ``CAMERA_HEIGHT_M`` below camera 0 along them; the camera's tilt is the calibration's.
+        """
+        if body == "camera":
+            return T_BODY_CAM_FORWARD.copy()
+        if body == "imu":
+            return se3(self.T_rect0_imu[:3, :3].T, [0.0, 0.0, CAMERA_HEIGHT_M])
+        raise ValueError(f"unknown KITTI raw body frame {body!r}; choose 'camera' or 'imu'")
+
+    def camera(self, folder: str, body: str = "camera") -> Camera:
         """The rectified camera of ``folder`` mounted on the body (see the module docstring)."""
         P = self.P_rect[folder]
         K = P[:, :3].copy()
         offset = se3(np.eye(3), -np.linalg.solve(K, P[:, 3]))  # T_rect0_rectN
         width, height = self.size[folder]
-        return Camera(K, T_BODY_CAM_FORWARD @ offset, width, height)
+        return Camera(K, self.T_body_cam0(body) @ offset, width, height)
 
 
 def _find_calib(drive: Path, name: str) -> Path:
@@ -223,6 +239,7 @@ def open_kitti_raw(
     crop: tuple[int, int, int, int] | None = None,
     resize: tuple[int, int] | None = None,
     gt_tolerance: float = GT_TOLERANCE_S,
+    body: str = "camera",
 ) -> Sequence:
     """Open one KITTI raw drive (see the module docstring for what is read and how).
 
@@ -233,6 +250,8 @@ def open_kitti_raw(
         crop: (left, top, width, height) crop of the rectified image, pixels.
         resize: (width, height) after the crop.
         gt_tolerance: seconds a frame may lie outside the OXTS span and keep ground truth.
+        body: the body frame: "camera" (camera 0 level, as for KITTI odometry) or "imu"
+            (the OXTS unit's axes, camera tilt from the calibration).
     Returns:
         Sequence with kind "kitti_raw".
     """
@@ -244,12 +263,13 @@ def open_kitti_raw(
     calib = read_raw_calib(drive)
     notes: list[str] = []
     t_abs, images = _frames(drive, folder, notes)
-    camera_model = _checked_camera(calib, folder, images, calib.files[0])
+    camera_model = _checked_camera(calib, folder, body, images, calib.files[0])
     stamps = t_abs - t_abs[0]
     extras: dict = {"calib": calib, "image_dir": folder, "clock_origin_posix_s": float(t_abs[0])}
     gt = wheel = imu = None
     if (drive / "oxts").is_dir():
-        gt, wheel, imu = _from_oxts(drive / "oxts", t_abs[0], stamps, calib, gt_tolerance, extras, notes)
+        T_bc = calib.T_body_cam0(body)
+        gt, wheel, imu = _from_oxts(drive / "oxts", t_abs[0], stamps, calib, T_bc, gt_tolerance, extras, notes)
     else:
         note(notes, f"{drive}: no oxts/ folder: no ground truth, IMU or speed log", stacklevel=3)
     pre = Preprocess(crop=crop, resize=resize)
@@ -288,9 +308,9 @@ def _frames(drive: Path, folder: str, notes: list[str]) -> tuple[np.ndarray, lis
     return t, images
 
 
-def _checked_camera(calib: RawCalib, folder: str, images: list[Path], calib_file: Path) -> Camera:
+def _checked_camera(calib: RawCalib, folder: str, body: str, images: list[Path], calib_file: Path) -> Camera:
     """The calibrated camera, its S_rect size checked against the first image on disk."""
-    cam = calib.camera(folder)
+    cam = calib.camera(folder, body)
     first = next((p for p in images if p.is_file()), None)
     if first is None:
         raise MissingFileError(images[0], f"{folder} images")
@@ -303,7 +323,14 @@ def _checked_camera(calib: RawCalib, folder: str, images: list[Path], calib_file
 
 
 def _from_oxts(
-    folder: Path, t0: float, stamps: np.ndarray, calib: RawCalib, tolerance: float, extras: dict, notes: list[str]
+    folder: Path,
+    t0: float,
+    stamps: np.ndarray,
+    calib: RawCalib,
+    T_body_cam0: np.ndarray,
+    tolerance: float,
+    extras: dict,
+    notes: list[str],
 ) -> tuple[np.ndarray | None, WheelLog | None, ImuLog | None]:
     """(body ground truth (N, 4, 4), speed log, IMU log) from the OXTS packets (None each without)."""
     cols, t_abs = read_oxts_packets(folder)
@@ -316,12 +343,12 @@ def _from_oxts(
     T_imu, valid = interpolate_poses(t, oxts_poses(cols), stamps, tolerance)
     T_cam = T_ci @ T_imu @ se3_inverse(T_ci)
     extras["gt_camera_poses"] = rebase_poses(T_cam, valid)
-    gt = rebase_poses(camera_to_body(T_cam, T_BODY_CAM_FORWARD), valid)
+    gt = rebase_poses(camera_to_body(T_cam, T_body_cam0), valid)
     if not valid.all():
         note(notes, f"{folder}: {int((~valid).sum())} frames lie over {tolerance} s outside the packets", stacklevel=4)
     if valid.sum() < 2:
         return gt, None, None
-    wheel, imu = _logs_at_frames(cols, t, stamps[valid], T_BODY_CAM_FORWARD[:3, :3] @ T_ci[:3, :3], extras)
+    wheel, imu = _logs_at_frames(cols, t, stamps[valid], T_body_cam0[:3, :3] @ T_ci[:3, :3], extras)
     return gt, wheel, imu
 
 

@@ -153,6 +153,24 @@ def test_shared_drive_imu_and_speed(raw_date):
     assert seq.extras["imu_accel"][:, 2].mean() == pytest.approx(9.81, abs=0.3)  # gravity, z up
 
 
+def test_shared_drive_imu_body(raw_date):
+    """body="imu": the OXTS axes are the body's, so the IMU log is the packets' rates at the frame times."""
+    seq = open_sequence(raw_date / DRIVE, body="imu")
+    o = seq.extras["oxts"]
+    for axis in "xyz":
+        np.testing.assert_allclose(
+            getattr(seq.imu, f"gyro_{axis}"), np.interp(seq.stamps, o["t"], o[f"w{axis}"]), atol=1e-9
+        )
+    T = seq.camera.T_body_cam
+    np.testing.assert_allclose(T[:3, :3], seq.extras["calib"].T_rect0_imu[:3, :3].T)
+    np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, 1.65])
+    level = open_sequence(raw_date / DRIVE)
+    assert _yaw(seq.gt_poses[-1]) == pytest.approx(_yaw(level.gt_poses[-1]), abs=np.deg2rad(0.1))
+    assert path_length(seq.gt_poses)[-1] == pytest.approx(path_length(level.gt_poses)[-1], abs=0.05)
+    with pytest.raises(ValueError, match="unknown KITTI raw body frame 'gps'"):
+        open_sequence(raw_date / DRIVE, body="gps")
+
+
 def test_date_dir_opens_its_drive(raw_date, capsys):
     """`bevfg run` (open_sequence), `data check`/`data list` and `train` take the date directory."""
     assert detect_layout(raw_date / DRIVE) == "kitti_raw"
