@@ -6,8 +6,8 @@ level camera about the body's x axis by each angle given (degrees, positive: lef
 see how much of a heading drift a camera-to-road roll explains. Prints the heading change and
 path length of the raw chain against the ground truth's.
 
-    PYTHONPATH=$PWD .venv/bin/python experiments/kitti_raw/body_frame.py DRIVE_DIR OUT [FRONTEND ...]
-    PYTHONPATH=$PWD .venv/bin/python experiments/kitti_raw/body_frame.py DRIVE_DIR OUT ipm --roll -1 1
+    .venv/bin/python -m experiments.kitti_raw.body_frame DRIVE_DIR OUT [FRONTEND ...]
+    .venv/bin/python -m experiments.kitti_raw.body_frame DRIVE_DIR OUT ipm --roll -1 1
 """
 
 from __future__ import annotations
