@@ -223,6 +223,16 @@ def test_short_oxts_packet(raw_date, tmp_path):
         open_sequence(drive)
 
 
+def test_dataformat_other_order(raw_date, tmp_path):
+    drive = _copy_drive(raw_date, tmp_path / "d")
+    f = drive / "oxts" / "dataformat.txt"
+    lines = f.read_text().splitlines()
+    lines[0], lines[1] = lines[1], lines[0]  # lon before lat
+    f.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputFileError, match=r"dataformat.txt:1: field 1 is 'lon', the reader expects 'lat'"):
+        open_sequence(drive)
+
+
 @pytest.mark.parametrize("folder", ["image_00", "oxts"])
 def test_truncated_timestamp_line(raw_date, tmp_path, folder):
     drive = _copy_drive(raw_date, tmp_path / "d")
