@@ -8,10 +8,13 @@ visual_batch .txt/.tum; gt.txt/gt.tum when known).
                                 EST that is a run directory adds each of its variants
   bevfg eval RUNDIR [RUNDIR ...] each directory's variants against its own gt.*
 
-KITTI ground-truth files are camera poses (y down): pass --camera-frame to convert the
-files given on the command line (not the run directories, which hold body poses) to body
-poses before the planar metrics. Prints one table row per estimate; with --out writes
-metrics.json and trajectories.png, segment_errors.png, scale_along_path.png there.
+KITTI ground-truth files are camera poses (y down): --camera-frame converts the ground-truth
+file to body poses; --est-camera-frame the estimate files given too (never run directories,
+which hold body poses). Association (--by auto): an estimate from a run directory (a file in
+one, or the directory) is paired by the frame index of each pose (frames.txt, or edges.csv),
+so a strided or partial run scores against a full ground-truth file; other estimates pose by
+pose. Prints one table row per estimate; with --out writes metrics.json and
+trajectories.png, segment_errors.png, scale_along_path.png there.
 """
 
 from __future__ import annotations
@@ -34,7 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=["none", "se3", "sim3", "se2", "sim2"],
         help="alignment of the estimates in the trajectory plot (the table always has SE3 and Sim3 ATE)",
     )
-    parser.add_argument("--by", default="index", choices=["index", "time"], help="association (default: index)")
+    parser.add_argument(
+        "--by",
+        default="auto",
+        choices=["auto", "index", "frame", "time"],
+        help="association: auto (default) = frame for estimates from a run directory, else index",
+    )
     parser.add_argument("--tol", type=float, default=0.01, help="time association tolerance, s (default 0.01)")
     parser.add_argument(
         "--lengths",
@@ -60,23 +68,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--camera-frame",
         action="store_true",
-        help="files given are camera poses (KITTI ground truth): convert them to body poses",
+        help="the ground-truth file holds camera poses (KITTI ground truth): convert it to body poses",
+    )
+    parser.add_argument(
+        "--est-camera-frame",
+        action="store_true",
+        help="the estimate files given hold camera poses too (run directories never do)",
     )
     parser.add_argument("--no-plots", action="store_true", help="with --out, write metrics.json only")
 
 
-def _read_file(path: Path, args) -> Trajectory:
+def _read_file(path: Path, args, camera_frame: bool) -> tuple[Trajectory, bool]:
+    """(the trajectory of a file, body poses; whether it carries a run directory's frame ids)."""
+    from bevfg.eval.report import with_run_frames
     from bevfg.io import read_trajectory
 
     traj = read_trajectory(path, times=args.times)
-    if args.camera_frame:
+    if camera_frame:
         traj = Trajectory(traj.stamps, camera_to_body(traj.poses), traj.frame_ids)
-    return traj
+    return with_run_frames(traj, path)
 
 
-def _groups(args) -> list[tuple[str, Trajectory, dict[str, Trajectory]]]:
-    """(group name, ground truth, {estimate name: trajectory}) for each ground truth."""
-    from bevfg.eval.report import estimate_names, is_run_dir, read_run_dir
+def _by(args, framed: bool) -> str:
+    """The association of one estimate: --by, or for auto frame (run frame ids known) or index."""
+    if args.by != "auto":
+        return args.by
+    return "frame" if framed else "index"
+
+
+def _groups(args) -> list[tuple[str, Trajectory, dict[str, tuple[Trajectory, str]]]]:
+    """(group name, ground truth, {estimate name: (trajectory, association)}) per ground truth."""
+    from bevfg.eval.report import estimate_names, is_run_dir, read_run_dir, run_frame_ids
 
     inputs: list[Path] = list(args.inputs)
     for p in inputs:
@@ -94,21 +116,25 @@ def _groups(args) -> list[tuple[str, Trajectory, dict[str, Trajectory]]]:
             run = read_run_dir(p, prefer_tum=prefer_tum)
             if run.gt is None:
                 raise MissingFileError(p / "gt.txt", "ground truth (gt.txt or gt.tum; or give GT first)")
-            groups.append((p.name if len(inputs) > 1 else "", run.gt, run.estimates))
+            ids = run_frame_ids(p)
+            by = _by(args, ids is not None and len(ids) == len(run.gt))  # gt.* at the run's frames too
+            groups.append((p.name if len(inputs) > 1 else "", run.gt, {k: (v, by) for k, v in run.estimates.items()}))
         return groups
-    gt = _read_file(inputs[0], args)
+    gt, _ = _read_file(inputs[0], args, args.camera_frame)
     if len(inputs) < 2:
         raise BevfgError(f"{inputs[0]}: no estimate given (bevfg eval GT EST [EST ...])")
-    ests: dict[str, Trajectory] = {}
+    ests: dict[str, tuple[Trajectory, str]] = {}
     files = [p for p in inputs[1:] if not p.is_dir()]
     names = dict(zip(files, estimate_names(files), strict=True))
     for p in inputs[1:]:
         if p.is_dir():
             run = read_run_dir(p, prefer_tum=prefer_tum)
             multi = sum(q.is_dir() for q in inputs[1:]) > 1
-            ests.update({(f"{p.name}/{k}" if multi else k): v for k, v in run.estimates.items()})
+            by = _by(args, run_frame_ids(p) is not None)
+            ests.update({(f"{p.name}/{k}" if multi else k): (v, by) for k, v in run.estimates.items()})
         else:
-            ests[names[p]] = _read_file(p, args)
+            traj, framed = _read_file(p, args, args.est_camera_frame)
+            ests[names[p]] = (traj, _by(args, framed))
     return [("", gt, ests)]
 
 
@@ -127,10 +153,10 @@ def run(args: argparse.Namespace) -> int:
         "dscale_segment_m": args.dscale_segment_m,
         "planar": args.planar,
         "camera_frame": args.camera_frame,
+        "est_camera_frame": args.est_camera_frame,
         "align_plot": args.align,
     }
     kwargs = dict(
-        associate=args.by,
         tol=args.tol,
         planar=args.planar,
         scale_first_m=args.scale_first_m,
@@ -141,9 +167,9 @@ def run(args: argparse.Namespace) -> int:
     table_rows = {}
     for group, gt, ests in _groups(args):
         results = {}
-        for name, est in ests.items():
+        for name, (est, by) in ests.items():
             try:
-                results[name] = evaluate(gt, est, **kwargs)
+                results[name] = evaluate(gt, est, associate=by, **kwargs)
             except BevfgError as e:
                 raise BevfgError(f"{(group + '/') if group else ''}{name}: {e}") from e
         table_rows.update({(f"{group}/{k}" if group else k): r for k, r in results.items()})

@@ -1,4 +1,4 @@
-"""Pairing estimate poses with ground-truth poses, by index or by timestamp."""
+"""Pairing estimate poses with ground-truth poses, by index, by frame index or by timestamp."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ class Association(str, Enum):
     """How estimate poses are paired with ground-truth poses."""
 
     INDEX = "index"  #: pose k with pose k; lengths must be equal
+    FRAME = "frame"  #: the estimate's frame_ids with the ground-truth poses of the same frame ids
     TIME = "time"  #: nearest ground-truth stamp within a tolerance, one-to-one
 
     @classmethod
@@ -72,15 +73,17 @@ def associate(
 
     Args:
         gt, est: trajectories (or bare (N, d+1, d+1) pose arrays, index association only).
-        by: ``"index"`` (equal lengths required) or ``"time"``: every estimate stamp
+        by: ``"index"`` (equal lengths required), ``"frame"`` (estimate pose k with the
+            ground-truth pose whose ``frame_ids`` entry equals the estimate's: a strided or
+            partial run against a full ground-truth file) or ``"time"``: every estimate stamp
             ``t + offset`` is paired with the nearest ground-truth stamp if it lies within
             ``tol`` seconds; each ground-truth pose is used at most once (the closer
             estimate wins).
         tol: time tolerance, seconds.
         offset: added to the estimate's stamps before matching, seconds.
     Raises:
-        EvalError: mismatched lengths (index), non-overlapping stamps or fewer than 2
-            matches (time), non-finite poses or stamps.
+        EvalError: mismatched lengths (index), estimate frames without ground truth (frame),
+            non-overlapping stamps or fewer than 2 matches (time), non-finite poses or stamps.
     """
     method = Association.parse(by)
     gt_t, est_t = _as_traj(gt, "ground truth"), _as_traj(est, "estimate")
@@ -93,6 +96,10 @@ def associate(
             )
         idx = np.arange(n_gt)
         return AssociationResult(gt_t, est_t, idx, idx.copy(), method, 0.0, n_gt, n_est)
+    if method is Association.FRAME:
+        gt_idx = _frame_index(gt_t.frame_ids, est_t.frame_ids)
+        est_idx = np.arange(n_est)
+        return AssociationResult(gt_t.select(gt_idx), est_t, gt_idx, est_idx, method, 0.0, n_gt, n_est)
 
     for name, t in (("ground truth", gt_t.stamps), ("estimate", est_t.stamps)):
         if not np.isfinite(t).all():
@@ -112,6 +119,23 @@ def associate(
     return AssociationResult(
         gt_t.select(gt_idx), est_t.select(est_idx), gt_idx, est_idx, method, float(dt.max()), n_gt, n_est
     )
+
+
+def _frame_index(gt_ids: np.ndarray, est_ids: np.ndarray) -> np.ndarray:
+    """Indices (K,) into ``gt_ids`` (N,) of each of ``est_ids`` (K,); every estimate frame must
+    have ground truth and appear once."""
+    if len(np.unique(est_ids)) != len(est_ids):
+        raise EvalError("estimate: frame ids repeat; frame association needs each frame once")
+    order = np.argsort(gt_ids, kind="stable")
+    pos = np.clip(np.searchsorted(gt_ids[order], est_ids), 0, len(gt_ids) - 1)
+    found = gt_ids[order][pos] == est_ids
+    if not found.all():
+        missing = est_ids[~found]
+        raise EvalError(
+            f"{len(missing)} of {len(est_ids)} estimate frames have no ground truth (first: frame {missing[0]}; "
+            f"ground-truth frames {gt_ids.min()}..{gt_ids.max()})"
+        )
+    return order[pos]
 
 
 def _nearest_one_to_one(t_gt: np.ndarray, t_est: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

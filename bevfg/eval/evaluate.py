@@ -1,8 +1,14 @@
 """``evaluate``: every metric of the paper for one estimate, as one typed result.
 
-Steps: associate (index or time) -> optional scale by the first metres of ground truth
--> RTE/RRE (3-D, and SE(2) when planar) -> ATE after SE(3)/Sim(3) (and SE(2)/Sim(2))
-alignment -> log2(ATE_SE3 / ATE_Sim3) -> D_scale.
+Steps: associate (index, frame or time) -> optional scale by the first metres of ground
+truth -> a planar estimate against 3-D ground truth embedded on the ground plane of the
+first frame -> RTE/RRE (KITTI devkit in SE(3), and SE(2) when planar) -> ATE after
+SE(3)/Sim(3) (and SE(2)/Sim(2)) alignment -> log2(ATE_SE3 / ATE_Sim3) -> D_scale.
+
+The primary RTE/RRE/ATE are the devkit's 3-D figures against the ground truth as given:
+against 3-D ground truth they score a planar method as published tables do (its missing
+pitch, roll and height count as error); the "planar" figures, SE(2) in the ground plane,
+stay beside them.
 """
 
 from __future__ import annotations
@@ -19,18 +25,21 @@ from bevfg.eval.association import Association
 from bevfg.eval.association import associate as _associate
 from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, RteRreResult, ate, log2_ratio, rte_rre
 from bevfg.eval.scale import ScaleDriftResult, ScaleFirstResult, scale_by_first_m, scale_drift
+from bevfg.geometry import se2_to_se3
 from bevfg.types import Trajectory
 
 #: Table columns: row() key -> (header, format). None values print as "-".
 COLUMNS: dict[str, tuple[str, str]] = {
     "rte_pct": ("RTE %", "{:.2f}"),
     "rre_deg_per_100m": ("RRE °/100m", "{:.2f}"),
-    "rte2d_pct": ("RTE2D %", "{:.2f}"),
-    "rre2d_deg_per_100m": ("RRE2D °/100m", "{:.2f}"),
+    "rte2d_pct": ("RTE planar %", "{:.2f}"),
+    "rre2d_deg_per_100m": ("RRE planar °/100m", "{:.2f}"),
     "ate_se3_rmse_m": ("ATE SE3 rmse m", "{:.3f}"),
     "ate_se3_mean_m": ("ATE SE3 mean m", "{:.3f}"),
     "ate_sim3_rmse_m": ("ATE Sim3 rmse m", "{:.3f}"),
     "ate_sim3_mean_m": ("ATE Sim3 mean m", "{:.3f}"),
+    "ate_se2_rmse_m": ("ATE planar SE2 rmse m", "{:.3f}"),
+    "ate_se2_mean_m": ("ATE planar SE2 mean m", "{:.3f}"),
     "log2_se3_sim3": ("log2(SE3/Sim3)", "{:.3f}"),
     "d_scale": ("D_scale", "{:.4f}"),
     "scale": ("scale", "{:.4f}"),
@@ -48,6 +57,15 @@ def _nice_step(x: float) -> float:
     return 10.0 ** (k - 1) * 5.0
 
 
+#: Paths shorter than this (metres) get :func:`short_lengths` instead of 100..800 m: below
+#: 200 m, 100 m segments start only in the first half of the path (one segment at 107 m).
+SHORT_PATH_M = 200.0
+
+#: ``EvalResult.protocol``: what the primary RTE/RRE/ATE were computed against.
+PROTOCOL_3D = "devkit-3d"  # SE(3) against 3-D ground truth
+PROTOCOL_PLANAR_GT = "devkit-planar-gt"  # SE(3) against ground truth that lies in the plane (= planar)
+
+
 def short_lengths(path_m: float, n: int = 8) -> tuple[float, ...]:
     """Segment lengths for a path too short for 100..800 m: ``n`` multiples of a round step
     (1, 2, 5 x 10^k) with the longest below ``path_m``, e.g. 60 m -> 5, 10, ..., 40 m and
@@ -56,6 +74,30 @@ def short_lengths(path_m: float, n: int = 8) -> tuple[float, ...]:
         raise EvalError("the ground truth does not move (path length 0): no segment metrics")
     step = _nice_step(path_m / (n + 0.5))
     return tuple(step * k for k in range(1, n + 1))
+
+
+def is_flat(P: np.ndarray, tol: float = 1e-9) -> bool:
+    """Whether SE(3) poses P (N, 4, 4) lie in the z = 0 plane with rotations about z only
+    (SE(2) poses lifted by :func:`bevfg.geometry.se2_to_se3`)."""
+    return bool(
+        np.abs(P[:, 2, 3]).max() <= tol and np.abs(P[:, 2, :2]).max() <= tol and np.abs(P[:, :2, 2]).max() <= tol
+    )
+
+
+def embed_on_ground_plane(est: Trajectory, T_w0: np.ndarray) -> Trajectory:
+    """A planar estimate in SE(3) on the ground plane of a 3-D first pose.
+
+    ``T_w(k) = T_w0 @ inv(L(E_0)) @ L(E_k)``, L the z = 0 lift: the estimate starts at the
+    ground-truth pose ``T_w0`` and moves in that body's x-y plane, as a planar method's
+    output is written (and scored) against 3-D ground truth. RTE/RRE and aligned ATE do not
+    depend on ``T_w0``; unaligned positions and plots do.
+
+    Args:
+        est: (N,) trajectory, SE(2) or flat SE(3) poses.
+        T_w0: (4, 4) ground-truth pose of the first associated frame.
+    """
+    L = se2_to_se3(est.poses) if est.is_se2 else est.poses
+    return Trajectory(est.stamps, T_w0 @ np.linalg.inv(L[0]) @ L, est.frame_ids)
 
 
 def _looks_planar(P: np.ndarray) -> bool:
@@ -74,11 +116,15 @@ class EvalResult:
 
     Attributes:
         n_gt, n_est, n_matched: poses in ground truth, estimate, and associated pairs.
-        association: "index" or "time"; max_dt: largest pair time difference, s.
+        association: "index", "frame" or "time"; max_dt: largest pair time difference, s.
         gt_length_m: ground-truth path length over the associated poses, metres.
-        planar: whether the SE(2) metrics were computed.
+        protocol: :data:`PROTOCOL_3D` (the primary figures are SE(3) against 3-D ground
+            truth, a planar estimate embedded on its first frame's ground plane) or
+            :data:`PROTOCOL_PLANAR_GT` (the ground truth lies in the plane: primary = planar).
+        planar: whether the SE(2) ("planar") metrics were computed.
         lengths_m: segment lengths used for RTE/RRE; lengths_source: "kitti" (100..800 m),
-            "user" (given), or "auto-short" (path shorter than 100 m, see :func:`short_lengths`).
+            "user" (given), or "auto-short" (path shorter than :data:`SHORT_PATH_M`, see
+            :func:`short_lengths`).
         scale_first: the "scaled by the first metres of ground truth" step, or None.
         rte3d, rte2d: KITTI-protocol relative errors in SE(3) and (if planar) SE(2).
         ate_se3, ate_sim3, ate_se2, ate_sim2: absolute errors after each alignment.
@@ -95,6 +141,7 @@ class EvalResult:
     association: str
     max_dt: float
     gt_length_m: float
+    protocol: str
     planar: bool
     lengths_m: tuple[float, ...]
     lengths_source: str
@@ -135,6 +182,8 @@ class EvalResult:
             "ate_se3_mean_m": self.ate_se3.mean,
             "ate_sim3_rmse_m": self.ate_sim3.rmse,
             "ate_sim3_mean_m": self.ate_sim3.mean,
+            "ate_se2_rmse_m": self.ate_se2.rmse if self.ate_se2 else None,
+            "ate_se2_mean_m": self.ate_se2.mean if self.ate_se2 else None,
             "log2_se3_sim3": self.log2_ate_se3_sim3,
             "d_scale": ds if np.isfinite(ds) else None,
             "scale": self.scale_first.scale if self.scale_first else None,
@@ -156,6 +205,8 @@ class EvalResult:
             "association": self.association,
             "max_dt_s": self.max_dt,
             "gt_length_m": self.gt_length_m,
+            "protocol": self.protocol,
+            "protocol_text": protocol_text(self),
             "planar": self.planar,
             "lengths_m": list(self.lengths_m),
             "lengths_source": self.lengths_source,
@@ -208,14 +259,15 @@ def evaluate(
         gt, est: body-pose trajectories, SE(2) (N, 3, 3) or SE(3) (N, 4, 4) (SE(2) is
             lifted to z = 0). Camera-frame poses (KITTI ground truth) must be converted
             with :func:`bevfg.geometry.camera_to_body` first for the planar metrics.
-        associate: ``"index"`` (equal lengths) or ``"time"`` (stamps within ``tol`` s).
+        associate: ``"index"`` (equal lengths), ``"frame"`` (the estimate's ``frame_ids``
+            among the ground truth's) or ``"time"`` (stamps within ``tol`` s).
         planar: compute the SE(2) metrics (RTE2D/RRE2D, ATE SE2/Sim2). None: yes when either
             input is SE(2) or the ground truth looks like planar body poses (z up).
         scale_first_m: scale the estimate by the first this many metres of ground truth
             before all metrics (the paper's ** rows use 10).
         lengths: RTE/RRE segment lengths, metres. None: KITTI's 100..800 m, those that fit
-            the path; if none fits, :func:`short_lengths` of the path. Given: those that
-            fit are used, the rest are named in ``notes``.
+            the path; for a path under :data:`SHORT_PATH_M`, :func:`short_lengths` of it.
+            Given: those that fit are used, the rest are named in ``notes``.
         step: segment start spacing for RTE/RRE, frames.
         dscale_segment_m: D_scale segment length, metres (shortened to a round tenth of the
             path, with a note, when the path is under two segments long).
@@ -231,6 +283,9 @@ def evaluate(
     P_gt = as_poses(gt_a, "ground truth")
     gt_len = float(path_dist(P_gt[:, :3, 3])[-1])
     planar = _planar(planar, gt_a, est_a, P_gt, notes)
+    protocol = PROTOCOL_PLANAR_GT if is_flat(P_gt) else PROTOCOL_3D
+    if protocol == PROTOCOL_3D and is_flat(as_poses(est_a, "estimate")):
+        est_a = embed_on_ground_plane(est_a, P_gt[0])
     source, L = _segment_lengths(lengths, gt_len, notes)
     r3, r2 = _relative_errors(gt_a, est_a, L, step, planar, gt_len, notes)
     a_se3, a_sim3, a_se2, a_sim2 = _absolute_errors(gt_a, est_a, planar)
@@ -242,6 +297,7 @@ def evaluate(
         association=assoc.method.value,
         max_dt=assoc.max_dt,
         gt_length_m=gt_len,
+        protocol=protocol,
         planar=bool(planar),
         lengths_m=r3.lengths_used,
         lengths_source=source,
@@ -287,12 +343,15 @@ def _planar(planar: bool | None, gt: Trajectory, est: Trajectory, P_gt: np.ndarr
 
 def _segment_lengths(lengths: Sequence[float] | None, gt_len: float, notes: list[str]) -> tuple[str, tuple[float, ...]]:
     """(lengths_source, RTE/RRE segment lengths in metres): the user's, KITTI's 100..800 m,
-    or :func:`short_lengths` of a path not longer than 100 m."""
+    or :func:`short_lengths` of a path shorter than :data:`SHORT_PATH_M`."""
     if lengths is not None:
         return "user", tuple(float(v) for v in lengths)
-    if gt_len <= KITTI_LENGTHS[0]:
+    if gt_len < SHORT_PATH_M:
         L = short_lengths(gt_len)
-        notes.append(f"path {gt_len:.1f} m is shorter than 100 m: RTE/RRE over {_lengths_text(L)} m")
+        notes.append(
+            f"path {gt_len:.1f} m is shorter than {SHORT_PATH_M:g} m: RTE/RRE over {_lengths_text(L)} m segments "
+            "instead of KITTI's 100..800 m"
+        )
         return "auto-short", L
     return "kitti", KITTI_LENGTHS
 
@@ -359,6 +418,21 @@ def format_table(rows: dict[str, EvalResult]) -> str:
         )
 
     out = [line(header), "  ".join("-" * w for w in widths), *(line(c) for c in body)]
+    for text in dict.fromkeys(protocol_text(r) for r in rows.values()):
+        out.append(f"protocol: {text}")
     for name, r in rows.items():
         out.extend(f"note [{name}]: {n}" for n in r.notes)
     return "\n".join(out)
+
+
+def protocol_text(r: EvalResult) -> str:
+    """One line saying what the primary and the planar columns of ``r`` were computed against."""
+    lengths = f"segments of {_lengths_text(r.lengths_m)} m of path every {r.rte3d.step} frames"
+    if r.protocol == PROTOCOL_3D:
+        main = (
+            f"RTE/RRE/ATE SE3: KITTI devkit in SE(3) against the 3-D ground truth ({lengths}; a planar "
+            "estimate embedded on the first frame's ground plane)"
+        )
+    else:
+        main = f"RTE/RRE/ATE SE3: KITTI devkit ({lengths}); the ground truth is planar, so they equal the planar ones"
+    return main + ("; planar: SE(2) in the ground plane" if r.planar else "")

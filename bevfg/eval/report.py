@@ -3,15 +3,19 @@
 A run directory (written by ``bevfg run``) holds the variants ``raw``, ``online``,
 ``smoothed``, ``batch`` (and ``visual_smoothed``, ``visual_batch`` when other sensors were
 fused) as KITTI (``NAME.txt``) and/or TUM (``NAME.tum``) files of body
-poses, and ``gt.txt`` / ``gt.tum`` (body-frame ground truth) when known.
+poses, ``gt.txt`` / ``gt.tum`` (body-frame ground truth) when known, and the sequence's frame
+index of every pose: ``frames.txt`` (one a line), or else the frames of ``edges.csv``.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from bevfg.errors import MissingFileError
 from bevfg.eval._checks import as_poses
@@ -19,10 +23,40 @@ from bevfg.eval.alignment import Align
 from bevfg.eval.evaluate import EvalResult, evaluate
 from bevfg.eval.metrics import ate
 from bevfg.io import atomic_write_text, read_trajectory
+from bevfg.io._text import read_numeric_table
 from bevfg.types import Trajectory
 
 #: The trajectory variants of a run directory, in table order (the order ``bevfg run`` prints).
 RUN_VARIANTS: tuple[str, ...] = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
+#: The file of a run directory that lists the sequence frame index of each pose, one a line.
+FRAMES_FILE = "frames.txt"
+
+
+def run_frame_ids(run_dir: str | Path) -> np.ndarray | None:
+    """The sequence frame index (K,) of each pose of a run directory's trajectories, or None.
+
+    Read from ``frames.txt``; a directory written before that file existed gives the sorted
+    frames of ``edges.csv`` (columns ``i``, ``j``), which are the poses' frames when every
+    frame has an edge. None when neither file is there.
+    """
+    p = Path(run_dir)
+    if (p / FRAMES_FILE).is_file():
+        return read_numeric_table(p / FRAMES_FILE, 1, "frame index").values[:, 0].astype(np.int64)
+    if (p / "edges.csv").is_file():
+        with open(p / "edges.csv", newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+        if rows and "i" in rows[0] and "j" in rows[0]:
+            return np.unique([int(float(r[k])) for r in rows for k in ("i", "j")])
+    return None
+
+
+def with_run_frames(traj: Trajectory, path: Path) -> tuple[Trajectory, bool]:
+    """``traj`` read from ``path`` with the frame ids of the run directory holding it, when
+    that directory lists as many frames as ``traj`` has poses; and whether it did."""
+    ids = run_frame_ids(path.parent)
+    if ids is None or len(ids) != len(traj):
+        return traj, False
+    return Trajectory(traj.stamps, traj.poses, ids), True
 
 
 @dataclass(frozen=True)
@@ -61,7 +95,8 @@ def read_run_dir(path: str | Path, *, prefer_tum: bool = True) -> RunDir:
     """Read the variants (and ground truth) of a run directory.
 
     TUM files are preferred (they carry timestamps); KITTI files get frame indices as
-    stamps. Raises MissingFileError when the directory has no variant file.
+    stamps. Every trajectory gets the run's frame ids (:func:`run_frame_ids`) where they
+    fit. Raises MissingFileError when the directory has no variant file.
     """
     p = Path(path)
     if not p.is_dir():
@@ -73,7 +108,7 @@ def read_run_dir(path: str | Path, *, prefer_tum: bool = True) -> RunDir:
     gt_file = _pick(p, "gt", prefer_tum)
     if gt_file is not None:
         files = {"gt": gt_file, **files}
-    trajs = {s: read_trajectory(f) for s, f in files.items()}
+    trajs = {s: with_run_frames(read_trajectory(f), f)[0] for s, f in files.items()}
     gt = trajs.pop("gt", None)
     return RunDir(p, gt, trajs, files)
 

@@ -15,27 +15,35 @@ import numpy as np
 
 from bevfg.errors import InputFileError
 from bevfg.geometry import se2_to_se3, se3
-from bevfg.io._text import format_row, read_numeric_rows
+from bevfg.io._text import NumericTable, format_row, read_numeric_table
 from bevfg.io.atomic import atomic_write_text
 from bevfg.types import Trajectory
 
 
-def _check_rotation(path: Path, lineno: int, R: np.ndarray, tol: float = 1e-3) -> None:
-    err = np.abs(R.T @ R - np.eye(3)).max()
-    if err > tol or np.linalg.det(R) < 0:
-        raise InputFileError(path, f"rotation part is not a rotation (|R^T R - I| = {err:.2g})", lineno)
+def _check_rotations(table: NumericTable, R: np.ndarray, tol: float = 1e-3) -> None:
+    """Raise naming the first line whose rotation (of R (N, 3, 3)) is not one: |R^T R - I| > tol
+    or a reflection (det < 0)."""
+    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(1, 2))
+    bad = np.nonzero((err > tol) | (np.linalg.det(R) < 0))[0]
+    if len(bad):
+        k = int(bad[0])
+        msg = f"rotation part is not a rotation (|R^T R - I| = {err[k]:.2g})"
+        raise InputFileError(table.path, msg, table.lineno(k))
+
+
+def _kitti_poses(table: NumericTable) -> np.ndarray:
+    """(N, 4, 4) poses of parsed KITTI rows (N, 12), rotations checked."""
+    if len(table.values) == 0:
+        raise InputFileError(table.path, "no poses in file")
+    poses = np.tile(np.eye(4), (len(table.values), 1, 1))
+    poses[:, :3, :] = table.values.reshape(-1, 3, 4)
+    _check_rotations(table, poses[:, :3, :3])
+    return poses
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
     """Read a KITTI pose file -> (N, 4, 4) float64 ``T_wk``."""
-    rows = read_numeric_rows(path, 12, "KITTI pose")
-    if not rows:
-        raise InputFileError(path, "no poses in file")
-    poses = np.tile(np.eye(4), (len(rows), 1, 1))
-    for k, (lineno, values) in enumerate(rows):
-        poses[k, :3, :] = values.reshape(3, 4)
-        _check_rotation(Path(path), lineno, poses[k, :3, :3])
-    return poses
+    return _kitti_poses(read_numeric_table(path, 12, "KITTI pose"))
 
 
 def _as_se3(poses: np.ndarray) -> np.ndarray:
@@ -92,21 +100,25 @@ def _rot_to_quat(R: np.ndarray) -> np.ndarray:
     return out
 
 
-def read_tum(path: str | Path) -> Trajectory:
-    """Read a TUM trajectory file -> Trajectory with (N, 4, 4) poses."""
-    rows = read_numeric_rows(path, 8, "TUM")
-    if not rows:
+def _tum(table: NumericTable) -> Trajectory:
+    """Trajectory of parsed TUM rows (N, 8): unit quaternions, increasing stamps checked."""
+    path, data = table.path, table.values
+    if len(data) == 0:
         raise InputFileError(path, "no poses in file")
-    data = np.stack([v for _, v in rows])
-    for lineno, v in rows:
-        n = np.linalg.norm(v[4:])
-        if abs(n - 1.0) > 1e-2:
-            raise InputFileError(path, f"quaternion norm {n:.4g} is not 1", lineno)
+    norm = np.linalg.norm(data[:, 4:], axis=1)
+    bad = np.nonzero(np.abs(norm - 1.0) > 1e-2)[0]
+    if len(bad):
+        raise InputFileError(path, f"quaternion norm {norm[bad[0]]:.4g} is not 1", table.lineno(int(bad[0])))
     stamps = data[:, 0]
     bad = np.nonzero(np.diff(stamps) <= 0)[0]
     if len(bad):
-        raise InputFileError(path, "timestamps are not strictly increasing", rows[bad[0] + 1][0])
+        raise InputFileError(path, "timestamps are not strictly increasing", table.lineno(int(bad[0]) + 1))
     return Trajectory(stamps, se3(_quat_to_rot(data[:, 4:]), data[:, 1:4]))
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """Read a TUM trajectory file -> Trajectory with (N, 4, 4) poses."""
+    return _tum(read_numeric_table(path, 8, "TUM"))
 
 
 def write_tum(path: str | Path, traj: Trajectory) -> Path:
@@ -121,13 +133,13 @@ def write_tum(path: str | Path, traj: Trajectory) -> Path:
 
 def read_times(path: str | Path) -> np.ndarray:
     """Read a KITTI ``times.txt`` -> (N,) seconds, checked strictly increasing."""
-    rows = read_numeric_rows(path, 1, "times")
-    if not rows:
+    table = read_numeric_table(path, 1, "times")
+    if len(table.values) == 0:
         raise InputFileError(path, "no timestamps in file")
-    t = np.array([v[0] for _, v in rows])
+    t = table.values[:, 0]
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if len(bad):
-        raise InputFileError(path, "timestamps are not strictly increasing", rows[bad[0] + 1][0])
+        raise InputFileError(path, "timestamps are not strictly increasing", table.lineno(int(bad[0]) + 1))
     return t
 
 
@@ -139,16 +151,16 @@ def write_times(path: str | Path, stamps: np.ndarray) -> Path:
 def read_trajectory(path: str | Path, times: str | Path | None = None) -> Trajectory:
     """Read a KITTI or TUM trajectory file, telling them apart by the column count.
 
-    KITTI files carry no timestamps: they come from ``times`` when given, else the
-    frame index is used as the stamp.
+    The file is parsed once. KITTI files carry no timestamps: they come from ``times`` when
+    given, else the frame index is used as the stamp.
     """
     path = Path(path)
-    rows = read_numeric_rows(path, (8, 12), "trajectory")
-    if not rows:
+    table = read_numeric_table(path, (8, 12), "trajectory")
+    if len(table.values) == 0:
         raise InputFileError(path, "no poses in file")
-    if len(rows[0][1]) == 8:
-        return read_tum(path)
-    poses = read_kitti_poses(path)
+    if table.values.shape[1] == 8:
+        return _tum(table)
+    poses = _kitti_poses(table)
     stamps = read_times(times) if times is not None else np.arange(len(poses), dtype=np.float64)
     if len(stamps) != len(poses):
         raise InputFileError(path, f"{len(poses)} poses but {len(stamps)} timestamps in {times}")

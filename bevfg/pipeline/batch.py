@@ -30,16 +30,29 @@ from tqdm import tqdm
 
 from bevfg.config import from_dict, load_yaml
 from bevfg.errors import BevfgError, ConfigError
+from bevfg.eval.evaluate import COLUMNS
 from bevfg.io import atomic_write_text
 from bevfg.pipeline.run import RunOptions, check_run_options
 
-SUMMARY_COLUMNS = (
-    ("rte_pct", "RTE %", "{:.2f}"),
-    ("rre_deg_per_100m", "RRE deg/100m", "{:.2f}"),
-    ("ate_se3_rmse_m", "ATE SE3 rmse m", "{:.2f}"),
-    ("ate_sim3_rmse_m", "ATE Sim3 rmse m", "{:.2f}"),
-    ("log2_se3_sim3", "log2 ratio", "{:.2f}"),
-    ("d_scale", "D_scale", "{:.3f}"),
+#: The summary's columns: (row key, header, format), headers as in the run's own table
+#: (:data:`bevfg.eval.COLUMNS`): the devkit's 3-D figures, then the planar ones.
+SUMMARY_COLUMNS = tuple(
+    (key, COLUMNS[key][0], COLUMNS[key][1])
+    for key in (
+        "rte_pct",
+        "rre_deg_per_100m",
+        "ate_se3_rmse_m",
+        "ate_se3_mean_m",
+        "ate_sim3_rmse_m",
+        "ate_sim3_mean_m",
+        "log2_se3_sim3",
+        "d_scale",
+        "rte2d_pct",
+        "rre2d_deg_per_100m",
+        "ate_se2_rmse_m",
+        "ate_se2_mean_m",
+        "lengths_m",
+    )
 )
 DONE_FILE = "metrics.json"
 
@@ -230,9 +243,13 @@ def summarize(results: dict[str, dict]) -> tuple[str, dict]:
         m = {}
         for k, _, _ in SUMMARY_COLUMNS:
             vals = [r[k] for r in rs if r.get(k) is not None]
-            m[k] = float(np.mean(vals)) if vals else None
+            if k == "lengths_m":  # text: kept when every job used the same lengths
+                m[k] = vals[0] if vals and all(v == vals[0] for v in vals) else None
+            else:
+                m[k] = float(np.mean(vals)) if vals else None
         mean_rows[f"{variant}/{traj}"] = m
-        body.append([f"{variant}/mean ({len(rs)})", traj, *cells(m)])
+        # "average": the mean over jobs of each column (not to be read as the ATE's mean statistic)
+        body.append([f"{variant}/average of {len(rs)}", traj, *cells(m)])
     widths = [max(len(str(r[i])) for r in [header, *body]) for i in range(len(header))]
 
     def fmt_line(c):

@@ -2,8 +2,10 @@
 
 Outputs (one directory; docs/architecture.md):
 ``raw.txt online.txt smoothed.txt batch.txt`` (KITTI format, SE(2) body poses lifted to
-z = 0), the same as ``.tum`` with timestamps, ``gt.txt``/``gt.tum`` when the sequence has
-ground truth, ``visual_smoothed.*``/``visual_batch.*`` (the graph without wheel/gyro)
+z = 0), the same as ``.tum`` with timestamps, ``frames.txt`` (the sequence frame index of
+each pose), ``gt.txt``/``gt.tum`` when the sequence has ground truth (3-D body poses at the
+run's frames: the metrics are the devkit's 3-D ones with the planar ones beside them),
+``visual_smoothed.*``/``visual_batch.*`` (the graph without wheel/gyro)
 when sensors are fused, ``edges.csv`` (every relative pose with covariance and
 diagnostics), ``metrics.json`` and ``metrics.txt`` (the table), ``plots/*.png``,
 ``config.yaml`` (resolved options, graph config and model) and ``report.md``.
@@ -22,7 +24,7 @@ from tqdm import tqdm
 
 from bevfg.config import save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError, InputFileError, MissingFileError
-from bevfg.geometry import se2_relative, se2_xyt
+from bevfg.geometry import se2_relative, se2_xyt, se3_to_se2
 from bevfg.io import atomic_write_text, write_kitti_poses, write_tum
 from bevfg.types import Trajectory
 
@@ -258,19 +260,25 @@ def _odometry_loop(s: _Setup, progress: bool):
 
 
 def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory], Trajectory | None]:
-    """Write every trajectory (and ground truth, when the sequence has it) and ``edges.csv``.
+    """Write every trajectory (and ground truth, when the sequence has it), ``frames.txt`` and
+    ``edges.csv``.
 
-    Returns the estimated trajectories and the ground truth at the run's frames (or None).
+    Returns the estimated trajectories and the 3-D ground truth at the run's frames (or None).
     """
+    from bevfg.eval.report import FRAMES_FILE
+
     trajs = odo.trajectories()
-    gt = s.seq.gt_trajectory(se2=True)
+    gt = s.seq.gt_trajectory(se2=False)
     if gt is not None:
         gt = gt.select(np.isin(gt.frame_ids, np.array(s.frames)))
     for name, tr in ({**trajs, "gt": gt} if gt is not None else trajs).items():
         write_kitti_poses(out / f"{name}.txt", tr.poses)
         write_tum(out / f"{name}.tum", tr)
+    ids = trajs["raw"].frame_ids
+    if all(np.array_equal(tr.frame_ids, ids) for tr in trajs.values()):
+        atomic_write_text(out / FRAMES_FILE, "".join(f"{int(k)}\n" for k in ids))
     stamps = {int(k): float(s.seq.stamps[k]) for k in s.frames}
-    gt_poses = None if gt is None else {int(k): p for k, p in zip(gt.frame_ids, gt.poses, strict=True)}
+    gt_poses = None if gt is None else {int(k): p for k, p in zip(gt.frame_ids, se3_to_se2(gt.poses), strict=True)}
     atomic_write_text(out / "edges.csv", _edges_csv(odo.log.edges, stamps, gt_poses))
     return trajs, gt
 

@@ -71,8 +71,8 @@ def test_non_finite_input_is_named():
 def test_errors_are_bevfg_errors_with_clear_messages(curvy):
     with pytest.raises(BevfgError, match="unknown alignment 'sim4'"):
         ate(curvy, curvy, align="sim4")
-    with pytest.raises(EvalError, match="unknown association 'frame'"):
-        associate(curvy, curvy, by="frame")
+    with pytest.raises(EvalError, match="unknown association 'frames'"):
+        associate(curvy, curvy, by="frames")
     with pytest.raises(EvalError, match="segment lengths must be positive"):
         rte_rre(curvy, curvy, lengths=[100, -5])
     with pytest.raises(EvalError, match="no scale-drift segment fits"):

@@ -83,10 +83,10 @@ def test_eval_kitti_files_camera_frame_short_sequence(kitti06_snippet, tmp_path,
     est_file = tmp_path / "est.txt"
     write_kitti_poses(est_file, _noisy(T, seed=0, scale=1.1, sigma=0.003))
     out = tmp_path / "out"
-    rc = cli.main(["eval", str(gt_file), str(est_file), "--camera-frame", "--out", str(out), "--no-plots"])
-    assert rc == 0
+    args = ["eval", str(gt_file), str(est_file), "--camera-frame", "--est-camera-frame", "--out", str(out)]
+    assert cli.main([*args, "--no-plots"]) == 0
     text = capsys.readouterr().out
-    assert "shorter than 100 m" in text
+    assert "shorter than 200 m" in text and "5,10,15,20,25,30,35,40 m segments" in text
     doc = json.loads((out / "metrics.json").read_text())["estimates"]["est"]
     assert doc["planar"] and doc["lengths_source"] == "auto-short" and doc["lengths_m"][0] == 5.0
     assert 7.0 < doc["row"]["rte_pct"] < 13.0  # scaled by 1.1
@@ -95,7 +95,7 @@ def test_eval_kitti_files_camera_frame_short_sequence(kitti06_snippet, tmp_path,
     # without --camera-frame the y-down camera poses are not taken as planar body poses
     assert cli.main(["eval", str(gt_file), str(est_file), "--lengths", "10", "20", "30"]) == 0
     text = capsys.readouterr().out
-    assert "planar metrics skipped" in text and "RTE2D" not in text
+    assert "planar metrics skipped" in text and "RTE planar" not in text
 
 
 def test_eval_by_time_with_tum_files(tmp_path, capsys):

@@ -211,12 +211,15 @@ def test_short_sequence_uses_lengths_that_fit():
     r = evaluate(gt, est)
     assert r.lengths_source == "auto-short"
     assert r.lengths_m == (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
-    assert any("shorter than 100 m" in n for n in r.notes)
+    assert any("shorter than 200 m" in n for n in r.notes)
     assert all(v is not None and np.isfinite(v) for k, v in r.row().items() if k not in ("scale", "lengths_m"))
     r = evaluate(gt, est, lengths=[10, 20, 30, 40, 50, 60, 70, 80])
     assert r.lengths_source == "user" and r.lengths_m == (10.0, 20.0, 30.0, 40.0, 50.0)
     assert any("60,70,80" in n for n in r.notes)
     assert r.rte3d.lengths_skipped == (60.0, 70.0, 80.0)
+    # 107 m (the KITTI raw drive): 100 m would fit once; short lengths instead
+    r = evaluate(straight_line(108), _scaled(straight_line(108), 1.05))
+    assert r.lengths_source == "auto-short" and r.lengths_m == tuple(float(v) for v in range(10, 81, 10))
     # 300 m: the KITTI lengths that fit, the rest named
     gt = straight_line(301)
     r = evaluate(gt, _scaled(gt, 1.05))

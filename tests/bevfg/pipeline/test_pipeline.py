@@ -202,7 +202,7 @@ def test_batch_resumes_after_interrupt(tiny_sim_root, tmp_path, monkeypatch):
     table, summary = run_batch(jobs, out, progress=False)
     assert calls == ["01", "02"]  # the finished job is not redone
     assert (out / "default" / "00" / "metrics.json").stat().st_mtime_ns == mtime
-    assert not summary["failed"] and "default/mean (3)" in table
+    assert not summary["failed"] and "default/average of 3" in table
     assert (out / "summary.txt").is_file() and json.loads((out / "summary.json").read_text())["means"]
 
 
