@@ -20,10 +20,13 @@ trajectories.png, segment_errors.png, scale_along_path.png there.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from bevfg.errors import BevfgError, MissingFileError
-from bevfg.geometry import camera_to_body
+from bevfg.geometry import T_BODY_CAM_FORWARD, camera_to_body
 from bevfg.types import Trajectory
 
 
@@ -78,6 +81,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="with --out, write metrics.json only")
 
 
+@dataclass(frozen=True)
+class _Estimate:
+    """One estimate to score: its body poses, how it is associated, and the camera mount whose
+    poses the devkit's RTE/RRE are computed on (None: the body poses)."""
+
+    traj: Trajectory
+    by: str
+    T_body_cam: np.ndarray | None
+
+
 def _read_file(path: Path, args, camera_frame: bool) -> tuple[Trajectory, bool]:
     """(the trajectory of a file, body poses; whether it carries a run directory's frame ids)."""
     from bevfg.eval.report import with_run_frames
@@ -96,45 +109,62 @@ def _by(args, framed: bool) -> str:
     return "frame" if framed else "index"
 
 
-def _groups(args) -> list[tuple[str, Trajectory, dict[str, tuple[Trajectory, str]]]]:
-    """(group name, ground truth, {estimate name: (trajectory, association)}) per ground truth."""
-    from bevfg.eval.report import estimate_names, is_run_dir, read_run_dir, run_frame_ids
+def _run_dir_groups(args, inputs: list[Path]) -> list[tuple[str, Trajectory, dict[str, _Estimate]]]:
+    """Each run directory's variants against its own ``gt.*``, on its own camera's poses."""
+    from bevfg.eval.report import is_run_dir, read_run_dir, run_frame_ids
+
+    groups = []
+    for p in inputs:
+        if not is_run_dir(p):
+            raise BevfgError(
+                f"{p}: when the first input is a run directory every input must be one "
+                "(give a ground-truth file first to compare files)"
+            )
+        run = read_run_dir(p, prefer_tum=args.by == "time")
+        if run.gt is None:
+            raise MissingFileError(p / "gt.txt", "ground truth (gt.txt or gt.tum; or give GT first)")
+        ids = run_frame_ids(p)
+        by = _by(args, ids is not None and len(ids) == len(run.gt))  # gt.* at the run's frames too
+        ests = {k: _Estimate(v, by, run.T_body_cam) for k, v in run.estimates.items()}
+        groups.append((p.name if len(inputs) > 1 else "", run.gt, ests))
+    return groups
+
+
+def _groups(args) -> list[tuple[str, Trajectory, dict[str, _Estimate]]]:
+    """(group name, ground truth, {estimate name: estimate}) per ground truth.
+
+    Against a ground-truth file the camera mount is the one ``--camera-frame`` converts it with
+    (the devkit then scores the file's own camera poses), else the estimate's run directory's.
+    """
+    from bevfg.eval.report import estimate_names, read_camera_mount, read_run_dir, run_frame_ids
 
     inputs: list[Path] = list(args.inputs)
     for p in inputs:
         if not p.exists():
             raise MissingFileError(p, "trajectory file or run directory")
-    prefer_tum = args.by == "time"
     if inputs[0].is_dir():
-        groups = []
-        for p in inputs:
-            if not is_run_dir(p):
-                raise BevfgError(
-                    f"{p}: when the first input is a run directory every input must be one "
-                    "(give a ground-truth file first to compare files)"
-                )
-            run = read_run_dir(p, prefer_tum=prefer_tum)
-            if run.gt is None:
-                raise MissingFileError(p / "gt.txt", "ground truth (gt.txt or gt.tum; or give GT first)")
-            ids = run_frame_ids(p)
-            by = _by(args, ids is not None and len(ids) == len(run.gt))  # gt.* at the run's frames too
-            groups.append((p.name if len(inputs) > 1 else "", run.gt, {k: (v, by) for k, v in run.estimates.items()}))
-        return groups
+        return _run_dir_groups(args, inputs)
     gt, _ = _read_file(inputs[0], args, args.camera_frame)
     if len(inputs) < 2:
         raise BevfgError(f"{inputs[0]}: no estimate given (bevfg eval GT EST [EST ...])")
-    ests: dict[str, tuple[Trajectory, str]] = {}
+
+    def mount(run_dir: Path) -> np.ndarray | None:
+        return T_BODY_CAM_FORWARD if args.camera_frame else read_camera_mount(run_dir)
+
+    ests: dict[str, _Estimate] = {}
     files = [p for p in inputs[1:] if not p.is_dir()]
     names = dict(zip(files, estimate_names(files), strict=True))
+    multi = sum(q.is_dir() for q in inputs[1:]) > 1
     for p in inputs[1:]:
         if p.is_dir():
-            run = read_run_dir(p, prefer_tum=prefer_tum)
-            multi = sum(q.is_dir() for q in inputs[1:]) > 1
+            run = read_run_dir(p, prefer_tum=args.by == "time")
             by = _by(args, run_frame_ids(p) is not None)
-            ests.update({(f"{p.name}/{k}" if multi else k): (v, by) for k, v in run.estimates.items()})
+            ests.update(
+                {(f"{p.name}/{k}" if multi else k): _Estimate(v, by, mount(p)) for k, v in run.estimates.items()}
+            )
         else:
             traj, framed = _read_file(p, args, args.est_camera_frame)
-            ests[names[p]] = (traj, _by(args, framed))
+            ests[names[p]] = _Estimate(traj, _by(args, framed), mount(p.parent))
     return [("", gt, ests)]
 
 
@@ -167,9 +197,9 @@ def run(args: argparse.Namespace) -> int:
     table_rows = {}
     for group, gt, ests in _groups(args):
         results = {}
-        for name, (est, by) in ests.items():
+        for name, e in ests.items():
             try:
-                results[name] = evaluate(gt, est, associate=by, **kwargs)
+                results[name] = evaluate(gt, e.traj, associate=e.by, T_body_cam=e.T_body_cam, **kwargs)
             except BevfgError as e:
                 raise BevfgError(f"{(group + '/') if group else ''}{name}: {e}") from e
         table_rows.update({(f"{group}/{k}" if group else k): r for k, r in results.items()})

@@ -127,6 +127,7 @@ class EvalResult:
             :func:`short_lengths`).
         scale_first: the "scaled by the first metres of ground truth" step, or None.
         rte3d, rte2d: KITTI-protocol relative errors in SE(3) and (if planar) SE(2).
+        camera_frame: whether ``rte3d`` was computed on camera poses (``T_body_cam`` given).
         ate_se3, ate_sim3, ate_se2, ate_sim2: absolute errors after each alignment.
         log2_ate_se3_sim3, log2_ate_se2_sim2: ``log2(ATE_rigid / ATE_sim)`` of the mean ATE
             (the paper's ATE is the mean translation error).
@@ -148,6 +149,7 @@ class EvalResult:
     scale_first: ScaleFirstResult | None
     rte3d: RteRreResult
     rte2d: RteRreResult | None
+    camera_frame: bool
     ate_se3: AteResult
     ate_sim3: AteResult
     ate_se2: AteResult | None
@@ -213,6 +215,7 @@ class EvalResult:
             "scale_first": opt(self.scale_first),
             "rte3d": self.rte3d.to_dict(),
             "rte2d": opt(self.rte2d),
+            "rte3d_camera_frame": self.camera_frame,
             "ate_se3": self.ate_se3.to_dict(),
             "ate_sim3": self.ate_sim3.to_dict(),
             "ate_se2": opt(self.ate_se2),
@@ -252,6 +255,7 @@ def evaluate(
     lengths: Sequence[float] | None = None,
     step: int = 10,
     dscale_segment_m: float = 10.0,
+    T_body_cam: np.ndarray | None = None,
 ) -> EvalResult:
     """Every metric of the paper for one estimate.
 
@@ -271,6 +275,11 @@ def evaluate(
         step: segment start spacing for RTE/RRE, frames.
         dscale_segment_m: D_scale segment length, metres (shortened to a round tenth of the
             path, with a note, when the path is under two segments long).
+        T_body_cam: (4, 4) mount of the camera whose poses the devkit would score (KITTI:
+            camera 0). Given, the 3-D RTE/RRE are computed on the camera poses
+            ``inv(T_bc) T_wb T_bc`` of both trajectories, as the devkit scores KITTI's camera-0
+            files (segments from the camera's path); None: on the body poses. ATE, D_scale and
+            the planar figures are always on body poses.
     Raises:
         EvalError: bad input (mismatch, NaN, no overlap) or a ground truth too short for
             any segment.
@@ -284,11 +293,12 @@ def evaluate(
     gt_len = float(path_dist(P_gt[:, :3, 3])[-1])
     planar = _planar(planar, gt_a, est_a, P_gt, notes)
     protocol = PROTOCOL_PLANAR_GT if is_flat(P_gt) else PROTOCOL_3D
+    est_2d = est_a  # the planar figures project the estimate as given onto the world's ground plane
     if protocol == PROTOCOL_3D and is_flat(as_poses(est_a, "estimate")):
         est_a = embed_on_ground_plane(est_a, P_gt[0])
     source, L = _segment_lengths(lengths, gt_len, notes)
-    r3, r2 = _relative_errors(gt_a, est_a, L, step, planar, gt_len, notes)
-    a_se3, a_sim3, a_se2, a_sim2 = _absolute_errors(gt_a, est_a, planar)
+    r3, r2 = _relative_errors(gt_a, (est_a, est_2d), L, step, planar, T_body_cam, notes)
+    a_se3, a_sim3, a_se2, a_sim2 = _absolute_errors(gt_a, (est_a, est_2d), planar)
     sd = _scale_drift(gt_a, est_a, dscale_segment_m, gt_len, notes)
     return EvalResult(
         n_gt=assoc.n_gt,
@@ -304,6 +314,7 @@ def evaluate(
         scale_first=scale_first,
         rte3d=r3,
         rte2d=r2,
+        camera_frame=T_body_cam is not None,
         ate_se3=a_se3,
         ate_sim3=a_sim3,
         ate_se2=a_se2,
@@ -357,26 +368,41 @@ def _segment_lengths(lengths: Sequence[float] | None, gt_len: float, notes: list
 
 
 def _relative_errors(
-    gt: Trajectory, est: Trajectory, L: tuple[float, ...], step: int, planar: bool, gt_len: float, notes: list[str]
+    gt: Trajectory,
+    ests: tuple[Trajectory, Trajectory],
+    L: tuple[float, ...],
+    step: int,
+    planar: bool,
+    T_body_cam: np.ndarray | None,
+    notes: list[str],
 ) -> tuple[RteRreResult, RteRreResult | None]:
-    """(RTE/RRE in SE(3), in SE(2) when ``planar`` else None); lengths that fit no segment noted."""
-    r3 = rte_rre(gt, est, lengths=L, step=step)
-    r2 = rte_rre(gt, est, lengths=L, step=step, planar=True) if planar else None
+    """(RTE/RRE in SE(3) of ``ests[0]`` (on camera poses when ``T_body_cam`` is given), in SE(2) of
+    ``ests[1]`` when ``planar`` else None); lengths that fit no segment noted."""
+    est, est_2d = ests
+    if T_body_cam is None:
+        r3 = rte_rre(gt, est, lengths=L, step=step)
+    else:
+        T_bc = np.asarray(T_body_cam, dtype=np.float64)
+        cam = [np.linalg.inv(T_bc) @ as_poses(x, name) @ T_bc for x, name in ((gt, "ground truth"), (est, "estimate"))]
+        r3 = rte_rre(cam[0], cam[1], lengths=L, step=step)
+    r2 = rte_rre(gt, est_2d, lengths=L, step=step, planar=True) if planar else None
     if r3.lengths_skipped:
         notes.append(
-            f"segment lengths {_lengths_text(r3.lengths_skipped)} m do not fit the {gt_len:.1f} m path: "
+            f"segment lengths {_lengths_text(r3.lengths_skipped)} m do not fit the path: "
             f"RTE/RRE over {_lengths_text(r3.lengths_used)} m only"
         )
     return r3, r2
 
 
 def _absolute_errors(
-    gt: Trajectory, est: Trajectory, planar: bool
+    gt: Trajectory, ests: tuple[Trajectory, Trajectory], planar: bool
 ) -> tuple[AteResult, AteResult, AteResult | None, AteResult | None]:
-    """ATE after SE(3), Sim(3) and, when ``planar``, SE(2), Sim(2) alignment (else None)."""
+    """ATE of ``ests[0]`` after SE(3), Sim(3) and, when ``planar``, of ``ests[1]`` after SE(2),
+    Sim(2) alignment (else None)."""
+    est, est_2d = ests
     a_se3, a_sim3 = ate(gt, est, align=Align.SE3), ate(gt, est, align=Align.SIM3)
-    a_se2 = ate(gt, est, align=Align.SE2) if planar else None
-    a_sim2 = ate(gt, est, align=Align.SIM2) if planar else None
+    a_se2 = ate(gt, est_2d, align=Align.SE2) if planar else None
+    a_sim2 = ate(gt, est_2d, align=Align.SIM2) if planar else None
     return a_se3, a_sim3, a_se2, a_sim2
 
 
@@ -428,6 +454,7 @@ def format_table(rows: dict[str, EvalResult]) -> str:
 def protocol_text(r: EvalResult) -> str:
     """One line saying what the primary and the planar columns of ``r`` were computed against."""
     lengths = f"segments of {_lengths_text(r.lengths_m)} m of path every {r.rte3d.step} frames"
+    lengths += ", on camera poses" if r.camera_frame else ", on body poses"
     if r.protocol == PROTOCOL_3D:
         main = (
             f"RTE/RRE/ATE SE3: KITTI devkit in SE(3) against the 3-D ground truth ({lengths}; a planar "

@@ -17,19 +17,38 @@ from pathlib import Path
 
 import numpy as np
 
-from bevfg.errors import MissingFileError
+from bevfg.errors import InputFileError, MissingFileError
 from bevfg.eval._checks import as_poses
 from bevfg.eval.alignment import Align
 from bevfg.eval.evaluate import EvalResult, evaluate
 from bevfg.eval.metrics import ate
 from bevfg.io import atomic_write_text, read_trajectory
-from bevfg.io._text import read_numeric_table
+from bevfg.io._text import format_row, read_numeric_table
 from bevfg.types import Trajectory
 
 #: The trajectory variants of a run directory, in table order (the order ``bevfg run`` prints).
 RUN_VARIANTS: tuple[str, ...] = ("raw", "online", "smoothed", "batch", "visual_smoothed", "visual_batch")
 #: The file of a run directory that lists the sequence frame index of each pose, one a line.
 FRAMES_FILE = "frames.txt"
+#: The file of a run directory holding the camera mount ``T_body_cam`` (4 lines of 4 numbers).
+MOUNT_FILE = "T_body_cam.txt"
+
+
+def write_camera_mount(run_dir: str | Path, T_body_cam: np.ndarray) -> Path:
+    """Write the (4, 4) camera mount of a run into ``run_dir``/:data:`MOUNT_FILE`."""
+    rows = np.asarray(T_body_cam, dtype=np.float64).reshape(4, 4)
+    return atomic_write_text(Path(run_dir) / MOUNT_FILE, "".join(format_row(r) + "\n" for r in rows))
+
+
+def read_camera_mount(run_dir: str | Path) -> np.ndarray | None:
+    """The (4, 4) camera mount written by :func:`write_camera_mount`, or None without the file."""
+    p = Path(run_dir) / MOUNT_FILE
+    if not p.is_file():
+        return None
+    values = read_numeric_table(p, 4, "camera mount").values
+    if values.shape != (4, 4):
+        raise InputFileError(p, f"expected 4 lines of 4 numbers, found {len(values)} lines")
+    return values
 
 
 def run_frame_ids(run_dir: str | Path) -> np.ndarray | None:
@@ -68,12 +87,14 @@ class RunDir:
         gt: body-frame ground truth, or None when the directory has no ``gt.*``.
         estimates: variant name -> trajectory, in :data:`RUN_VARIANTS` order.
         files: name -> the file each trajectory was read from.
+        T_body_cam: (4, 4) camera mount of the run (:data:`MOUNT_FILE`), or None.
     """
 
     path: Path
     gt: Trajectory | None
     estimates: dict[str, Trajectory]
     files: dict[str, Path]
+    T_body_cam: np.ndarray | None = None
 
 
 def _pick(path: Path, stem: str, prefer_tum: bool) -> Path | None:
@@ -110,7 +131,7 @@ def read_run_dir(path: str | Path, *, prefer_tum: bool = True) -> RunDir:
         files = {"gt": gt_file, **files}
     trajs = {s: with_run_frames(read_trajectory(f), f)[0] for s, f in files.items()}
     gt = trajs.pop("gt", None)
-    return RunDir(p, gt, trajs, files)
+    return RunDir(p, gt, trajs, files, read_camera_mount(p))
 
 
 def evaluate_many(gt: Trajectory, estimates: dict[str, Trajectory], **kwargs) -> dict[str, EvalResult]:

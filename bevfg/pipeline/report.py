@@ -11,12 +11,15 @@ from bevfg.types import Trajectory
 
 
 def evaluate_run(
-    gt: Trajectory, trajs: dict[str, Trajectory], lengths=(), metric_scale: bool = True
+    gt: Trajectory, trajs: dict[str, Trajectory], lengths=(), metric_scale: bool = True, T_body_cam=None
 ) -> tuple[dict, str, dict]:
     """Evaluate every variant against ground truth -> ({name: to_dict()}, table, {name: EvalResult}).
 
     Front ends without metric scale are scaled by the first 10 m of ground truth (the
-    paper's protocol for monocular methods) before every metric.
+    paper's protocol for monocular methods) before every metric. Against 3-D ground truth
+    the primary figures are the devkit's in SE(3), the RTE/RRE on the poses of the camera
+    mounted at ``T_body_cam`` (4, 4) when given (:func:`bevfg.eval.evaluate`); the planar ones
+    stay beside them.
     """
     from bevfg.eval import evaluate, format_table
 
@@ -30,6 +33,7 @@ def evaluate_run(
                 tol=1e-3,
                 lengths=tuple(lengths) or None,
                 scale_first_m=None if metric_scale else 10.0,
+                T_body_cam=T_body_cam,
             )
         except BevfgError as e:
             results[name] = e

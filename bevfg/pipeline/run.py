@@ -5,6 +5,7 @@ Outputs (one directory; docs/architecture.md):
 z = 0), the same as ``.tum`` with timestamps, ``frames.txt`` (the sequence frame index of
 each pose), ``gt.txt``/``gt.tum`` when the sequence has ground truth (3-D body poses at the
 run's frames: the metrics are the devkit's 3-D ones with the planar ones beside them),
+``T_body_cam.txt`` (the camera mount, on whose poses the devkit's RTE/RRE are computed),
 ``visual_smoothed.*``/``visual_batch.*`` (the graph without wheel/gyro)
 when sensors are fused, ``edges.csv`` (every relative pose with covariance and
 diagnostics), ``metrics.json`` and ``metrics.txt`` (the table), ``plots/*.png``,
@@ -265,7 +266,7 @@ def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory
 
     Returns the estimated trajectories and the 3-D ground truth at the run's frames (or None).
     """
-    from bevfg.eval.report import FRAMES_FILE
+    from bevfg.eval.report import FRAMES_FILE, write_camera_mount
 
     trajs = odo.trajectories()
     gt = s.seq.gt_trajectory(se2=False)
@@ -277,6 +278,7 @@ def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory
     ids = trajs["raw"].frame_ids
     if all(np.array_equal(tr.frame_ids, ids) for tr in trajs.values()):
         atomic_write_text(out / FRAMES_FILE, "".join(f"{int(k)}\n" for k in ids))
+    write_camera_mount(out, s.seq.camera.T_body_cam)
     stamps = {int(k): float(s.seq.stamps[k]) for k in s.frames}
     gt_poses = None if gt is None else {int(k): p for k, p in zip(gt.frame_ids, se3_to_se2(gt.poses), strict=True)}
     atomic_write_text(out / "edges.csv", _edges_csv(odo.log.edges, stamps, gt_poses))
@@ -315,7 +317,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
     results = {}
     if gt is not None:
         result.metrics, result.table, results = evaluate_run(
-            gt, trajs, lengths=s.opts.lengths, metric_scale=s.frontend.metric_scale
+            gt, trajs, lengths=s.opts.lengths, metric_scale=s.frontend.metric_scale, T_body_cam=s.seq.camera.T_body_cam
         )
     info = _run_info(s, odo, n_used, result.frames_per_s)
     atomic_write_text(out / "metrics.json", json.dumps({"run": info, "metrics": result.metrics}, indent=2) + "\n")

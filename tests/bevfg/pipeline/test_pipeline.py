@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bevfg import cli
 from bevfg.data import open_sequence
 from bevfg.errors import BevfgError, InputFileError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import se2_exp, se2_relative
-from bevfg.io import read_kitti_poses, read_tum
+from bevfg.io import read_kitti_poses, read_tum, write_kitti_poses
 from bevfg.pipeline.batch import jobs_from_spec, run_batch, summarize
 from bevfg.pipeline.odometry import Odometry
 from bevfg.pipeline.run import RunOptions, run_sequence
@@ -121,6 +122,19 @@ def test_stride_keeps_real_frame_ids(seq_dir, tmp_path):
     res = run_sequence(seq_dir, tmp_path / "r", RunOptions(stride=3, plots=False), False, OracleFrontEnd(seq))
     np.testing.assert_array_equal(res.trajectories["raw"].frame_ids, np.arange(0, len(seq), 3))
     assert res.metrics["raw"]["n_matched"] == len(range(0, len(seq), 3))
+    # the run's 3-D ground truth, its frames and its camera mount: `bevfg eval` on the strided
+    # run against the sequence's full ground truth gives the run's own numbers
+    assert np.array_equal(np.loadtxt(tmp_path / "r" / "frames.txt"), np.arange(0, len(seq), 3))
+    write_kitti_poses(tmp_path / "full_gt.txt", seq.gt_poses)
+    rc = cli.main(
+        ["eval", str(tmp_path / "full_gt.txt"), str(tmp_path / "r" / "raw.txt"), "--out", str(tmp_path / "e")]
+    )
+    assert rc == 0
+    doc = json.loads((tmp_path / "e" / "metrics.json").read_text())["estimates"]["raw"]
+    assert doc["association"] == "frame" and doc["n_matched"] == res.metrics["raw"]["n_matched"]
+    assert doc["protocol"] == res.metrics["raw"]["protocol"] == "devkit-3d"
+    for key in ("rte_pct", "rte2d_pct", "ate_se3_rmse_m", "ate_se2_rmse_m"):
+        assert doc["row"][key] == pytest.approx(res.metrics["raw"]["row"][key], rel=1e-6), key
 
 
 def test_corrupt_frame_is_skipped_and_reported(seq_dir, tmp_path):
@@ -206,14 +220,18 @@ def test_batch_resumes_after_interrupt(tiny_sim_root, tmp_path, monkeypatch):
     assert (out / "summary.txt").is_file() and json.loads((out / "summary.json").read_text())["means"]
 
 
-def test_batch_summary_leads_with_the_ate_rmse_as_the_run_tables_do():
-    row = {"rte_pct": 1.0, "ate_se3_rmse_m": 2.5, "ate_se3_mean_m": 2.0, "ate_sim3_rmse_m": 1.5, "ate_sim3_mean_m": 1.0}
+def test_batch_summary_names_its_columns_as_the_run_tables_do():
+    from bevfg.eval import COLUMNS
+
+    row = {"rte_pct": 1.0, "ate_se3_rmse_m": 2.5, "ate_se3_mean_m": 2.0, "ate_sim3_rmse_m": 1.5, "rte2d_pct": 0.5}
     table, summary = summarize({"v/00": {"status": "done", "metrics": {"batch": row}}})
     header, _, job_line, mean_line = table.splitlines()
-    assert "ATE SE3 rmse m" in header and "ATE Sim3 rmse m" in header
-    assert job_line.split()[2:] == ["1.00", "-", "2.50", "1.50", "-", "-"]
-    assert mean_line.split()[-6:] == job_line.split()[-6:]  # the mean of one job is that job
-    assert summary["means"]["v/batch"]["ate_se3_rmse_m"] == 2.5 and "ate_se3_mean_m" not in summary["means"]["v/batch"]
+    for key in ("rte_pct", "ate_se3_rmse_m", "ate_se3_mean_m", "ate_sim3_rmse_m", "ate_sim3_mean_m", "rte2d_pct"):
+        assert COLUMNS[key][0] in header, key  # "ATE SE3 rmse m", "ATE SE3 mean m", "RTE planar %", ...
+    cells = job_line.split()[2:]
+    assert cells[:6] == ["1.00", "-", "2.500", "2.000", "1.500", "-"]
+    assert mean_line.startswith("v/average of 1") and mean_line.split()[-13:] == job_line.split()[-13:]
+    assert summary["means"]["v/batch"]["ate_se3_mean_m"] == 2.0 and summary["means"]["v/batch"]["rte2d_pct"] == 0.5
 
 
 def test_batch_yaml_variants(tiny_sim_root, tmp_path):
