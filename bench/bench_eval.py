@@ -4,7 +4,11 @@ Prints, side by side in one run (timings on a shared machine are noisy; compare 
 - evaluate() with every metric (3-D + SE(2), SE3/Sim3/SE2/Sim2 ATE, D_scale, scale-by-10 m);
 - rte_rre() (prefix sums + searchsorted + batched relative poses) against the devkit's
   loop written naively (linear search for every segment's last frame), and their agreement;
-- ate() against evo's APE (align + process_data), and their agreement.
+- ate() against evo's APE (align + process_data), and their agreement;
+- reading a trajectory file (bevfg.io.read_trajectory) against np.loadtxt;
+- ``bevfg eval GT EST`` as a whole process against bench/ref_eval_loadtxt.py (the devkit's
+  RTE/RRE and an SE(3) ATE in a few lines of numpy, files read with np.loadtxt), run
+  alternately, best of N each, as a ratio.
 
 Usage: .venv/bin/python bench/bench_eval.py [--gt PATH] [--repeat N]
 """
@@ -13,6 +17,11 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -20,10 +29,13 @@ import numpy as np
 
 from bevfg.eval import KITTI_LENGTHS, Align, ate, evaluate, rte_rre
 from bevfg.geometry import camera_to_body, se3_exp
-from bevfg.io import read_kitti_poses
+from bevfg.io import read_kitti_poses, read_trajectory, write_kitti_poses
 from bevfg.types import Trajectory
 
-DEFAULT_GT = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kitti_gt" / "00.txt"
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_GT = REPO.parent / "shared" / "data" / "kitti_gt" / "00.txt"
+REFERENCE = Path(__file__).resolve().parent / "ref_eval_loadtxt.py"
+FLAGS = ("--camera-frame", "--est-camera-frame")  # both files are KITTI camera-0 poses
 
 
 def perturbed(T: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -67,6 +79,38 @@ def _best(fn, repeat: int) -> tuple[float, object]:
     return best, out
 
 
+def _run_child(cmd: list[str], env: dict) -> tuple[float, float]:
+    """(wall, CPU) seconds of one child process; CPU = user + system, less sensitive to load."""
+    r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    wall, r1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def process_times(gt_file: Path, est_poses: np.ndarray, repeat: int) -> None:
+    """Whole-process time of ``bevfg eval`` and of the np.loadtxt reference, alternated, best of
+    ``repeat`` each after one warm-up run. Bytecode is cached (in a temporary directory) as in a
+    normal install, even where PYTHONDONTWRITEBYTECODE is set."""
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "PYTHONPYCACHEPREFIX": tmp}
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        est_file = write_kitti_poses(Path(tmp) / "perturbed.txt", est_poses)
+        cmds = {
+            "bevfg eval": [sys.executable, "-m", "bevfg", "eval", str(gt_file), str(est_file), *FLAGS],
+            "reference": [sys.executable, str(REFERENCE), str(gt_file), str(est_file)],
+        }
+        best = {name: [np.inf, np.inf] for name in cmds}
+        for n in range(repeat + 1):
+            for name, cmd in cmds.items():
+                wall, cpu = _run_child(cmd, env)
+                if n:  # the first round compiles the bytecode
+                    best[name] = [min(best[name][0], wall), min(best[name][1], cpu)]
+    (w_ev, c_ev), (w_ref, c_ref) = best["bevfg eval"], best["reference"]
+    print(f"whole process, bevfg eval:       {w_ev * 1e3:8.0f} ms wall, {c_ev * 1e3:.0f} ms CPU ({' '.join(FLAGS)})")
+    print(f"whole process, np.loadtxt ref.:  {w_ref * 1e3:8.0f} ms wall, {c_ref * 1e3:.0f} ms CPU ({REFERENCE.name})")
+    print(f"  ratio bevfg eval / reference: wall {w_ev / w_ref:.2f}, CPU {c_ev / c_ref:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gt", type=Path, default=DEFAULT_GT)
@@ -78,6 +122,14 @@ def main() -> None:
     gt = Trajectory(stamps, camera_to_body(T_wc))
     est = Trajectory(stamps, camera_to_body(est_c))
     print(f"ground truth: {args.gt} ({len(T_wc)} poses)")
+
+    t_read, _ = _best(lambda: read_trajectory(args.gt), args.repeat)
+    t_np, _ = _best(lambda: np.loadtxt(args.gt), args.repeat)
+    ratio = t_read / t_np
+    print(
+        f"read_trajectory():               {t_read * 1e3:8.1f} ms   np.loadtxt {t_np * 1e3:.1f} ms, ratio {ratio:.2f}"
+    )
+    process_times(args.gt, est_c, args.repeat)
 
     t_eval, r = _best(lambda: evaluate(gt, est, scale_first_m=10.0), args.repeat)
     print(f"evaluate() all metrics:          {t_eval * 1e3:8.1f} ms   (requirement < 2000 ms)")

@@ -7,7 +7,7 @@ imported only there). See docs/eval.md.
 from bevfg.eval._checks import EvalError
 from bevfg.eval.alignment import Align, Similarity, umeyama
 from bevfg.eval.association import Association, AssociationResult, associate
-from bevfg.eval.evaluate import COLUMNS, EvalResult, evaluate, format_table, short_lengths
+from bevfg.eval.evaluate import EvalResult, evaluate, short_lengths
 from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, LengthError, RteRreResult, ate, log2_ratio, rte_rre
 from bevfg.eval.scale import (
     ScaleDriftResult,
@@ -17,6 +17,7 @@ from bevfg.eval.scale import (
     scale_segments,
     scale_trajectory,
 )
+from bevfg.eval.table import COLUMNS, format_table
 
 __all__ = [
     "COLUMNS",

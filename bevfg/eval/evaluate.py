@@ -28,25 +28,6 @@ from bevfg.eval.scale import ScaleDriftResult, ScaleFirstResult, scale_by_first_
 from bevfg.geometry import se2_to_se3
 from bevfg.types import Trajectory
 
-#: Table columns: row() key -> (header, format). None values print as "-".
-COLUMNS: dict[str, tuple[str, str]] = {
-    "rte_pct": ("RTE %", "{:.2f}"),
-    "rre_deg_per_100m": ("RRE °/100m", "{:.2f}"),
-    "rte2d_pct": ("RTE planar %", "{:.2f}"),
-    "rre2d_deg_per_100m": ("RRE planar °/100m", "{:.2f}"),
-    "ate_se3_rmse_m": ("ATE SE3 rmse m", "{:.3f}"),
-    "ate_se3_mean_m": ("ATE SE3 mean m", "{:.3f}"),
-    "ate_sim3_rmse_m": ("ATE Sim3 rmse m", "{:.3f}"),
-    "ate_sim3_mean_m": ("ATE Sim3 mean m", "{:.3f}"),
-    "ate_se2_rmse_m": ("ATE planar SE2 rmse m", "{:.3f}"),
-    "ate_se2_mean_m": ("ATE planar SE2 mean m", "{:.3f}"),
-    "log2_se3_sim3": ("log2(SE3/Sim3)", "{:.3f}"),
-    "d_scale": ("D_scale", "{:.4f}"),
-    "scale": ("scale", "{:.4f}"),
-    "n_matched": ("N", "{:d}"),
-    "lengths_m": ("lengths m", "{}"),
-}
-
 
 def _nice_step(x: float) -> float:
     """Largest 1, 2 or 5 x 10^k not above x (x > 0)."""
@@ -128,6 +109,8 @@ class EvalResult:
         scale_first: the "scaled by the first metres of ground truth" step, or None.
         rte3d, rte2d: KITTI-protocol relative errors in SE(3) and (if planar) SE(2).
         camera_frame: whether ``rte3d`` was computed on camera poses (``T_body_cam`` given).
+        embedded: whether the (planar) estimate was embedded on the ground plane of the first
+            ground-truth pose for the 3-D figures (:func:`embed_on_ground_plane`).
         ate_se3, ate_sim3, ate_se2, ate_sim2: absolute errors after each alignment.
         log2_ate_se3_sim3, log2_ate_se2_sim2: ``log2(ATE_rigid / ATE_sim)`` of the mean ATE
             (the paper's ATE is the mean translation error).
@@ -150,6 +133,7 @@ class EvalResult:
     rte3d: RteRreResult
     rte2d: RteRreResult | None
     camera_frame: bool
+    embedded: bool
     ate_se3: AteResult
     ate_sim3: AteResult
     ate_se2: AteResult | None
@@ -193,6 +177,19 @@ class EvalResult:
             "lengths_m": _lengths_text(self.lengths_m),
         }
 
+    def protocol_text(self) -> str:
+        """One line saying what the primary and the planar columns were computed against."""
+        lengths = f"segments of {_lengths_text(self.lengths_m)} m of path every {self.rte3d.step} frames"
+        lengths += ", on camera poses" if self.camera_frame else ", on body poses"
+        if self.protocol == PROTOCOL_3D:
+            embedded = "; the planar estimate embedded on the first frame's ground plane" if self.embedded else ""
+            main = f"RTE/RRE/ATE SE3: KITTI devkit in SE(3) against the 3-D ground truth ({lengths}{embedded})"
+        else:
+            main = (
+                f"RTE/RRE/ATE SE3: KITTI devkit ({lengths}); the ground truth is planar, so they equal the planar ones"
+            )
+        return main + ("; planar: SE(2) in the ground plane" if self.planar else "")
+
     def to_dict(self) -> dict:
         """Everything but the per-pose arrays, JSON-serialisable (non-finite -> None)."""
 
@@ -208,7 +205,7 @@ class EvalResult:
             "max_dt_s": self.max_dt,
             "gt_length_m": self.gt_length_m,
             "protocol": self.protocol,
-            "protocol_text": protocol_text(self),
+            "protocol_text": self.protocol_text(),
             "planar": self.planar,
             "lengths_m": list(self.lengths_m),
             "lengths_source": self.lengths_source,
@@ -216,6 +213,7 @@ class EvalResult:
             "rte3d": self.rte3d.to_dict(),
             "rte2d": opt(self.rte2d),
             "rte3d_camera_frame": self.camera_frame,
+            "embedded_on_ground_plane": self.embedded,
             "ate_se3": self.ate_se3.to_dict(),
             "ate_sim3": self.ate_sim3.to_dict(),
             "ate_se2": opt(self.ate_se2),
@@ -294,7 +292,8 @@ def evaluate(
     planar = _planar(planar, gt_a, est_a, P_gt, notes)
     protocol = PROTOCOL_PLANAR_GT if is_flat(P_gt) else PROTOCOL_3D
     est_2d = est_a  # the planar figures project the estimate as given onto the world's ground plane
-    if protocol == PROTOCOL_3D and is_flat(as_poses(est_a, "estimate")):
+    embedded = protocol == PROTOCOL_3D and is_flat(as_poses(est_a, "estimate"))
+    if embedded:
         est_a = embed_on_ground_plane(est_a, P_gt[0])
     source, L = _segment_lengths(lengths, gt_len, notes)
     r3, r2 = _relative_errors(gt_a, (est_a, est_2d), L, step, planar, T_body_cam, notes)
@@ -315,6 +314,7 @@ def evaluate(
         rte3d=r3,
         rte2d=r2,
         camera_frame=T_body_cam is not None,
+        embedded=embedded,
         ate_se3=a_se3,
         ate_sim3=a_sim3,
         ate_se2=a_se2,
@@ -419,47 +419,3 @@ def _scale_drift(
     if not np.isfinite(sd.d_scale):
         notes.append("D_scale is infinite: the estimate does not move over some segment")
     return sd
-
-
-def format_table(rows: dict[str, EvalResult]) -> str:
-    """Plain-text table, one row per estimate, the columns of :meth:`EvalResult.row`
-    (columns that are None for every row are left out), then the notes of each row."""
-    if not rows:
-        return "(no estimates)"
-    data = {name: r.row() for name, r in rows.items()}
-    keys = [k for k in COLUMNS if any(d[k] is not None for d in data.values())]
-    header = ["estimate"] + [COLUMNS[k][0] for k in keys]
-    body = []
-    for name, d in data.items():
-        cells = [name]
-        for k in keys:
-            v = d[k]
-            cells.append("-" if v is None else COLUMNS[k][1].format(v))
-        body.append(cells)
-    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
-
-    def line(cells):
-        return "  ".join(
-            c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths, strict=True))
-        )
-
-    out = [line(header), "  ".join("-" * w for w in widths), *(line(c) for c in body)]
-    for text in dict.fromkeys(protocol_text(r) for r in rows.values()):
-        out.append(f"protocol: {text}")
-    for name, r in rows.items():
-        out.extend(f"note [{name}]: {n}" for n in r.notes)
-    return "\n".join(out)
-
-
-def protocol_text(r: EvalResult) -> str:
-    """One line saying what the primary and the planar columns of ``r`` were computed against."""
-    lengths = f"segments of {_lengths_text(r.lengths_m)} m of path every {r.rte3d.step} frames"
-    lengths += ", on camera poses" if r.camera_frame else ", on body poses"
-    if r.protocol == PROTOCOL_3D:
-        main = (
-            f"RTE/RRE/ATE SE3: KITTI devkit in SE(3) against the 3-D ground truth ({lengths}; a planar "
-            "estimate embedded on the first frame's ground plane)"
-        )
-    else:
-        main = f"RTE/RRE/ATE SE3: KITTI devkit ({lengths}); the ground truth is planar, so they equal the planar ones"
-    return main + ("; planar: SE(2) in the ground plane" if r.planar else "")

@@ -206,11 +206,11 @@ def _segment_errors(
     """
     # A general inverse, as the devkit's Matrix::inv: rotations read from 7-digit KITTI files are
     # orthonormal only to ~2e-7, and R^T as the inverse would leave that residue in the error.
-    inv = np.linalg.inv
+    # inv(inv(E_f) E_l) = inv(E_l) E_f: one inverse per pose, not three per segment.
+    G_inv, E_inv = np.linalg.inv(G), np.linalg.inv(E)
     d = G.shape[-1] - 1
-    rel_gt = inv(G[first]) @ G[last]
-    rel_est = inv(E[first]) @ E[last]
-    err = inv(rel_est) @ rel_gt
+    rel_gt = G_inv[first] @ G[last]
+    err = E_inv[last] @ E[first] @ rel_gt
     t_err = np.linalg.norm(err[:, :d, d], axis=-1)
     if planar:
         return t_err, np.abs(np.arctan2(err[:, 1, 0], err[:, 0, 0]))

@@ -57,27 +57,27 @@ class NumericTable(NamedTuple):
     Attributes:
         path: the file.
         values: (N, C) float64, one row per data line.
-        lines: the file's lines, for :meth:`lineno` (computed only when an error is reported).
         comment: the comment marker of the file.
     """
 
     path: Path
     values: np.ndarray
-    lines: list[str]
     comment: str
 
     def lineno(self, k: int) -> int:
-        """1-based line number of data row ``k``."""
-        data = (i for i, line in enumerate(self.lines) if line.split(self.comment, 1)[0].strip())
-        return next(i for n, i in enumerate(data) if n == k) + 1
+        """1-based line number of data row ``k`` (the file is read again: for error messages)."""
+        with open(self.path, encoding="utf-8", errors="replace") as f:
+            data = (i for i, line in enumerate(f) if line.split(self.comment, 1)[0].strip())
+            return next(i for n, i in enumerate(data) if n == k) + 1
 
 
 def read_numeric_table(path: str | Path, ncols: int | tuple[int, ...], what: str, comment: str = "#") -> NumericTable:
-    """Parse a whitespace-separated numeric file in one pass, the checks vectorised.
+    """Parse a whitespace-separated numeric file in one pass, the checks vectorised -> (N, C).
 
     Every line that is not empty once a ``comment`` and what follows it is removed must hold
     the same number of values, one of ``ncols``. The file is read once and converted by
-    numpy's C parser; only when that fails is it read line by line
+    numpy's C parser (the line numbers are found only for an error message); only when that
+    fails is it read line by line
     (:func:`read_numeric_rows`) to name the offending line.
 
     Raises:
@@ -86,13 +86,11 @@ def read_numeric_table(path: str | Path, ncols: int | tuple[int, ...], what: str
     """
     path = require_file(path, f"{what} file")
     allowed = (ncols,) if isinstance(ncols, int) else tuple(ncols)
-    with open(path, encoding="utf-8", errors="replace") as f:
-        lines = f.read().splitlines()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "input contained no data": checked below
-            values = np.loadtxt(lines, dtype=np.float64, comments=comment, ndmin=2)
-    except ValueError:
+            values = np.loadtxt(path, dtype=np.float64, comments=comment, ndmin=2, encoding="utf-8")
+    except ValueError:  # also UnicodeDecodeError
         values = None
     if values is None or (values.size and values.shape[1] not in allowed):
         # Slow path, for the message: the line and what is wrong with it.
@@ -105,7 +103,7 @@ def read_numeric_table(path: str | Path, ncols: int | tuple[int, ...], what: str
         values = np.array([v for _, v in rows]).reshape(len(rows), -1)  # numbers numpy's parser refused
     if values.size == 0:
         values = np.zeros((0, allowed[0]))
-    table = NumericTable(path, values, lines, comment)
+    table = NumericTable(path, values, comment)
     finite = np.isfinite(values).all(axis=1)
     if not finite.all():
         raise InputFileError(path, f"non-finite value in a {what} line", table.lineno(int(np.argmin(finite))))

@@ -22,9 +22,10 @@ from bevfg.types import Trajectory
 
 def _check_rotations(table: NumericTable, R: np.ndarray, tol: float = 1e-3) -> None:
     """Raise naming the first line whose rotation (of R (N, 3, 3)) is not one: |R^T R - I| > tol
-    or a reflection (det < 0)."""
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(1, 2))
-    bad = np.nonzero((err > tol) | (np.linalg.det(R) < 0))[0]
+    or a reflection (det < 0, as the triple product of the rows)."""
+    err = np.abs(np.einsum("nki,nkj->nij", R, R) - np.eye(3)).max(axis=(1, 2))
+    det = np.einsum("ni,ni->n", R[:, 0], np.cross(R[:, 1], R[:, 2]))
+    bad = np.nonzero((err > tol) | (det < 0))[0]
     if len(bad):
         k = int(bad[0])
         msg = f"rotation part is not a rotation (|R^T R - I| = {err[k]:.2g})"

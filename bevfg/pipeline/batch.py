@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from bevfg.config import from_dict, load_yaml
 from bevfg.errors import BevfgError, ConfigError
-from bevfg.eval.evaluate import COLUMNS
+from bevfg.eval.table import COLUMNS
 from bevfg.io import atomic_write_text
 from bevfg.pipeline.run import RunOptions, check_run_options
 
