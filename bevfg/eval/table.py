@@ -30,7 +30,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
 def format_table(rows: dict[str, EvalResult]) -> str:
     """Plain-text table, one row per estimate, the columns of :meth:`EvalResult.row`
     (columns that are None for every row are left out), then what each protocol computes
-    (:meth:`EvalResult.protocol_text`, once per distinct text) and the notes of each row."""
+    (:meth:`EvalResult.protocol_text`, once per distinct text) and the notes: those every row
+    has once, then each row's own."""
     if not rows:
         return "(no estimates)"
     data = {name: r.row() for name, r in rows.items()}
@@ -53,6 +54,10 @@ def format_table(rows: dict[str, EvalResult]) -> str:
     out = [line(header), "  ".join("-" * w for w in widths), *(line(c) for c in body)]
     for text in dict.fromkeys(r.protocol_text() for r in rows.values()):
         out.append(f"protocol: {text}")
+    shared = []
+    if len(rows) > 1:
+        shared = [n for n in next(iter(rows.values())).notes if all(n in r.notes for r in rows.values())]
+    out.extend(f"note: {n}" for n in shared)
     for name, r in rows.items():
-        out.extend(f"note [{name}]: {n}" for n in r.notes)
+        out.extend(f"note [{name}]: {n}" for n in r.notes if n not in shared)
     return "\n".join(out)

@@ -21,10 +21,20 @@ from bevfg.types import Trajectory
 
 
 def _check_rotations(table: NumericTable, R: np.ndarray, tol: float = 1e-3) -> None:
-    """Raise naming the first line whose rotation (of R (N, 3, 3)) is not one: |R^T R - I| > tol
-    or a reflection (det < 0, as the triple product of the rows)."""
-    err = np.abs(np.einsum("nki,nkj->nij", R, R) - np.eye(3)).max(axis=(1, 2))
-    det = np.einsum("ni,ni->n", R[:, 0], np.cross(R[:, 1], R[:, 2]))
+    """Raise naming the first line whose rotation (of R (N, 3, 3)) is not one: |R R^T - I| > tol
+    or a reflection (det < 0). Row by row dot products: (N, 3) vector operations throughout."""
+    r0, r1, r2 = R[:, 0], R[:, 1], R[:, 2]  # (N, 3) rows
+
+    def dot(u, v):
+        return u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1] + u[:, 2] * v[:, 2]
+
+    gram = (dot(r0, r0) - 1.0, dot(r1, r1) - 1.0, dot(r2, r2) - 1.0, dot(r0, r1), dot(r0, r2), dot(r1, r2))
+    err = np.max(np.abs(np.stack(gram)), axis=0)  # |R R^T - I|, largest entry
+    det = (
+        r0[:, 0] * (r1[:, 1] * r2[:, 2] - r1[:, 2] * r2[:, 1])
+        - r0[:, 1] * (r1[:, 0] * r2[:, 2] - r1[:, 2] * r2[:, 0])
+        + r0[:, 2] * (r1[:, 0] * r2[:, 1] - r1[:, 1] * r2[:, 0])
+    )
     bad = np.nonzero((err > tol) | (det < 0))[0]
     if len(bad):
         k = int(bad[0])
