@@ -89,7 +89,13 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
     lines += ["```", result.table, "```"] if result.table else ["No ground truth: no metrics."]
     lines += ["", "## Files", ""]
     lines += [f"- `{n}.txt` / `{n}.tum`" for n in result.trajectories]
-    lines += ["- `edges.csv`: every relative pose with covariance and diagnostics", "- `metrics.json`, `config.yaml`"]
+    if result.metrics:
+        lines.append("- `gt.txt` / `gt.tum`: the 3-D ground truth at the run's frames")
+    lines += [
+        "- `frames.txt`: the sequence frame of each pose; `T_body_cam.txt`: the camera mount",
+        "- `edges.csv`: every relative pose with covariance and diagnostics",
+        "- `metrics.json`, `config.yaml`",
+    ]
     if plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
