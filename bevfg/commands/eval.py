@@ -13,8 +13,11 @@ file to body poses; --est-camera-frame the estimate files given too (never run d
 which hold body poses). Association (--by auto): an estimate from a run directory (a file in
 one, or the directory) is paired by the frame index of each pose (frames.txt, or edges.csv),
 so a strided or partial run scores against a full ground-truth file; other estimates pose by
-pose. Prints one table row per estimate; with --out writes metrics.json and
-trajectories.png, segment_errors.png, scale_along_path.png there.
+pose. Against 3-D ground truth the RTE/RRE/ATE columns are the KITTI devkit's in SE(3) (RTE/RRE
+on the camera's poses: the mount --camera-frame converts with, else the run directory's
+T_body_cam.txt), the "planar" columns SE(2) in the ground plane. Prints one table row per
+estimate; with --out writes metrics.json and trajectories.png, segment_errors.png,
+scale_along_path.png there.
 """
 
 from __future__ import annotations
