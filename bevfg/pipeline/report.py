@@ -11,12 +11,15 @@ from bevfg.types import Trajectory
 
 
 def evaluate_run(
-    gt: Trajectory, trajs: dict[str, Trajectory], lengths=(), metric_scale: bool = True
+    gt: Trajectory, trajs: dict[str, Trajectory], lengths=(), metric_scale: bool = True, T_body_cam=None
 ) -> tuple[dict, str, dict]:
     """Evaluate every variant against ground truth -> ({name: to_dict()}, table, {name: EvalResult}).
 
     Front ends without metric scale are scaled by the first 10 m of ground truth (the
-    paper's protocol for monocular methods) before every metric.
+    paper's protocol for monocular methods) before every metric. Against 3-D ground truth
+    the primary figures are the devkit's in SE(3), the RTE/RRE on the poses of the camera
+    mounted at ``T_body_cam`` (4, 4) when given (:func:`bevfg.eval.evaluate`); the planar ones
+    stay beside them.
     """
     from bevfg.eval import evaluate, format_table
 
@@ -30,6 +33,7 @@ def evaluate_run(
                 tol=1e-3,
                 lengths=tuple(lengths) or None,
                 scale_first_m=None if metric_scale else 10.0,
+                T_body_cam=T_body_cam,
             )
         except BevfgError as e:
             results[name] = e
@@ -85,7 +89,13 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
     lines += ["```", result.table, "```"] if result.table else ["No ground truth: no metrics."]
     lines += ["", "## Files", ""]
     lines += [f"- `{n}.txt` / `{n}.tum`" for n in result.trajectories]
-    lines += ["- `edges.csv`: every relative pose with covariance and diagnostics", "- `metrics.json`, `config.yaml`"]
+    if result.metrics:
+        lines.append("- `gt.txt` / `gt.tum`: the 3-D ground truth at the run's frames")
+    lines += [
+        "- `frames.txt`: the sequence frame of each pose; `T_body_cam.txt`: the camera mount",
+        "- `edges.csv`: every relative pose with covariance and diagnostics",
+        "- `metrics.json`, `config.yaml`",
+    ]
     if plots:
         lines += ["", "## Plots", ""]
         lines += [f"![{p.stem}](plots/{p.name})" for p in plots]
