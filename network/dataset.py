@@ -259,13 +259,19 @@ class FrameStore:
         att = [of(s, i) for s, i, _ in rows] + [of(s, j) for s, _, j in rows]
         return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 
-    def batch(self, rows: np.ndarray, augment_seed, device) -> tuple[torch.Tensor, torch.Tensor]:
-        """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors."""
+    def batch(self, rows: np.ndarray, augment_seed, device, index=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors.
+
+        Each pair's jitter is drawn from its own generator, seeded by ``augment_seed`` and the
+        pair's position in its batch, ``index`` (B,) (default 0..B-1): a rank that takes a shard
+        of a batch jitters its pairs exactly as one process taking the whole batch would.
+        """
         a = np.stack([self.frame(s, i) for s, i, _ in rows])
         b = np.stack([self.frame(s, j) for s, _, j in rows])
         if self.augment and augment_seed is not None:
             seed = augment_seed if isinstance(augment_seed, tuple | list) else (augment_seed,)
-            rng = np.random.default_rng([self.seed, *[int(v) for v in seed]])
-            a = np.stack([photometric_jitter(x, rng) for x in a])
-            b = np.stack([photometric_jitter(x, rng) for x in b])
+            index = np.arange(len(rows)) if index is None else index
+            rngs = [np.random.default_rng([self.seed, *[int(v) for v in seed], int(pos)]) for pos in index]
+            a = np.stack([photometric_jitter(x, rng) for x, rng in zip(a, rngs, strict=True)])
+            b = np.stack([photometric_jitter(x, rng) for x, rng in zip(b, rngs, strict=True)])
         return to_tensor(a, device), to_tensor(b, device)

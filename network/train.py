@@ -6,8 +6,10 @@ checked every step, Adam with exponential decay per epoch, gradient clipping,
 checkpoints every N steps and at the end, exact resume (model, optimiser, scheduler,
 sampler position, step counters, RNG), a CSV log of losses and validation metrics, and
 the resolved config saved with the run. On CUDA it uses bf16 autocast; under
-``torchrun`` it trains with DistributedDataParallel (each rank takes a shard of every
-batch; rank 0 writes the files), so the same command scales from a laptop to a cluster.
+``torchrun`` it trains with DistributedDataParallel (:mod:`network.distributed`): each
+rank takes a disjoint shard of every batch (``optim.batch_size`` counts all ranks' pairs),
+jittered and mirrored as one process would jitter those pairs, the gradients are averaged,
+and rank 0 alone validates and writes the logs and checkpoints; resume works the same.
 
 The run's settings are :class:`network.train_config.TrainConfig`; checkpoints, resume and
 fine-tuning live in :mod:`network.checkpoint`; the losses in :mod:`network.losses`.
@@ -17,7 +19,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ from bevfg.config import save_config
 from network.checkpoint import TrainState, build_model, init_from_checkpoint, resume_from_checkpoint, save_checkpoint
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
+from network.distributed import PhaseDDP, Process, check_batch_fits, mean_over_ranks, shard, start_process
 from network.losses import attitude_loss, depth_ce, match_ce, match_loss, pose_loss
 from network.mirror import check_mirror_symmetric, mirror_batch, mirror_flags
 from network.pairs import PairPools, build_pools, pair_targets, sample_epoch
@@ -41,37 +43,6 @@ __all__ = ["TrainingData", "open_training_data", "train", "validate"]
 
 
 # ----------------------------------------------------------------------------- process and data
-
-
-@dataclass(frozen=True)
-class _Process:
-    """This process's share of the run: the number of ranks, its rank and its device."""
-
-    world: int
-    rank: int
-    device: torch.device
-
-    @property
-    def main(self) -> bool:
-        """Rank 0 writes the run's files."""
-        return self.rank == 0
-
-
-def _start_process(cfg: TrainConfig) -> _Process:
-    """Join the process group under ``torchrun`` (``WORLD_SIZE`` > 1), pick the device, set the threads."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank = int(os.environ.get("RANK", "0"))
-    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-    if world > 1 and not torch.distributed.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() else "gloo"
-        torch.distributed.init_process_group(backend)
-    if cfg.device == "auto":
-        device = torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
-    else:
-        device = torch.device(cfg.device)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    return _Process(world, rank, device)
 
 
 @dataclass(frozen=True)
@@ -182,7 +153,7 @@ class _CsvLog:
 class _Trainer:
     """One training run: the model, optimiser, schedule and loop state, and the loop over them."""
 
-    def __init__(self, cfg: TrainConfig, net_cfg: NetworkConfig, proc: _Process, data: TrainingData, resume: bool):
+    def __init__(self, cfg: TrainConfig, net_cfg: NetworkConfig, proc: Process, data: TrainingData, resume: bool):
         self.cfg, self.net_cfg, self.proc, self.data = cfg, net_cfg, proc, data
         self.out = Path(cfg.out)
         self.last = self.out / "last.ckpt"
@@ -191,11 +162,7 @@ class _Trainer:
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
         self.sched = torch.optim.lr_scheduler.ExponentialLR(self.opt, gamma=cfg.optim.lr_decay)
         self.state = self._restore(resume)
-        self.ddp_model = self.model
-        if proc.world > 1:
-            self.ddp_model = torch.nn.parallel.DistributedDataParallel(
-                self.model, device_ids=[proc.device.index] if proc.device.type == "cuda" else None
-            )
+        self.ddp = PhaseDDP(self.model, proc)
         self.use_amp = cfg.amp and proc.device.type == "cuda"
         self.log = _CsvLog(self.out / "log.csv", proc.main)
         self.val_log = _CsvLog(self.out / "val.csv", proc.main)
@@ -231,24 +198,27 @@ class _Trainer:
                             metrics=self.metrics, data=self.data.roots())  # fmt: skip
 
     def validate(self) -> dict:
-        """Score the validation pairs and log the row ({} without validation data)."""
+        """Score the validation pairs and log the row (rank 0; {} on the others and without validation data)."""
         d = self.data
-        if d.val_store is None:
+        if d.val_store is None or not self.proc.main:
             return {}
         m = validate(self.model, d.val_store, d.val_pairs, d.val_targets, self.proc.device)
         m.update(step=self.state.step, epoch=self.state.epoch, train_seconds=round(self.state.train_seconds, 1))
         self.val_log.write(m)
         return m
 
-    def _inputs(self, rows: np.ndarray, b: int) -> tuple:
-        """A batch's images (B, 3, H, W) x 2, true steps (B, 3, 3), attitude (2B, 2) and depth targets, or None."""
+    def _inputs(self, batch: np.ndarray, b: int) -> tuple:
+        """This rank's share of the batch ``batch`` (B, 3) at ``b``: images (b, 3, H, W) x 2, true steps
+        (b, 3, 3), attitude (2b, 2) and depth targets, or None (b = B / ranks pairs)."""
         cfg, store, dev, epoch = self.cfg, self.data.store, self.proc.device, self.state.epoch
+        index = shard(len(batch), self.proc)
+        rows = batch[index]
         targets = self.data.targets(rows)
-        img_i, img_j = store.batch(rows, augment_seed=(epoch, b), device=dev)
+        img_i, img_j = store.batch(rows, augment_seed=(epoch, b), device=dev, index=index)
         T_gt = torch.as_tensor(targets, dtype=torch.float32, device=dev)
         att = store.attitude_batch(rows, dev) if self.net_cfg.attitude != "none" else None
         depth = store.depth_batch(rows, dev) if cfg.optim.depth_weight > 0 else None
-        flip = mirror_flags(len(rows), cfg.data.mirror_prob, (cfg.seed, 1361, self.proc.rank, epoch, b))
+        flip = mirror_flags(len(batch), cfg.data.mirror_prob, (cfg.seed, 1361, 0, epoch, b))[index]
         if flip.any():
             img_i, img_j, T_gt, att, depth = mirror_batch(flip, img_i, img_j, T_gt, att, depth)
         return img_i, img_j, T_gt, att, depth
@@ -274,19 +244,21 @@ class _Trainer:
             loss = loss + o.attitude_weight * parts["attitude"]
         return loss, parts
 
-    def step(self, rows: np.ndarray, b: int) -> tuple[dict, float]:
-        """One optimiser step on this rank's share ``rows`` of the batch at ``b``: its log row and seconds."""
+    def step(self, batch: np.ndarray, b: int) -> tuple[dict, float]:
+        """One optimiser step on the batch ``batch`` (B, 3) at ``b`` (this rank takes its shard): log row, seconds."""
         cfg, state = self.cfg, self.state
         t0 = time.perf_counter()
-        img_i, img_j, T_gt, att, depth = self._inputs(rows, b)
+        img_i, img_j, T_gt, att, depth = self._inputs(batch, b)
         gct = state.step < cfg.optim.gct_steps
         use_valid = cfg.use_valid and state.step >= cfg.optim.gkp_steps
+        module = self.ddp.module_for((gct, use_valid))
         with torch.autocast(self.proc.device.type, dtype=torch.bfloat16, enabled=self.use_amp):
-            est = self.ddp_model(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid,
-                                 return_depth=cfg.optim.depth_weight > 0, attitude=att)  # fmt: skip
+            est = module(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid,
+                         return_depth=cfg.optim.depth_weight > 0, attitude=att)  # fmt: skip
         loss, parts = self._loss(est, T_gt, att, depth)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
+        self.ddp.after_backward()  # gradients: the mean over ranks
         gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.optim.grad_clip)
         self.opt.step()
         dt = time.perf_counter() - t0
@@ -294,11 +266,12 @@ class _Trainer:
         state.pos = b + self.batch
         state.train_seconds += dt
         state.pairs_seen += self.batch
+        losses = mean_over_ranks({"loss": float(loss.detach()), **{k: float(v.detach()) for k, v in parts.items()}},
+                                 self.proc)  # fmt: skip
         row = {
             "step": state.step,
             "epoch": state.epoch,
-            "loss": float(loss.detach()),
-            **{k: float(v.detach()) for k, v in parts.items()},
+            **losses,
             "grad_norm": float(gnorm),
             "lr": self.opt.param_groups[0]["lr"],
             "gkp": int(not use_valid),
@@ -313,7 +286,7 @@ class _Trainer:
         cfg, state, B = self.cfg, self.state, self.batch
         pairs = sample_epoch(self.data.pools, self.n_epoch, cfg.data.pairs, cfg.seed, state.epoch)
         for b in range(state.pos, self.n_epoch, B):
-            row, dt = self.step(pairs[b : b + B][self.proc.rank :: self.proc.world], b)
+            row, dt = self.step(pairs[b : b + B], b)
             if state.step % cfg.log_every == 0 or state.step == 1:
                 self.log.write(row)
             bar.update(1)
@@ -331,7 +304,8 @@ class _Trainer:
 def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     """Train (or resume) a run. Returns the path of the final checkpoint."""
     check_train_config(cfg)
-    proc = _start_process(cfg)
+    proc = start_process(cfg.device, cfg.threads)
+    check_batch_fits(cfg.optim.batch_size, proc)
     out = Path(cfg.out)
     if proc.main:
         out.mkdir(parents=True, exist_ok=True)
