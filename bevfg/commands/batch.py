@@ -24,7 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="batch_backend",
         default="local",
         choices=("local", "ray"),
-        help="where jobs run: local worker processes or Ray (pip install 'bevfg[ray]')",
+        help="where jobs run: local worker processes or Ray tasks (pip install 'bevfg[ray]')",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster to run on (default: RAY_ADDRESS; neither: a local Ray with --workers CPUs); "
+        "every node must see the sequences at the same path, results are written here",
     )
     add_run_options(parser, backend_flag="--inference-backend")
     parser.add_argument("--no-progress", action="store_true")
@@ -35,12 +41,14 @@ def run(args: argparse.Namespace) -> int:
     from bevfg.errors import ConfigError
     from bevfg.pipeline.batch import jobs_from_spec, run_batch
 
+    if args.address and args.batch_backend != "ray":
+        raise ConfigError("batch: --address names a Ray cluster; it needs --backend ray")
     jobs, yaml_out = jobs_from_spec(args.spec, options_from_args(args))
     out = args.out or yaml_out
     if not out:
         raise ConfigError("batch: give --out (or 'out:' in the batch YAML)")
     table, summary = run_batch(
-        jobs, out, workers=args.workers, backend=args.batch_backend, progress=not args.no_progress
+        jobs, out, workers=args.workers, backend=args.batch_backend, progress=not args.no_progress, address=args.address
     )
     print(table)
     print(f"summary: {out}/summary.txt")

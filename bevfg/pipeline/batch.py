@@ -13,7 +13,9 @@ file::
 Each job writes into ``OUT/<variant>/<sequence>/``. A job runs in a temporary directory
 beside its target and is renamed into place only when complete, so a crash or Ctrl-C
 never leaves a half-written result; rerunning the batch skips finished jobs. Jobs run in
-local worker processes (``--workers``) or on Ray (``--backend ray``).
+local worker processes (``--workers``) or as Ray tasks (``--backend ray``, on a local Ray or
+an existing cluster: :mod:`bevfg.pipeline.ray_backend`), whose results come back to this
+process and are written here.
 """
 
 from __future__ import annotations
@@ -157,9 +159,17 @@ def _load_done(job: BatchJob, out: Path) -> dict:
 
 
 def run_batch(
-    jobs: list[BatchJob], out: str | Path, workers: int = 1, backend: str = "local", progress: bool = True
+    jobs: list[BatchJob],
+    out: str | Path,
+    workers: int = 1,
+    backend: str = "local",
+    progress: bool = True,
+    address: str | None = None,
 ) -> tuple[str, dict]:
-    """Run every unfinished job; returns (summary table, summary dict), also written to OUT."""
+    """Run every unfinished job; returns (summary table, summary dict), also written to OUT.
+
+    ``address``: the Ray cluster to run on (backend "ray"; default ``RAY_ADDRESS``, else a local Ray).
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob("*/.*.tmp-*"):
@@ -170,19 +180,13 @@ def run_batch(
         print(f"batch: {len(results)} of {len(jobs)} jobs already done, {len(todo)} to run")
     bar = tqdm(total=len(todo), desc="batch", unit="job", disable=not progress)
     if backend == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise BevfgError("--backend ray needs Ray: pip install 'bevfg[ray]'") from None
-        if not ray.is_initialized():
-            ray.init(num_cpus=workers if workers > 1 else None)
-        remote = ray.remote(run_job)
-        pending = {remote.remote(j, str(out), 1): j for j in todo}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            r = ray.get(ready[0])
-            results[pending.pop(ready[0]).key] = r
+        from bevfg.pipeline.ray_backend import run_on_ray
+
+        def done(job, r):
+            results[job.key] = r
             bar.update(1)
+
+        run_on_ray(todo, out, workers, address, done)
     elif backend == "local" and workers > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
