@@ -91,15 +91,22 @@ def to_tensor(images: np.ndarray, device) -> torch.Tensor:
     return x.permute(0, 3, 1, 2).contiguous().to(device)
 
 
+def jitter_draws(rng: np.random.Generator, shape: tuple) -> tuple:
+    """The random draws of one :func:`photometric_jitter` of an image of ``shape`` (H, W, 3), in its order:
+    gamma, contrast, brightness, white balance (3,), noise (H, W, 3)."""
+    gamma, contrast, brightness = rng.uniform(0.8, 1.25), rng.uniform(0.75, 1.3), rng.uniform(0.7, 1.3)
+    white = rng.uniform(0.9, 1.1, size=3).astype(np.float32)
+    noise = rng.normal(0.0, rng.uniform(0.0, 0.02), size=shape).astype(np.float32)
+    return gamma, contrast, brightness, white, noise
+
+
 def photometric_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Brightness, contrast, gamma and sensor noise on an (H, W, 3) uint8 image -> float [0, 1]."""
-    x = img.astype(np.float32) / 255.0
-    x = x ** rng.uniform(0.8, 1.25)
+    gamma, contrast, brightness, white, noise = jitter_draws(rng, img.shape)
+    x = (img.astype(np.float32) / 255.0) ** gamma
     mean = x.mean()
-    x = (x - mean) * rng.uniform(0.75, 1.3) + mean * rng.uniform(0.7, 1.3)
-    x = x * rng.uniform(0.9, 1.1, size=3).astype(np.float32)  # white balance
-    x = x + rng.normal(0.0, rng.uniform(0.0, 0.02), size=x.shape).astype(np.float32)
-    return np.clip(x, 0.0, 1.0)
+    x = (x - mean) * contrast + mean * brightness
+    return np.clip(x * white + noise, 0.0, 1.0)  # white balance, sensor noise
 
 
 def frame_attitude(seq, frames) -> np.ndarray:
@@ -259,19 +266,30 @@ class FrameStore:
         att = [of(s, i) for s, i, _ in rows] + [of(s, j) for s, _, j in rows]
         return torch.as_tensor(np.stack(att), dtype=torch.float32, device=device)
 
-    def batch(self, rows: np.ndarray, augment_seed, device, index=None) -> tuple[torch.Tensor, torch.Tensor]:
+    def batch(self, rows: np.ndarray, augment_seed, device, index=None, size=None) -> tuple[torch.Tensor, torch.Tensor]:
         """Images of pairs (B, 3) rows (seq, i, j) -> two (B, 3, H, W) tensors.
 
-        Each pair's jitter is drawn from its own generator, seeded by ``augment_seed`` and the
-        pair's position in its batch, ``index`` (B,) (default 0..B-1): a rank that takes a shard
-        of a batch jitters its pairs exactly as one process taking the whole batch would.
+        The jitter of a batch of ``size`` pairs (default B) comes from one generator seeded by
+        ``augment_seed``, drawn for every pair's frame i, then every pair's frame j; ``rows`` are
+        the pairs at positions ``index`` (B,) (default 0..B-1) of that batch. A rank holding a
+        shard of a batch jitters its pairs exactly as one process holding the whole batch does.
         """
         a = np.stack([self.frame(s, i) for s, i, _ in rows])
         b = np.stack([self.frame(s, j) for s, _, j in rows])
         if self.augment and augment_seed is not None:
             seed = augment_seed if isinstance(augment_seed, tuple | list) else (augment_seed,)
-            index = np.arange(len(rows)) if index is None else index
-            rngs = [np.random.default_rng([self.seed, *[int(v) for v in seed], int(pos)]) for pos in index]
-            a = np.stack([photometric_jitter(x, rng) for x, rng in zip(a, rngs, strict=True)])
-            b = np.stack([photometric_jitter(x, rng) for x, rng in zip(b, rngs, strict=True)])
+            rng = np.random.default_rng([self.seed, *[int(v) for v in seed]])
+            index = list(range(len(rows))) if index is None else [int(k) for k in index]
+            a, b = (self._jitter(x, rng, index, len(rows) if size is None else size) for x in (a, b))
         return to_tensor(a, device), to_tensor(b, device)
+
+    @staticmethod
+    def _jitter(images: np.ndarray, rng: np.random.Generator, index: list[int], size: int) -> np.ndarray:
+        """Jitter ``images`` (B, H, W, 3), the batch's positions ``index``; the other positions' draws skipped."""
+        out = dict.fromkeys(index)
+        for pos in range(size):
+            if pos in out:
+                out[pos] = photometric_jitter(images[index.index(pos)], rng)
+            else:
+                jitter_draws(rng, images.shape[1:])
+        return np.stack([out[k] for k in index])

@@ -8,7 +8,7 @@ sampler position, step counters, RNG), a CSV log of losses and validation metric
 the resolved config saved with the run. On CUDA it uses bf16 autocast; under
 ``torchrun`` it trains with DistributedDataParallel (:mod:`network.distributed`): each
 rank takes a disjoint shard of every batch (``optim.batch_size`` counts all ranks' pairs),
-jittered and mirrored as one process would jitter those pairs, the gradients are averaged,
+jittered and mirrored as one process would jitter and mirror those pairs, the gradients averaged,
 and rank 0 alone validates and writes the logs and checkpoints; resume works the same.
 
 The run's settings are :class:`network.train_config.TrainConfig`; checkpoints, resume and
@@ -214,7 +214,7 @@ class _Trainer:
         index = shard(len(batch), self.proc)
         rows = batch[index]
         targets = self.data.targets(rows)
-        img_i, img_j = store.batch(rows, augment_seed=(epoch, b), device=dev, index=index)
+        img_i, img_j = store.batch(rows, augment_seed=(epoch, b), device=dev, index=index, size=len(batch))
         T_gt = torch.as_tensor(targets, dtype=torch.float32, device=dev)
         att = store.attitude_batch(rows, dev) if self.net_cfg.attitude != "none" else None
         depth = store.depth_batch(rows, dev) if cfg.optim.depth_weight > 0 else None

@@ -136,3 +136,22 @@ def test_interrupted_two_rank_run_resumes_exactly(runs):
     for k, v in a["model"].items():
         assert torch.equal(v, b["model"][k]), k
     assert [r["loss"] for r in _log(tmp / "cut")] == [r["loss"] for r in _log(tmp / "full")]
+
+
+def test_a_shard_of_a_batch_is_jittered_as_in_the_whole_batch(tiny_sim_root):
+    from network.config import load_network_config
+    from network.dataset import FrameStore, open_training_sequences, photometric_jitter
+
+    net_cfg = load_network_config("cpu", TINY_NET)
+    seqs = open_training_sequences([str(tiny_sim_root / "sequences" / "00")], "data.train")
+    store = FrameStore(seqs, net_cfg, augment=True, seed=3)
+    rows = np.array([[0, 1, 3], [0, 4, 6], [0, 7, 9], [0, 10, 12]])
+    whole = store.batch(rows, augment_seed=(2, 8), device="cpu")
+    for index in ([0, 2], [1, 3], [3]):
+        part = store.batch(rows[index], augment_seed=(2, 8), device="cpu", index=index, size=4)
+        for w, p in zip(whole, part, strict=True):
+            assert torch.equal(w[index], p)
+    # The whole batch: one generator, frames i of every pair, then frames j (the jitter as it always was).
+    rng = np.random.default_rng([3, 2, 8])
+    first = photometric_jitter(store.frame(0, 1), rng)
+    np.testing.assert_array_equal(whole[0][0].numpy(), first.transpose(2, 0, 1))
