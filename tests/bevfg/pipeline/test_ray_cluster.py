@@ -37,7 +37,10 @@ def _free_ports(n: int) -> list[int]:
 
 
 def _env() -> dict:
-    return {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}
+    # Token authentication off for the head, the node, `ray status` and the driver alike: Ray turns it
+    # on wherever ~/.ray/auth_token exists (a local Ray writes one), and `ray status` sends no token.
+    return {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0",
+            "RAY_AUTH_MODE": "disabled"}  # fmt: skip
 
 
 def _start_node(args: list[str], log: Path) -> subprocess.Popen:
