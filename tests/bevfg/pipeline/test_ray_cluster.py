@@ -80,11 +80,11 @@ def _stop(nodes: list[subprocess.Popen]) -> None:
 
 @pytest.fixture(scope="module")
 def four_sequences(tmp_path_factory) -> Path:
-    """A dataset root with four short simulated drives (24 frames, about 15 m each, different worlds)."""
+    """A dataset root with four short simulated drives (30 frames, over 10 m each, different worlds)."""
     from bevfg.sim import load_sim_config, simulate
 
     root = tmp_path_factory.mktemp("four")
-    cfg = load_sim_config(None, [*TINY_SIM, "frames=24"])
+    cfg = load_sim_config(None, [*TINY_SIM, "frames=30"])
     for k in range(4):
         simulate(cfg, root, f"0{k}", 5100 + k, progress=False)
     return root
