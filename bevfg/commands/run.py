@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from bevfg.pipeline.run import run_sequence
 
     result = run_sequence(args.sequence, args.out, options_from_args(args), progress=not args.no_progress)
+    print(f"front end: {result.frontend} ({result.frontend_reason})")
     if result.skipped:
         print(f"skipped {len(result.skipped)} frame(s): " + "; ".join(f"{k}: {r}" for k, r in result.skipped[:5]))
     if result.table:

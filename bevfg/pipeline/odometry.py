@@ -14,7 +14,11 @@ import numpy as np
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.geometry import se2_inverse
+from bevfg.pipeline.guard import ForwardMonitor, forward, skip_edge_verdict
 from bevfg.types import ImuLog, RelativePose, Trajectory, WheelLog
+
+#: With a monitor against a geometric front end, every this many frames are checked.
+CHECK_EVERY = 10
 
 
 @dataclass
@@ -25,6 +29,10 @@ class OdometryLog:
     skipped: list[tuple[int, str]] = field(default_factory=list)  # (frame index, reason)
     sensor_notes: list[str] = field(default_factory=list)
     beyond_baseline: int = 0  # skip edges not matched: predicted motion beyond the front end's max_baseline_m
+    skip_inflated: int = 0  # learned skip edges whose covariance was inflated to cover their chain
+    skip_rejected: int = 0  # learned skip edges rejected: forward motion beyond ratio_max of their chain's
+    switched: dict | None = None  # {"frame", "to", "reason"} when the monitor switched to the fallback front end
+    monitor: dict | None = None  # the running learned-vs-reference check's state at the end
 
 
 class Odometry:
@@ -54,6 +62,22 @@ class Odometry:
     predicted the same way as ``match(..., prior=T_ij)`` (every other call has ``prior=None``): its
     ground tracker then starts from the chained consecutive steps rather than from the network's
     own skip-edge guess, which is poor for long edges.
+
+    A learned front end (``takes_model``) is never trusted as is:
+
+    - each skip edge's forward motion is checked against the chain of consecutive edges it
+      spans (:func:`~bevfg.pipeline.guard.skip_edge_verdict`): rejected beyond 2x either way,
+      its covariance inflated to cover a difference beyond 3 sigma (``log.skip_rejected``,
+      ``log.skip_inflated``; ``edges.csv`` column ``guard``: 0 kept, 1 inflated, 2 rejected);
+    - the motion compared with ``max_baseline_m`` comes from the wheel log when there is one
+      (its distance over the interval), else from the chain divided by the monitor's measured
+      learned / reference ratio, so a model that shrinks motion cannot hide long edges;
+    - with ``monitor`` (a :class:`~bevfg.pipeline.guard.ForwardMonitor`; ``bevfg run --frontend
+      auto``), its consecutive edges are compared with the wheel's distance (every frame, when
+      the monitor's reference is "wheel") or with ``fallback``'s edges (every ``CHECK_EVERY``-th
+      frame); when the monitor reports a disagreement the run switches to ``fallback`` for good
+      (``log.switched``): that frame's consecutive edge is ``fallback``'s, older frames are
+      dropped from the window.
     """
 
     def __init__(
@@ -63,6 +87,8 @@ class Odometry:
         wheel: WheelLog | None = None,
         imu: ImuLog | None = None,
         visual_baseline: bool = True,
+        monitor: ForwardMonitor | None = None,
+        fallback: FrontEnd | None = None,
     ):
         from graph.smoother import SlidingWindowSmoother
 
@@ -90,6 +116,12 @@ class Odometry:
         self._tracks_online = bool(self.max_baseline_m or frontend.takes_prior)  # keep online poses to predict from
         self._use_wheel = wheel is not None and (graph_cfg.sensors.wheel or graph_cfg.sensors.wheel_bridges_gaps)
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
+        self.monitor = monitor
+        self.fallback = fallback
+        self._guard_skips = bool(frontend.takes_model)
+        self._steps: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}  # key -> its consecutive edge (T, cov)
+        self._prev: tuple | None = None  # (image, k, t) of the last frame, for the monitor's geometric checks
+        self._n = 0  # frames processed
 
     def _increments(self, t0: float, t1: float):
         from graph.measurements import integrate_gyro, integrate_wheel
@@ -118,32 +150,141 @@ class Odometry:
         key = self._key
         self._key += 1
         self._frame_of_key[key] = k
-        code = self.frontend.encode(image, k, float(t), attitude=attitude)
-        visual = []
-        predicted = None  # the new frame's pose predicted from the consecutive edge
-        for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads
-            T_pred = self._predicted_motion(prev_key, predicted) if n > 0 else None
-            if T_pred is not None and self.max_baseline_m and np.hypot(*T_pred[:2, 2]) > self.max_baseline_m:
-                self.log.beyond_baseline += 1
-                continue
-            rel = self.frontend.match(prev, code, prior=T_pred if self.frontend.takes_prior else None)
-            self.log.edges.append(rel)
-            visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
-            if n == 0 and rel.ok and self._tracks_online and prev_key in self._online:
-                predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
+        code = self.frontend.encode(image, k, float(t), attitude=attitude if self.frontend.needs_attitude else None)
         wheel = gyro = None
         if self.window:
             wheel, gyro = self._increments(self.window[-1][1].t, float(t))
+        visual = self._visual_edges(key, code, float(t))
+        if self.monitor is not None and self.window:
+            switched = self._monitor_step(key, k, image, float(t), visual, wheel)
+            if switched is not None:
+                visual, code = switched
         pose = self.smoother.add_frame(key, float(t), visual=visual, wheel=wheel, gyro=gyro)
         if self.visual_only is not None:
             bridge = wheel if self.cfg.sensors.wheel_bridges_gaps else None
             self.visual_only.add_frame(key, float(t), visual=visual, wheel=bridge if not visual else None)
         self.window.append((key, code))
+        self._prev = (image, k, float(t)) if self.monitor is not None else None
+        self._n += 1
         if self._tracks_online:
             self._online[key] = np.asarray(pose, dtype=np.float64)
-            for old in [q for q in self._online if q < key - self.cfg.max_visual_edges]:
-                del self._online[old]
+        for old in [q for q in self._online if q < key - self.cfg.max_visual_edges]:
+            del self._online[old]
+        for old in [q for q in self._steps if q <= key - self.cfg.max_visual_edges]:
+            del self._steps[old]
         return pose
+
+    def _visual_edges(self, key: int, code: FrameCode, t: float) -> list[RelativePose]:
+        """Match the new frame with the window (most recent first); the graph's edges, in keys."""
+        visual = []
+        predicted = None  # the new frame's pose predicted from the consecutive edge
+        for n, (prev_key, prev) in enumerate(reversed(self.window)):  # most recent first: consecutive edge leads
+            T_pred = self._predicted_motion(prev_key, predicted) if n > 0 else None
+            beyond = T_pred is not None and self.max_baseline_m
+            if beyond and self._baseline(prev.t, t, T_pred) > self.max_baseline_m:
+                self.log.beyond_baseline += 1
+                continue
+            rel = self.frontend.match(prev, code, prior=T_pred if self.frontend.takes_prior else None)
+            if n == 0 and rel.ok:
+                self._steps[key] = (np.asarray(rel.T_ij, dtype=np.float64), rel.cov)
+            elif n > 0 and self._guard_skips:
+                rel = self._guarded(prev_key, key, rel)
+            self.log.edges.append(rel)
+            if rel.diagnostics.get("guard") == 2:
+                continue
+            visual.append(replace(rel, i=prev_key, j=key))  # the graph counts in keys, not frame indices
+            if n == 0 and rel.ok and self._tracks_online and prev_key in self._online:
+                predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
+        return visual
+
+    def _chain(self, i_key: int, j_key: int) -> tuple[np.ndarray, float] | None:
+        """The consecutive edges from key ``i_key`` to ``j_key`` composed, and their summed forward variance."""
+        T, var = np.eye(3), 0.0
+        for q in range(i_key + 1, j_key + 1):
+            if q not in self._steps:
+                return None
+            Tq, cov = self._steps[q]
+            T = T @ Tq
+            var += forward(Tq, cov)[1]
+        return T, var
+
+    def _guarded(self, i_key: int, j_key: int, rel: RelativePose) -> RelativePose:
+        """A learned skip edge checked against its chain: kept, inflated or rejected (``diagnostics["guard"]``)."""
+        chain = self._chain(i_key, j_key)
+        if chain is None or not rel.ok or rel.cov is None:
+            return rel
+        v = skip_edge_verdict(forward(rel.T_ij, rel.cov), (float(np.hypot(*chain[0][:2, 2])), chain[1]))
+        diag = {**rel.diagnostics, "chain_ratio": v.ratio, "chain_z": v.z}
+        if v.rejected:
+            self.log.skip_rejected += 1
+            return replace(rel, diagnostics={**diag, "guard": 2})
+        if v.scale > 1.0:
+            self.log.skip_inflated += 1
+            cov = np.asarray(rel.cov, dtype=np.float64) * v.scale
+            return replace(rel, cov=cov, diagnostics={**diag, "guard": 1})
+        return replace(rel, diagnostics={**diag, "guard": 0})
+
+    def _baseline(self, t_prev: float, t: float, T_pred: np.ndarray) -> float:
+        """The motion from the frame at ``t_prev`` to the new one compared with ``max_baseline_m``, metres.
+
+        For a learned front end: the wheel's distance when there is a log covering the interval,
+        else the chain's (or the online prediction's) divided by the monitor's learned / reference
+        ratio when it has one. Otherwise (and for other front ends) the online prediction's.
+        """
+        from graph.measurements import integrate_wheel
+
+        d = float(np.hypot(*T_pred[:2, 2]))
+        if not self._guard_skips:
+            return d
+        if self.wheel is not None:
+            try:
+                return float(integrate_wheel(self.wheel, t_prev, t, self.cfg).distance)
+            except BevfgError:
+                pass
+        ratio = None if self.monitor is None else self.monitor.ratio()
+        return d / ratio if ratio else d
+
+    def _monitor_step(self, key, k, image, t, visual, wheel):
+        """Feed the monitor this frame's consecutive edge; on a disagreement switch to the fallback.
+
+        Returns None, or after a switch the frame's new ``(visual edges, code)``.
+        """
+        prev_key = self.window[-1][0]
+        consec = next((e for e in visual if e.i == prev_key), None)
+        geo = None
+        if self.monitor.reference == "wheel":
+            if consec is not None and wheel is not None:
+                self.monitor.add(forward(consec.T_ij, consec.cov), (wheel.distance, float(wheel.cov[0, 0])))
+        elif self.fallback is not None and self._prev is not None and self._n % CHECK_EVERY == 0:
+            geo = self._fallback_step(k, image, t)
+            if consec is not None and geo[0].ok:
+                self.monitor.add(forward(consec.T_ij, consec.cov), forward(geo[0].T_ij, geo[0].cov))
+        verdict = self.monitor.verdict()
+        if verdict is None or self.fallback is None or self._prev is None:
+            return None
+        rel, code = geo if geo is not None else self._fallback_step(k, image, t)
+        self.log.switched = {"frame": int(k), "to": self.fallback.name, "reason": verdict}
+        warnings.warn(f"frame {k}: switching to {self.fallback.name}: {verdict}", stacklevel=3)
+        self.log.monitor = self.monitor_state()
+        self.frontend, self.monitor, self._guard_skips = self.fallback, None, False
+        self.max_baseline_m = self.frontend.max_baseline_m
+        self._tracks_online = bool(self.max_baseline_m or self.frontend.takes_prior)
+        self.window.clear()
+        self.log.edges.append(rel)
+        return ([replace(rel, i=prev_key, j=key)] if rel.ok else []), code
+
+    def _fallback_step(self, k, image, t) -> tuple[RelativePose, FrameCode]:
+        """The fallback front end's consecutive edge from the last frame to this one, and this frame's code."""
+        image0, k0, t0 = self._prev
+        c0 = self.fallback.encode(image0, k0, t0)
+        c1 = self.fallback.encode(image, k, t)
+        return self.fallback.match(c0, c1), c1
+
+    def monitor_state(self) -> dict | None:
+        """The monitor's reference, edges tested and current learned / reference ratio (None: no monitor)."""
+        if self.monitor is None:
+            return self.log.monitor
+        return {"reference": self.monitor.reference, "tested": self.monitor.tested, "ratio": self.monitor.ratio()}
 
     def _predicted_motion(self, prev_key: int, predicted: np.ndarray | None) -> np.ndarray | None:
         """T_ij (3, 3) from frame ``prev_key`` to the new frame, predicted from the online poses and

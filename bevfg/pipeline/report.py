@@ -69,6 +69,7 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
         f"- sequence: `{seq.root}` ({seq.kind}, {len(seq)} frames, {seq.camera.width}x{seq.camera.height})",
         f"- frames used: {info['frames_used']} of {info['frames']} selected; {info['frames_per_s']:.1f} frames/s",
         f"- front end: {info['frontend']}",
+        f"- front end used: {info['frontend_choice']['frontend']} ({info['frontend_choice']['reason']})",
         f"- fused sensors: {', '.join(info['fused']) or 'none (visual only)'}",
     ]
     if info["skipped"]:
@@ -78,6 +79,11 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
         lines.append(
             f"- skip edges not matched: {info['edges_beyond_baseline']} (predicted motion beyond the front end's "
             f"max_baseline_m {info['frontend'].get('max_baseline_m')} m); {info['edges']} edges matched"
+        )
+    if info.get("skip_edges_inflated") or info.get("skip_edges_rejected"):
+        lines.append(
+            f"- learned skip edges checked against their chain of consecutive edges: "
+            f"{info['skip_edges_inflated']} inflated, {info['skip_edges_rejected']} rejected"
         )
     if info["sensor_notes"]:
         lines.append(f"- sensor notes ({len(info['sensor_notes'])}): first: {info['sensor_notes'][0]}")

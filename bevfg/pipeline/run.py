@@ -68,6 +68,8 @@ class RunResult:
     table: str = ""
     frames_per_s: float = 0.0
     skipped: list = field(default_factory=list)
+    frontend: str = ""  # the front end used (``auto`` resolved; the one switched to, if any)
+    frontend_reason: str = ""  # why it was used
 
 
 def _load_log(spec: str, own, reader, what: str):
@@ -200,12 +202,13 @@ class _Setup:
     stride: int
     attitude: np.ndarray | None  # (M, 2) pitch and roll per frame, for a front end that needs them
     attitude_info: dict | None
+    choice: Any = None  # autoselect.Choice: what --frontend auto chose and why (None: named front end)
+    fallback: Any = None  # the geometric front end the run switches to when the learned one fails its check
 
 
 def _setup(seq_dir, opts: RunOptions, frontend) -> _Setup:
     """Open the sequence, check the frame range, load the logs, resolve the graph config, front end and model."""
     from bevfg.data import open_sequence
-    from bevfg.frontends import make_frontend
     from bevfg.io import read_imu_csv, read_wheel_csv
     from graph.config import load_graph_config
 
@@ -221,16 +224,47 @@ def _setup(seq_dir, opts: RunOptions, frontend) -> _Setup:
     graph_cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *fused))
     # The gyro that gives a levelled front end its pitch and roll: --imu's, else the sequence's own.
     att_log, att_source = (imu, opts.imu) if opts.imu not in ("", "auto") else (seq.imu, f"{seq.root}: its IMU log")
+    auto = opts.frontend == "auto" and frontend is None
     opts = replace(opts, frontend=resolve_frontend(opts, att_log))
     model = resolve_model(opts, att_log)
+    base = _Setup(seq, opts, model, frontend, graph_cfg, wheel, imu, fused, [], 0, None, None)
+    if auto:
+        return _auto_setup(base, end, att_log, att_source)
+    return _with_frontend(base, end, frontend, att_log, att_source)
+
+
+def _with_frontend(s: _Setup, end: int, frontend, att_log, att_source) -> _Setup:
+    """``s`` with its front end built (unless given), its stride, frames and per-frame attitudes."""
+    from bevfg.frontends import make_frontend
+
     if frontend is None:
-        frontend = make_frontend(opts.frontend, camera=seq.camera, model=model, backend=opts.backend)
-    stride = opts.stride or int(frontend.recommended_stride)
-    frames = list(range(opts.start, end, stride))
+        frontend = make_frontend(s.opts.frontend, camera=s.seq.camera, model=s.model, backend=s.opts.backend)
+    stride = s.opts.stride or int(frontend.recommended_stride)
+    frames = list(range(s.opts.start, end, stride))
     if len(frames) < 2:
-        raise BevfgError(f"{seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
-    attitude, attitude_info = _frame_attitudes(frontend, seq.root, att_log, att_source, seq.stamps[frames])
-    return _Setup(seq, opts, model, frontend, graph_cfg, wheel, imu, fused, frames, stride, attitude, attitude_info)
+        raise BevfgError(f"{s.seq.root}: only {len(frames)} frame(s) in the selected range; need at least 2")
+    attitude, attitude_info = _frame_attitudes(frontend, s.seq.root, att_log, att_source, s.seq.stamps[frames])
+    return replace(s, frontend=frontend, frames=frames, stride=stride, attitude=attitude, attitude_info=attitude_info)
+
+
+def _auto_setup(s: _Setup, end: int, att_log, att_source) -> _Setup:
+    """``--frontend auto``: the learned candidate ``s.opts.frontend`` if its domain and a probe allow, else
+    the geometric front end (:mod:`bevfg.pipeline.autoselect`); the choice and its reason kept in ``s.choice``."""
+    from bevfg.frontends import make_frontend
+    from bevfg.pipeline.autoselect import domain_choice, geometric_frontend, probe_choice
+
+    choice = domain_choice(s.seq, s.opts.frontend, s.model, s.opts.start)
+    if not choice.learned:
+        geo = replace(s, opts=replace(s.opts, frontend=choice.name), model="", choice=choice)
+        return _with_frontend(geo, end, None, att_log, att_source)
+    s = _with_frontend(s, end, None, att_log, att_source)
+    geometric = make_frontend(geometric_frontend(), camera=s.seq.camera)
+    choice = probe_choice(choice, s.seq, s.frames, s.frontend, geometric, s.wheel, s.graph_cfg, s.attitude)
+    if not choice.learned:
+        geo = replace(s, opts=replace(s.opts, frontend=choice.name), model="", choice=choice)
+        return _with_frontend(geo, end, geometric, att_log, att_source)
+    fallback = make_frontend(geometric.name, camera=s.seq.camera)  # fresh: the run's monitor and switch
+    return replace(s, choice=choice, fallback=fallback)
 
 
 def _odometry_loop(s: _Setup, progress: bool):
@@ -239,9 +273,11 @@ def _odometry_loop(s: _Setup, progress: bool):
     Returns the :class:`~bevfg.pipeline.odometry.Odometry`, the code pairs kept for match
     plots (frame -> codes) and the loop's wall time in seconds.
     """
+    from bevfg.pipeline.autoselect import make_monitor
     from bevfg.pipeline.odometry import Odometry
 
-    odo = Odometry(s.frontend, s.graph_cfg, wheel=s.wheel, imu=s.imu)
+    monitor = make_monitor(s.choice.reference) if s.choice is not None and s.choice.learned else None
+    odo = Odometry(s.frontend, s.graph_cfg, wheel=s.wheel, imu=s.imu, monitor=monitor, fallback=s.fallback)
     codes_for_plots = {}
     every = max(len(s.frames) // 4, 1)
     t0 = time.perf_counter()
@@ -286,11 +322,28 @@ def _run_info(s: _Setup, odo, frames_used: int, frames_per_s: float) -> dict:
         "sensor_notes": odo.log.sensor_notes,
         "edges": len(odo.log.edges),
         "edges_beyond_baseline": odo.log.beyond_baseline,
+        "skip_edges_inflated": odo.log.skip_inflated,
+        "skip_edges_rejected": odo.log.skip_rejected,
         "frames_per_s": round(frames_per_s, 2),
         "frontend": s.frontend.describe(),
+        "frontend_choice": _choice_info(s, odo),
         "fused": s.fused,
         **({"attitude": s.attitude_info} if s.attitude_info else {}),
     }
+
+
+def _choice_info(s: _Setup, odo) -> dict:
+    """Which front end the run used and why: named, or chosen by ``auto`` (and switched while running)."""
+    if s.choice is None:
+        return {"frontend": s.opts.frontend, "reason": "named with --frontend"}
+    info = {"frontend": s.choice.name, "reason": s.choice.reason, "monitor": odo.monitor_state()}
+    sw = odo.log.switched
+    if sw:
+        info["switched"] = sw
+        info["frontend"] = sw["to"]
+        info["reason"] = f"{s.choice.name} from the start ({s.choice.reason}); "
+        info["reason"] += f"at frame {sw['frame']} switched to {sw['to']}: {sw['reason']}"
+    return info
 
 
 def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = True, frontend=None) -> RunResult:
@@ -310,6 +363,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
             gt, trajs, lengths=s.opts.lengths, metric_scale=s.frontend.metric_scale
         )
     info = _run_info(s, odo, n_used, result.frames_per_s)
+    result.frontend, result.frontend_reason = info["frontend_choice"]["frontend"], info["frontend_choice"]["reason"]
     atomic_write_text(out / "metrics.json", json.dumps({"run": info, "metrics": result.metrics}, indent=2) + "\n")
     if result.table:
         atomic_write_text(out / "metrics.txt", result.table + "\n")

@@ -1,0 +1,136 @@
+"""Guards on a learned front end's forward motion: against a reference, and along its own chain.
+
+:class:`ForwardCheck` compares the forward motions of a learned front end's consecutive edges
+with a reference that does not come from the model (the wheel's distance over the same
+interval, or a geometric front end's edge) over a window of edges. It reports a disagreement
+when both
+
+- the ratio of the summed forward motions, learned / reference, is outside ``[lo, hi]``, and
+- the chi-square of the differences with the two stated variances,
+  ``sum (l - r)^2 / (var_l + var_r)``, exceeds its ``1 - alpha`` quantile with one degree of
+  freedom per edge,
+
+so that neither a tiny bias with optimistic covariances nor a large scatter within them
+switches the front end. Against a geometric reference the test is one-sided (``hi`` infinite):
+a learned model out of its domain shrinks the motion (0.1-0.5x on real roads), while a
+training-free ground-plane estimate mostly fails by losing the ground features and
+underestimating (on the simulator's demo world the IPM front end's first forward motions are
+a median 0.6x the learned ones, which are within 10 % of the truth).
+
+:func:`skip_edge_verdict` checks a skip edge against the chain of consecutive edges it spans:
+a forward motion outside ``[1/ratio_max, ratio_max]`` of the chain's is rejected; one whose
+difference exceeds ``gate`` standard deviations has its covariance inflated until it does not.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ForwardCheck", "SkipVerdict", "forward", "skip_edge_verdict"]
+
+
+def forward(T: np.ndarray, cov: np.ndarray | None) -> tuple[float, float]:
+    """(distance m, its variance m²) of an SE(2) step (3, 3) with covariance (3, 3) in (x, y, theta).
+
+    The variance is the covariance's xy block along the step's direction (its x variance for a
+    step too short to have one; 1e6 without a covariance).
+    """
+    t = np.asarray(T, dtype=np.float64)[:2, 2]
+    d = float(np.hypot(*t))
+    if cov is None:
+        return d, 1e6
+    C = np.asarray(cov, dtype=np.float64)[:2, :2]
+    u = t / d if d > 1e-6 else np.array([1.0, 0.0])
+    return d, float(u @ C @ u)
+
+
+@dataclass(frozen=True)
+class ForwardCheck:
+    """Settings of the learned-vs-reference test on a window of consecutive edges."""
+
+    min_edges: int = 6  # no verdict on fewer edges
+    window: int = 20  # the last this many edges are tested
+    lo: float = 0.67  # smallest learned / reference ratio of summed forward motions
+    hi: float = 1.5  # largest; float("inf") for a one-sided test
+    alpha: float = 1e-3  # chi-square significance
+
+    def one_sided(self) -> ForwardCheck:
+        from dataclasses import replace
+
+        return replace(self, hi=float("inf"))
+
+
+class ForwardMonitor:
+    """Running :class:`ForwardCheck`: ``add`` one edge pair, ``verdict`` on the window."""
+
+    def __init__(self, check: ForwardCheck, reference: str):
+        self.check = check
+        self.reference = reference  # what the reference is, for messages ("wheel", "ipm", ...)
+        self.pairs: deque[tuple[float, float, float, float]] = deque(maxlen=check.window)
+        self.tested = 0
+
+    def add(self, learned: tuple[float, float], ref: tuple[float, float]) -> None:
+        """One consecutive edge: (distance, variance) of the learned step and of the reference's."""
+        self.pairs.append((*learned, *ref))
+        self.tested += 1
+
+    def ratio(self) -> float | None:
+        """Summed learned / summed reference forward motion over the window (None: too few, or no motion)."""
+        if len(self.pairs) < self.check.min_edges:
+            return None
+        a = np.asarray(self.pairs)
+        ref = a[:, 2].sum()
+        return float(a[:, 0].sum() / ref) if ref > 1e-3 else None
+
+    def verdict(self) -> str | None:
+        """None while the learned steps agree with the reference, else why they do not."""
+        from scipy.stats import chi2
+
+        r = self.ratio()
+        if r is None or self.check.lo <= r <= self.check.hi:
+            return None
+        a = np.asarray(self.pairs)
+        x2 = float(np.sum((a[:, 0] - a[:, 2]) ** 2 / np.maximum(a[:, 1] + a[:, 3], 1e-12)))
+        limit = float(chi2.ppf(1 - self.check.alpha, len(a)))
+        if x2 <= limit:
+            return None
+        return (
+            f"the learned forward motion is {r:.2f}x the {self.reference}'s over {len(a)} consecutive edges "
+            f"(allowed {self.check.lo:g}..{self.check.hi:g}; chi-square {x2:.0f} > {limit:.0f})"
+        )
+
+
+@dataclass(frozen=True)
+class SkipVerdict:
+    """What to do with a skip edge: keep it (``scale`` 1), inflate its covariance, or reject it."""
+
+    ratio: float  # edge / chain forward motion
+    z: float  # difference in standard deviations
+    scale: float  # covariance factor (>= 1); 0 = rejected
+
+    @property
+    def rejected(self) -> bool:
+        return self.scale == 0.0
+
+
+def skip_edge_verdict(
+    edge: tuple[float, float], chain: tuple[float, float], ratio_max: float = 2.0, gate: float = 3.0
+) -> SkipVerdict:
+    """Check a skip edge's (distance, variance) against its chain of consecutive edges' (distance, variance).
+
+    Rejected (``scale`` 0) when the distances differ by more than ``ratio_max`` either way
+    (chains shorter than 0.2 m are not judged by ratio); otherwise the covariance factor that
+    brings the difference to ``gate`` standard deviations when it is beyond them, else 1.
+    """
+    (d, var), (dc, varc) = edge, chain
+    ratio = d / dc if dc > 1e-6 else float("inf")
+    z = abs(d - dc) / np.sqrt(max(var + varc, 1e-12))
+    if dc > 0.2 and not 1.0 / ratio_max <= ratio <= ratio_max:
+        return SkipVerdict(ratio, float(z), 0.0)
+    if z <= gate:
+        return SkipVerdict(ratio, float(z), 1.0)
+    scale = max(((d - dc) ** 2 / gate**2 - varc) / max(var, 1e-12), 1.0)
+    return SkipVerdict(ratio, float(z), float(scale))
