@@ -333,9 +333,11 @@ def _run_info(s: _Setup, odo, frames_used: int, frames_per_s: float) -> dict:
 
 
 def _choice_info(s: _Setup, odo) -> dict:
-    """Which front end the run used and why: named, or chosen by ``auto`` (and switched while running)."""
+    """Which front end the run used and why: named, given, or chosen by ``auto`` (and switched while running)."""
     if s.choice is None:
-        return {"frontend": s.opts.frontend, "reason": "named with --frontend"}
+        name = s.frontend.name
+        why = "named with --frontend" if name == s.opts.frontend else "given by the caller"
+        return {"frontend": name, "reason": why}
     info = {"frontend": s.choice.name, "reason": s.choice.reason, "monitor": odo.monitor_state()}
     sw = odo.log.switched
     if sw:

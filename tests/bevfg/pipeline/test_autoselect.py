@@ -248,7 +248,8 @@ def test_a_learned_model_shrinking_a_real_clip_is_replaced_by_the_geometric_esti
     seq = open_sequence(kitti06_snippet)
     model = _card_for(seq.camera, tmp_path / "model")
     out = tmp_path / "run"
-    res = run_sequence(kitti06_snippet, out, RunOptions(model=str(model), stride=3, end=22, plots=False), progress=False)
+    opts = RunOptions(model=str(model), stride=3, end=22, plots=False)
+    res = run_sequence(kitti06_snippet, out, opts, progress=False)
     assert res.frontend == "ipm"
     assert (
         "in its training domain, but on the first frames the learned forward motion is 0.20x the ipm's"
