@@ -76,32 +76,46 @@ def _scene_of(sources: tuple[str, ...]) -> str:
     return "sim" if all(sim) else "real"
 
 
+def _from_record(card: dict, where) -> ModelDomain:
+    """The domain in a model card, ``network.json`` or checkpoint dict (keys ``camera``, ``network_config``
+    or ``config``, ``training.config.data.train`` or ``train_config.data.train``); ``where`` names it in errors."""
+    try:
+        camera = _camera(card.get("camera"))
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputFileError(where, f"camera entry malformed: {e}") from None
+    train_cfg = (card.get("training") or {}).get("config") or card.get("train_config") or {}
+    sources = tuple(str(s) for s in (train_cfg.get("data") or {}).get("train", []))
+    scene = _scene_of(sources)
+    net = card.get("network_config") or card.get("config") or {}
+    crop = float(net.get("crop_top", 0.0))
+    return ModelDomain(camera, crop, scene, sources, True if scene == "sim" else None)
+
+
 def model_domain(model: str | Path) -> ModelDomain:
     """The training domain recorded with ``model`` (a model directory or a checkpoint file).
 
-    Reads ``model_card.json`` (camera and training data) or, lacking it, ``network.json``
-    (camera only; scene unknown). Raises InputFileError naming a file that is not JSON.
+    A directory: its ``model_card.json`` (camera and training data) or, lacking it,
+    ``network.json`` (camera only; scene unknown). A checkpoint file: its own record (loaded
+    with torch). Raises InputFileError naming a file that cannot be read.
     """
     model = Path(model)
-    folder = model if model.is_dir() else model.parent
+    if model.is_file():
+        import torch
+
+        try:
+            ckpt = torch.load(model, map_location="cpu", weights_only=False)
+        except Exception as e:  # any unreadable checkpoint is the same input error
+            raise InputFileError(model, f"not a readable checkpoint: {e}") from None
+        return _from_record(ckpt if isinstance(ckpt, dict) else {}, model)
     for name in ("model_card.json", "network.json"):
-        path = folder / name
+        path = model / name
         if not path.is_file():
             continue
         try:
             card = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise InputFileError(path, f"not readable JSON: {e}") from None
-        try:
-            camera = _camera(card.get("camera"))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputFileError(path, f"camera entry malformed: {e}") from None
-        train = (card.get("training") or {}).get("config", {}).get("data", {}).get("train", [])
-        sources = tuple(str(s) for s in train)
-        scene = _scene_of(sources)
-        net = card.get("network_config") or card.get("config") or {}
-        crop = float(net.get("crop_top", 0.0))
-        return ModelDomain(camera, crop, scene, sources, True if scene == "sim" else None)
+        return _from_record(card, path)
     return ModelDomain(None, 0.0, "unknown", (), None)
 
 

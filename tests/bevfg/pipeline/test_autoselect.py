@@ -92,6 +92,12 @@ def test_the_domain_check_by_hand():
     assert _names(check_domain(unknown, Camera(K, level, 200, 100), "sim", False), False) == {"camera", "scene"}
 
 
+def test_a_checkpoint_records_the_same_domain_as_its_model_card():
+    card, ckpt = model_domain(DEFAULT_MODEL), model_domain(DEFAULT_MODEL / "model.pt")
+    assert (ckpt.scene, ckpt.sources, ckpt.crop_top) == (card.scene, card.sources, card.crop_top)
+    np.testing.assert_allclose(ckpt.camera.K, card.camera.K)
+
+
 def test_a_model_directory_without_a_card_has_an_unknown_domain(tmp_path):
     dom = model_domain(tmp_path)
     assert dom.camera is None and dom.scene == "unknown"
