@@ -96,13 +96,23 @@ def _reference_step(prev, cur, geometric, wheel, graph_cfg, integrate_wheel):
     return forward(rg.T_ij, rg.cov) if rg.ok else None
 
 
+def _grey(seq, first: int, tries: int = 5) -> bool:
+    """Whether the sequence's images are grey: the first readable of frames ``first`` .. ``first + tries - 1``."""
+    for k in range(first, min(first + tries, len(seq))):
+        try:
+            return image_is_grey(seq.image(k))
+        except InputFileError:
+            continue
+    raise InputFileError(seq.root, f"frames {first}..{first + tries - 1}: none readable")
+
+
 def domain_choice(seq, learned_name: str, model: str, first_frame: int) -> Choice:
     """Step 1: whether the training domain of ``model`` covers ``seq`` (its camera, kind and frame ``first_frame``).
 
     Returns the geometric front end's :class:`Choice` when it does not; else a provisional
     learned one whose reason lists the checks (:func:`probe_choice` completes it).
     """
-    checks = check_domain(model_domain(model), seq.camera, seq.kind, image_is_grey(seq.image(first_frame)))
+    checks = check_domain(model_domain(model), seq.camera, seq.kind, _grey(seq, first_frame))
     if not all(c.ok for c in checks):
         reason = f"{learned_name} ({model}) is out of its training domain: {summary(checks)}"
         return Choice(geometric_frontend(), reason, learned=False)

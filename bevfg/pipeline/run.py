@@ -262,7 +262,7 @@ def _auto_setup(s: _Setup, end: int, att_log, att_source) -> _Setup:
     choice = probe_choice(choice, s.seq, s.frames, s.frontend, geometric, s.wheel, s.graph_cfg, s.attitude)
     if not choice.learned:
         geo = replace(s, opts=replace(s.opts, frontend=choice.name), model="", choice=choice)
-        return _with_frontend(geo, end, geometric, att_log, att_source)
+        return _with_frontend(geo, end, None, att_log, att_source)  # fresh: a front end may keep state
     fallback = make_frontend(geometric.name, camera=s.seq.camera)  # fresh: the run's monitor and switch
     return replace(s, choice=choice, fallback=fallback)
 
