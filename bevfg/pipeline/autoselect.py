@@ -19,7 +19,7 @@ The geometric front end is :data:`GEOMETRIC_FRONTENDS`' first registered name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from bevfg.errors import BevfgError, InputFileError
 from bevfg.pipeline.domain import check_domain, image_is_grey, model_domain, summary
@@ -42,6 +42,7 @@ class Choice:
     learned: bool  # the learned model was kept (the run monitors it against ``reference``)
     reference: str = ""  # "wheel" or a geometric front end name
     probe_ratio: float | None = None  # learned / reference forward motion over the probe
+    monitor: ForwardMonitor | None = field(default=None, compare=False)  # the probe's, for the run to go on with
 
 
 def geometric_frontend() -> str:
@@ -83,7 +84,7 @@ def _probe(seq, frames, learned, geometric, wheel, graph_cfg, attitude) -> Forwa
             except BevfgError:
                 ref = None
             if rl.ok and ref is not None:
-                monitor.add(forward(rl.T_ij, rl.cov), ref)
+                monitor.add(forward(rl.T_ij, rl.cov), ref, (prev[0].k, k))
         prev = cur
     return monitor
 
@@ -137,10 +138,11 @@ def probe_choice(choice: Choice, seq, frames, learned, geometric, wheel, graph_c
         reason = f"{choice.name} is in its training domain, but on the first frames {verdict}"
         return Choice(geometric.name, reason, learned=False, reference=monitor.reference)
     r = monitor.ratio()
+    how = "agree with" if monitor.check.hi < float("inf") else "are not shorter than those of"
     agree = (
-        f"its first {monitor.tested} steps agree with the {monitor.reference} (forward ratio {r:.2f})"
+        f"its first {monitor.tested} steps {how} the {monitor.reference} (forward ratio {r:.2f})"
         if r is not None
         else f"too few probe steps ({monitor.tested}) to compare with the {monitor.reference}"
     )
     reason = f"{choice.reason}; {agree}; checked against the {monitor.reference} while running"
-    return Choice(choice.name, reason, learned=True, reference=monitor.reference, probe_ratio=r)
+    return Choice(choice.name, reason, learned=True, reference=monitor.reference, probe_ratio=r, monitor=monitor)

@@ -71,9 +71,18 @@ class ForwardMonitor:
         self.reference = reference  # what the reference is, for messages ("wheel", "ipm", ...)
         self.pairs: deque[tuple[float, float, float, float]] = deque(maxlen=check.window)
         self.tested = 0
+        self._seen: deque[tuple[int, int]] = deque(maxlen=4 * check.window)  # recent edges, in order
 
-    def add(self, learned: tuple[float, float], ref: tuple[float, float]) -> None:
-        """One consecutive edge: (distance, variance) of the learned step and of the reference's."""
+    def add(self, learned: tuple[float, float], ref: tuple[float, float], edge: tuple[int, int] | None = None) -> None:
+        """One consecutive edge: (distance, variance) of the learned step and of the reference's.
+
+        ``edge``: its (i, j) frame indices; an edge added before (a probe's, met again by the
+        run) is not counted twice.
+        """
+        if edge is not None:
+            if edge in self._seen:
+                return
+            self._seen.append(edge)
         self.pairs.append((*learned, *ref))
         self.tested += 1
 

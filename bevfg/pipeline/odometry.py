@@ -254,11 +254,13 @@ class Odometry:
         geo = None
         if self.monitor.reference == "wheel":
             if consec is not None and wheel is not None:
-                self.monitor.add(forward(consec.T_ij, consec.cov), (wheel.distance, float(wheel.cov[0, 0])))
+                ref = (wheel.distance, float(wheel.cov[0, 0]))
+                self.monitor.add(forward(consec.T_ij, consec.cov), ref, (self._frame_label(prev_key), k))
         elif self.fallback is not None and self._prev is not None and self._n % CHECK_EVERY == 0:
             geo = self._fallback_step(k, image, t)
             if consec is not None and geo[0].ok:
-                self.monitor.add(forward(consec.T_ij, consec.cov), forward(geo[0].T_ij, geo[0].cov))
+                ref = forward(geo[0].T_ij, geo[0].cov)
+                self.monitor.add(forward(consec.T_ij, consec.cov), ref, (self._frame_label(prev_key), k))
         verdict = self.monitor.verdict()
         if verdict is None or self.fallback is None or self._prev is None:
             return None

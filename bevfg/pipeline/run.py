@@ -273,10 +273,9 @@ def _odometry_loop(s: _Setup, progress: bool):
     Returns the :class:`~bevfg.pipeline.odometry.Odometry`, the code pairs kept for match
     plots (frame -> codes) and the loop's wall time in seconds.
     """
-    from bevfg.pipeline.autoselect import make_monitor
     from bevfg.pipeline.odometry import Odometry
 
-    monitor = make_monitor(s.choice.reference) if s.choice is not None and s.choice.learned else None
+    monitor = s.choice.monitor if s.choice is not None and s.choice.learned else None  # goes on from the probe
     odo = Odometry(s.frontend, s.graph_cfg, wheel=s.wheel, imu=s.imu, monitor=monitor, fallback=s.fallback)
     codes_for_plots = {}
     every = max(len(s.frames) // 4, 1)

@@ -134,6 +134,10 @@ def test_the_forward_monitor_by_hand():
         more.add((1.6, 0.01**2), (1.0, 0.01**2))
         geo.add((1.6, 0.01**2), (1.0, 0.01**2))
     assert more.verdict() is not None and geo.verdict() is None
+    once = make_monitor("wheel")
+    once.add((1.0, 0.01), (1.0, 0.01), (0, 3))
+    once.add((9.0, 0.01), (1.0, 0.01), (0, 3))  # the probe's edge met again by the run: not counted
+    assert once.tested == 1 and len(once.pairs) == 1
 
 
 def test_skip_edge_verdict_by_hand():
