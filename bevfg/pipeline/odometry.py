@@ -70,8 +70,8 @@ class Odometry:
       its covariance inflated to cover a difference beyond 3 sigma (``log.skip_rejected``,
       ``log.skip_inflated``; ``edges.csv`` column ``guard``: 0 kept, 1 inflated, 2 rejected);
     - the motion compared with ``max_baseline_m`` comes from the wheel log when there is one
-      (its distance over the interval), else from the chain divided by the monitor's measured
-      learned / reference ratio, so a model that shrinks motion cannot hide long edges;
+      (its distance over the interval), else the predicted motion divided by the monitor's
+      measured learned / reference ratio, so a model that shrinks motion cannot hide long edges;
     - with ``monitor`` (a :class:`~bevfg.pipeline.guard.ForwardMonitor`; ``bevfg run --frontend
       auto``), its consecutive edges are compared with the wheel's distance (every frame, when
       the monitor's reference is "wheel") or with ``fallback``'s edges (every ``CHECK_EVERY``-th
@@ -150,7 +150,9 @@ class Odometry:
         key = self._key
         self._key += 1
         self._frame_of_key[key] = k
-        code = self.frontend.encode(image, k, float(t), attitude=attitude if self.frontend.needs_attitude else None)
+        if self.log.switched and not self.frontend.needs_attitude:
+            attitude = None  # the caller's attitudes were for the front end switched from
+        code = self.frontend.encode(image, k, float(t), attitude=attitude)
         wheel = gyro = None
         if self.window:
             wheel, gyro = self._increments(self.window[-1][1].t, float(t))
@@ -228,8 +230,8 @@ class Odometry:
         """The motion from the frame at ``t_prev`` to the new one compared with ``max_baseline_m``, metres.
 
         For a learned front end: the wheel's distance when there is a log covering the interval,
-        else the chain's (or the online prediction's) divided by the monitor's learned / reference
-        ratio when it has one. Otherwise (and for other front ends) the online prediction's.
+        else the online prediction's divided by the monitor's learned / reference ratio when it
+        has one. Otherwise (and for other front ends) the online prediction's.
         """
         from graph.measurements import integrate_wheel
 
