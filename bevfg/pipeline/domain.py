@@ -10,7 +10,8 @@ compares that with the run's sequence on what the card and the sequence both say
   resizes images, so pixel counts do not matter, the angles do);
 - mounting: camera height over the ground within ``height_rel_tol``, pitch and roll within
   ``angle_tol_deg`` (the simulator's vibration is 0.25° rms: a trained model has seen ±1°);
-- scene: a model trained only on simulator worlds is out of its domain on real footage;
+- scene: a model trained only on simulator worlds is out of its domain on real footage, one
+  trained only on real footage on a simulator world (one trained on both covers both);
 - image colour: the simulator renders colour images; a grey camera gives the network an
   input it never saw.
 
@@ -68,12 +69,27 @@ def _camera(d: dict | None) -> Camera | None:
     return Camera(K, T, int(d["width"]), int(d["height"]))
 
 
+def _is_sim(entry: str) -> bool:
+    """Whether a training data entry (a sequence, a dataset root or a glob of either) is the simulator's.
+
+    A ``sim`` path segment says so; so does a ``meta.yaml`` (the simulator's record) in the
+    sequence, or in the sequences of a root, where the entry exists here.
+    """
+    import glob
+
+    if "sim" in Path(entry).parts:
+        return True
+    dirs = [Path(d) for d in (glob.glob(entry) if glob.has_magic(entry) else [entry])]
+    marks = ("meta.yaml", "*/meta.yaml", "sequences/*/meta.yaml")
+    return any(next(d.glob(m), None) is not None for d in dirs if d.is_dir() for m in marks)
+
+
 def _scene_of(sources: tuple[str, ...]) -> str:
-    """ "sim" when every training entry is a simulator world (a ``sim`` path segment or a ``meta.yaml``)."""
+    """ "sim" when every training entry is the simulator's, "real" when none is, else "mixed" ("unknown": none)."""
     if not sources:
         return "unknown"
-    sim = [("sim" in Path(s).parts) or (Path(s) / "meta.yaml").is_file() for s in sources]
-    return "sim" if all(sim) else "real"
+    sim = [_is_sim(s) for s in sources]
+    return "sim" if all(sim) else "real" if not any(sim) else "mixed"
 
 
 def _from_record(card: dict, where) -> ModelDomain:
@@ -191,7 +207,7 @@ def check_domain(
     if domain.scene == "unknown":
         checks.append(DomainCheck("scene", False, f"{scene} sequence; the model records no training data"))
     else:
-        ok = domain.scene == "real" or scene == "sim"
+        ok = domain.scene in (scene, "mixed")
         checks.append(DomainCheck("scene", ok, f"{scene} sequence vs trained on {domain.scene} ({kind} reader)"))
     if domain.colour is not None:
         ok = not (domain.colour and grey)

@@ -87,7 +87,8 @@ def test_the_domain_check_by_hand():
     }
     high = level.copy()
     high[2, 3] = 1.8  # 20 % higher
-    assert _names(check_domain(dom, Camera(K, high, 200, 100), "sim", False), False) == {"camera height"}
+    assert _names(check_domain(dom, Camera(K, high, 200, 100), "kitti", False), False) == {"camera height"}
+    assert _names(check_domain(dom, Camera(K, level, 200, 100), "sim", False), False) == {"scene"}
     unknown = ModelDomain(None, 0.0, "unknown", (), None)
     assert _names(check_domain(unknown, Camera(K, level, 200, 100), "sim", False), False) == {"camera", "scene"}
 
