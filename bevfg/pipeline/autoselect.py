@@ -5,14 +5,15 @@ The decision takes two steps (:func:`domain_choice`, :func:`probe_choice`), and 
 1. **Domain**: the learned model's training domain (:mod:`bevfg.pipeline.domain`: camera field
    of view and mounting, simulator or real scene, colour or grey images) must cover the
    sequence; otherwise the geometric front end is used.
-2. **Probe**: the learned model runs on the first ``probe_edges`` consecutive edges (at its
-   stride) next to a reference that does not come from it: the wheel's distance when a wheel
-   log is fused, else the geometric front end's edges; when :class:`~bevfg.pipeline.guard.ForwardMonitor`
-   says they disagree the geometric front end is used.
+2. **Probe**: the learned model runs on the first :data:`PROBE_EDGES` consecutive edges (at
+   its stride) next to a reference that does not come from it: the wheel's distance when a
+   wheel log is fused, else the geometric front end's edges; when
+   :class:`~bevfg.pipeline.guard.ForwardMonitor` says they disagree the geometric front end is used.
 
 While running, the odometry loop keeps the same monitor going (every consecutive edge against
-the wheel, or every ``CHECK_EVERY``-th frame against the geometric front end) and switches to the
-geometric front end when it fails (:class:`~bevfg.pipeline.odometry.Odometry`).
+the wheel, or every :data:`bevfg.pipeline.odometry.CHECK_EVERY`-th frame against the geometric
+front end) and switches to the geometric front end when it fails
+(:class:`~bevfg.pipeline.odometry.Odometry`).
 
 The geometric front end is :data:`GEOMETRIC_FRONTENDS`' first registered name.
 """

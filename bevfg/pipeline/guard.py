@@ -25,7 +25,7 @@ difference exceeds ``gate`` standard deviations has its covariance inflated unti
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -58,8 +58,7 @@ class ForwardCheck:
     alpha: float = 1e-3  # chi-square significance
 
     def one_sided(self) -> ForwardCheck:
-        from dataclasses import replace
-
+        """The same check without an upper bound: only a learned motion shorter than the reference fails."""
         return replace(self, hi=float("inf"))
 
 
