@@ -97,7 +97,7 @@ def _time_split(net, dirs: dict[str, Path], imgs: list, threads: int, rounds: in
         enc = {"torch": lambda: net.encode(x, attitude=a_t)}
         mat = {"torch": lambda: net.match(mi, mj)}
         for k, d in dirs.items():
-            r = OnnxOdometry(d / ENCODER_FILE, d / MATCHER_FILE, threads=threads)
+            r = OnnxOdometry(d / ENCODER_FILE, d / MATCHER_FILE, threads=threads, deterministic=False)
             enc[k] = lambda r=r: r.encode(imgs[0], att)
             mat[k] = lambda r=r: r.match(oi, oj)
         return _time_alternating(enc, rounds, calls), _time_alternating(mat, rounds, 2 * calls)

@@ -116,7 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         prog=f"bevfg {name}", description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     module.add_arguments(parser)
-    args = parser.parse_args(rest)
+    if any(a.dest == "overrides" for a in parser._actions):  # trailing key=value overrides may follow any flag
+        args = parser.parse_intermixed_args(rest)
+    else:
+        args = parser.parse_args(rest)
     try:
         with _plain_warnings(name):
             return int(module.run(args) or 0)

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from bevfg.geometry import se2_inverse, se2_log
+from network.inference import gap_factor  # noqa: F401 (re-exported: calibration writes what it reads)
 
 CHI2_3_MEDIAN = 2.3660
 CHI2_3_95 = 7.8147
@@ -48,12 +49,6 @@ def consistency(values: np.ndarray) -> Consistency:
 def fit_scale(values: np.ndarray) -> float:
     """The covariance scale that makes the median NEES that of chi^2(3)."""
     return float(np.median(values) / CHI2_3_MEDIAN)
-
-
-def gap_factor(gaps, factors, gap: float) -> float:
-    """Covariance factor of a pair ``gap`` frames apart: piecewise linear in the calibrated
-    gaps, held constant beyond the first and the last (``gaps`` increasing)."""
-    return float(np.interp(gap, np.asarray(gaps, dtype=np.float64), np.asarray(factors, dtype=np.float64)))
 
 
 @torch.no_grad()

@@ -14,26 +14,10 @@ import cv2
 import numpy as np
 import torch
 
-from bevfg.data.base import crop_camera
 from bevfg.errors import BevfgError, ConfigError
 from bevfg.geometry import euler_zyx, zyx_angles
 from bevfg.types import Camera
-
-
-def input_size(net_cfg) -> tuple[int, int]:
-    """(width, height) of the network's input images."""
-    return int(net_cfg.image_width), int(net_cfg.image_height)
-
-
-def crop_rows(crop_top: float, height: int) -> int:
-    """Pixel rows cut from the top of a ``height``-row source image (``crop_top``: a fraction)."""
-    return round(float(crop_top) * int(height))
-
-
-def input_camera(camera: Camera, net_cfg) -> Camera:
-    """The camera of the network's input images: the source camera cropped (``crop_top``), then resized."""
-    top = crop_rows(net_cfg.crop_top, camera.height)
-    return crop_camera(camera, 0, top, camera.width, camera.height - top).resized(*input_size(net_cfg))
+from network.inference import crop_rows, input_camera, input_size, preprocess
 
 
 def open_training_sequences(specs, where: str) -> list:
@@ -69,19 +53,6 @@ def same_camera(a: Camera, b: Camera, rtol: float = 1e-3) -> bool:
         and np.allclose(a.K, b.K, rtol=rtol, atol=1e-3)
         and np.allclose(a.T_body_cam, b.T_body_cam, atol=1e-4)
     )
-
-
-def preprocess(image: np.ndarray, size: tuple[int, int], crop_top: float = 0.0) -> np.ndarray:
-    """Cut the top ``crop_top`` of an (H, W, 3) uint8 RGB image's rows, resize it to ``size`` = (width, height).
-
-    As :func:`input_camera` does to its camera.
-    """
-    top = crop_rows(crop_top, image.shape[0])
-    if top:
-        image = image[top:]
-    if image.shape[1] == size[0] and image.shape[0] == size[1]:
-        return image
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
 def to_tensor(images: np.ndarray, device) -> torch.Tensor:

@@ -41,6 +41,21 @@ class OnnxPose(NamedTuple):
     score: np.ndarray
 
 
+def _session_options(ort, threads: int, spin: bool):
+    """onnxruntime session options: ``threads`` intra-op threads (0 = its default), spinning or not."""
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL  # (the default, stated)
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # one node at a time, each on the intra-op threads
+    if threads:
+        opts.intra_op_num_threads = threads
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
+    # No memory pattern: with it the arena keeps a planned block per run shape beside its
+    # chunks (+130 MB resident for the shipped encoder, no measured speed gain; docs/pipeline.md).
+    opts.enable_mem_pattern = False
+    opts.log_severity_level = 3
+    return opts
+
+
 class OnnxOdometry:
     """The exported network under onnxruntime.
 
@@ -51,23 +66,29 @@ class OnnxOdometry:
             here: the front end runs between image decoding and the graph, and on a shared
             or loaded CPU the spinning threads take time from everything else (measured in
             docs/pipeline.md, "Throughput").
+        deterministic: run the encoder on one intra-op thread (``threads`` then sets the
+            matcher's only). With several, its ScatterND adds the splat's points in an order that
+            varies between runs (BEV features differ by up to ~1e-2, steps in the 6th digit, the
+            graph's results in the second decimal); with one, the same input gives the same
+            bits (docs/pipeline.md, "Determinism"). The matcher is deterministic at any count.
     """
 
-    def __init__(self, encoder_path: str | Path, matcher_path: str | Path, threads: int = 0, spin: bool = False):
+    def __init__(
+        self,
+        encoder_path: str | Path,
+        matcher_path: str | Path,
+        threads: int = 0,
+        spin: bool = False,
+        deterministic: bool = True,
+    ):
         import onnxruntime as ort
 
         enc, mat = require_file(encoder_path, "ONNX encoder"), require_file(matcher_path, "ONNX matcher")
-        opts = ort.SessionOptions()
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL  # (the default, stated)
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # one node at a time, each on the intra-op threads
-        if threads:
-            opts.intra_op_num_threads = threads
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
-        opts.log_severity_level = 3
         providers = ["CPUExecutionProvider"]
+        enc_threads = 1 if deterministic else threads
         try:
-            self.encoder = ort.InferenceSession(str(enc), opts, providers=providers)
-            self.matcher = ort.InferenceSession(str(mat), opts, providers=providers)
+            self.encoder = ort.InferenceSession(str(enc), _session_options(ort, enc_threads, spin), providers=providers)
+            self.matcher = ort.InferenceSession(str(mat), _session_options(ort, threads, spin), providers=providers)
         except Exception as e:  # onnxruntime raises its own exception types
             raise InputFileError(enc if "encoder" in str(e) else mat, f"cannot load ONNX model: {e}") from None
         self._match_inputs = [i.name for i in self.matcher.get_inputs()]

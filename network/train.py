@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from bevfg.config import save_config
+from bevfg.progress import progress_bar
 from network.checkpoint import TrainState, build_model, init_from_checkpoint, resume_from_checkpoint, save_checkpoint
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
@@ -342,7 +342,9 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     if proc.main:
         _save_run_files(out, cfg, net_cfg, data.pools)
     run = _Trainer(cfg, net_cfg, proc, data, resume)
-    bar = tqdm(total=run.total, initial=run.state.step, disable=not (progress and proc.main), desc="train", unit="step")
+    bar = progress_bar(
+        total=run.total, initial=run.state.step, disable=not (progress and proc.main), desc="train", unit="step"
+    )
     run.model.train()
     while not run.done():
         if run.run_epoch(bar):

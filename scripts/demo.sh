@@ -10,5 +10,5 @@ start=$(date +%s)
 echo "== 1/2 simulating the demo sequence (data/sim/sequences/90, seed 9000) =="
 $PY -m bevfg sim --preset demo --out data/sim
 echo "== 2/2 running the default front end (bev-dwpvo-ground: the shipped levelled model, each frame lifted at the gyro's pitch and roll, ONNX Runtime; its steps' forward motion refined by a ground tracker) with wheel fusion =="
-$PY -m bevfg run data/sim/sequences/90 --out "$OUT" --wheel auto
+$PY -m bevfg run data/sim/sequences/90 --out "$OUT" --wheel auto --force  # a rerun replaces the last demo
 echo "demo finished in $(( $(date +%s) - start )) s; open $OUT/report.md"

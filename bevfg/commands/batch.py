@@ -14,7 +14,7 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bevfg.commands.run import add_run_options
+    from bevfg.commands.run import add_overrides, add_run_options
 
     parser.add_argument("spec", help="sequence directory / dataset root, or a batch YAML")
     parser.add_argument("--out", default=None, help="output directory (default: the YAML's 'out')")
@@ -28,9 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_run_options(parser, backend_flag="--inference-backend")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--force", action="store_true", help="write into a non-empty OUT that holds other files")
+    add_overrides(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from bevfg.commands.outdir import check_out_dir
     from bevfg.commands.run import options_from_args
     from bevfg.errors import ConfigError
     from bevfg.pipeline.batch import jobs_from_spec, run_batch
@@ -39,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or yaml_out
     if not out:
         raise ConfigError("batch: give --out (or 'out:' in the batch YAML)")
+    check_out_dir(out, "batch", args.force)
     table, summary = run_batch(
         jobs, out, workers=args.workers, backend=args.batch_backend, progress=not args.no_progress
     )

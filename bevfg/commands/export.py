@@ -14,11 +14,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="training checkpoint (runs/NAME/final.ckpt) or model.pt")
     parser.add_argument("--out", required=True, help="model directory to write (e.g. models/NAME)")
     parser.add_argument("--camera", default=None, help="export for the camera of this sequence directory")
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty OUT (an earlier export's files are replaced)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
+    from bevfg.commands.outdir import check_out_dir
     from network.package import package_model
 
+    check_out_dir(args.out, "export", args.force)
     camera = None
     if args.camera:
         from bevfg.data import open_sequence

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 
+from bevfg.commands.overrides import RUN_OPTION_KEYS, apply_run_overrides
 from bevfg.pipeline.run import RunOptions
 
 
@@ -40,14 +41,20 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
     parser.add_argument(
         backend_flag, dest="backend", default=d.backend, choices=("onnx", "torch"), help="inference backend"
     )
-    parser.add_argument("--graph", default=d.graph, help="graph config name in configs/graph/ or a YAML path")
+    parser.add_argument(
+        "--config",
+        "--graph",
+        dest="graph",
+        default=d.graph,
+        help="graph config: a name in configs/graph/ or a YAML path (--graph is the same flag)",
+    )
     parser.add_argument(
         "--set",
-        dest="graph_overrides",
+        dest="set_overrides",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a graph config value (repeatable), e.g. --set window=30",
+        help="the same as a trailing KEY=VALUE (repeatable; kept for older scripts)",
     )
     parser.add_argument("--wheel", default=d.wheel, help="wheel.csv to fuse, or 'auto' for the sequence's own log")
     parser.add_argument(
@@ -71,13 +78,28 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
+def add_overrides(parser: argparse.ArgumentParser) -> None:
+    """The trailing ``key=value`` overrides of `bevfg run` and `bevfg batch`."""
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="overrides: a run option (" + ", ".join(RUN_OPTION_KEYS) + ", as the flags) or a graph "
+        "config value (graph.KEY, or a bare KEY that is no run option; dotted for sections, e.g. window=30 "
+        "visual.kernel=cauchy)",
+    )
+
+
 def options_from_args(args: argparse.Namespace) -> RunOptions:
-    return RunOptions(
+    """The run options of the flags with the trailing (and ``--set``) ``key=value`` overrides applied.
+
+    Raises ConfigError naming an unknown key and the valid ones (before any sequence is opened).
+    """
+    opts = RunOptions(
         frontend=args.frontend,
         model=args.model,
         backend=args.backend,
         graph=args.graph,
-        graph_overrides=tuple(args.graph_overrides),
         wheel=args.wheel,
         imu=args.imu,
         stride=args.stride,
@@ -86,6 +108,7 @@ def options_from_args(args: argparse.Namespace) -> RunOptions:
         lengths=tuple(args.lengths),
         plots=not args.no_plots,
     )
+    return apply_run_overrides(opts, [*args.set_overrides, *getattr(args, "overrides", [])])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -93,11 +116,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output directory")
     add_run_options(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--force", action="store_true", help="write into a non-empty OUT (an earlier run's files are replaced)"
+    )
+    add_overrides(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from bevfg.commands.outdir import check_out_dir
     from bevfg.pipeline.run import run_sequence
 
+    check_out_dir(args.out, "run", args.force)
     result = run_sequence(args.sequence, args.out, options_from_args(args), progress=not args.no_progress)
     if result.skipped:
         print(f"skipped {len(result.skipped)} frame(s): " + "; ".join(f"{k}: {r}" for k, r in result.skipped[:5]))

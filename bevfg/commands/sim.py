@@ -30,7 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of a single sequence (with --config)")
     parser.add_argument("--frames", type=int, help="number of frames (overrides the config's frames)")
     parser.add_argument("--name", default="00", help="sequence name, the NN of sequences/NN (with --config)")
-    parser.add_argument("--force", action="store_true", help="re-render sequences that are already complete")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="re-render sequences that are already complete; write into an OUT that holds other files",
+    )
     parser.add_argument(
         "--threads",
         type=int,
@@ -41,11 +45,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bevfg.sim import is_complete, load_sim_config, render_preset, simulate
+    from bevfg.commands.outdir import check_out_dir
+    from bevfg.sim import is_complete, load_preset, load_sim_config, render_preset, simulate
 
     overrides = list(args.overrides)
     if args.frames is not None:
         overrides.append(f"frames={args.frames}")
+    if args.preset:
+        load_preset(args.preset, overrides)  # a bad override fails before the directory is looked at
+    check_out_dir(args.out, "sim", args.force)
     if args.preset:
         paths = render_preset(args.preset, args.out, overrides, force=args.force, nthreads=args.threads)
         print(f"preset {args.preset}: {len(paths)} sequences in {args.out / 'sequences'}")

@@ -111,9 +111,9 @@ def read_image_header(path: Path) -> tuple[int, int]:
 
 
 def _progress(ids, what: str):
-    from tqdm import tqdm
+    from bevfg.progress import progress_bar
 
-    return tqdm(ids, desc=what, leave=False, disable=len(ids) < 200)
+    return progress_bar(ids, desc=what, leave=False, disable=len(ids) < 200)
 
 
 def _check_images(seq: Sequence, images: ImageCheck, rep: SequenceReport) -> None:

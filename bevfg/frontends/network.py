@@ -39,6 +39,35 @@ def _trained_max_m(ckpt: dict) -> float | None:
         return None
 
 
+def _card_checkpoint(card: dict, ckpt_path: Path) -> dict | None:
+    """What the ONNX backend needs of ``ckpt_path`` (model.pt), read from its model card without torch.
+
+    Returns a dict with the checkpoint's ``network_config``, ``train_config`` and ``state`` (its
+    step) plus ``net_cfg`` (the NetworkConfig) and ``camera`` (the network input's Camera), or None
+    when the card lacks them or its recorded sha256 of model.pt is not this file's.
+    """
+    import hashlib
+
+    from bevfg.config import from_dict
+    from network.config import NetworkConfig
+
+    recorded = card.get("files", {}).get("model.pt", {}).get("sha256")
+    if not recorded or "network_config" not in card or "camera" not in card:
+        return None
+    if hashlib.sha256(ckpt_path.read_bytes()).hexdigest()[: len(recorded)] != recorded:
+        return None
+    c = card["camera"]
+    camera = Camera(np.array(c["K"]), np.array(c["T_body_cam"]), int(c["width"]), int(c["height"]))
+    training = card.get("training") or {}
+    return {
+        "network_config": card["network_config"],
+        "train_config": training.get("config"),
+        "state": {"step": training.get("steps")},
+        "net_cfg": from_dict(NetworkConfig, card["network_config"], f"{ckpt_path.parent / 'model_card.json'}"),
+        "camera": camera,
+    }
+
+
 class NetworkFrontEnd(FrontEnd):
     """Front end running a trained BEVOdometryNet.
 
@@ -64,10 +93,7 @@ class NetworkFrontEnd(FrontEnd):
     pose_head = "procrustes"  # the network config's pose_head this front end runs
 
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
-        import torch
-
-        from network.checkpoint import model_from_checkpoint
-        from network.dataset import input_camera, preprocess
+        from network.inference import input_camera, preprocess
 
         model = Path(model)
         if not model.exists():
@@ -76,9 +102,19 @@ class NetworkFrontEnd(FrontEnd):
         if not ckpt_path.is_file():
             raise MissingFileError(ckpt_path, "model checkpoint (model.pt) of the model directory")
         self.backend = backend
-        self.device = torch.device(device)
-        self.net, self.ckpt = model_from_checkpoint(ckpt_path)
-        cfg = self.net.cfg
+        self.card = {}
+        if model.is_dir() and (model / "model_card.json").is_file():
+            self.card = json.loads((model / "model_card.json").read_text())
+        # The ONNX backend reads the configs from the model card when it describes this model.pt
+        # (no torch import: ~190 MB of the run's memory); the torch backend rebuilds the network.
+        light = _card_checkpoint(self.card, ckpt_path) if backend == "onnx" else None
+        if light is not None:
+            self.net, self.ckpt, cfg, self.trained_camera = None, light, light["net_cfg"], light["camera"]
+        else:
+            from network.checkpoint import model_from_checkpoint
+
+            self.net, self.ckpt = model_from_checkpoint(ckpt_path)
+            cfg, self.trained_camera = self.net.cfg, self.net.camera
         self.cfg = cfg
         if cfg.pose_head != self.pose_head:
             other = "bev-regress" if cfg.pose_head == "regress" else "bev-dwpvo"
@@ -91,14 +127,14 @@ class NetworkFrontEnd(FrontEnd):
         self.input_camera = input_camera(camera, cfg)
         self._preprocess = preprocess  # crop + resize, as the network's training store did
         self.model_path = model
-        self.card = {}
-        if model.is_dir() and (model / "model_card.json").is_file():
-            self.card = json.loads((model / "model_card.json").read_text())
         self.recommended_stride = int(self.card.get("recommended_stride", 1))
         self.max_baseline_m = _trained_max_m(self.ckpt)
         #: Per-frame-gap covariance factors from the model card ({"gaps": [...], "factors": [...]}), if any.
         self.gap_factors = self.card.get("calibration", {}).get("gap_factors")
         if backend == "torch":
+            import torch
+
+            self.device = torch.device(device)
             self.net.set_camera(self.input_camera)
             self.net.to(self.device)
             self._onnx = None
@@ -114,7 +150,7 @@ class NetworkFrontEnd(FrontEnd):
             raise BevfgError(f"{model}: the onnx backend needs a model directory from 'bevfg export'")
         from network.onnx_runner import OnnxOdometry
 
-        trained = self.net.camera
+        trained = self.trained_camera
         ok, why = _same_camera(self.input_camera, trained)
         if not ok:
             raise BevfgError(
@@ -126,14 +162,14 @@ class NetworkFrontEnd(FrontEnd):
         if missing:
             raise BevfgError(
                 f"{model}: no {' / '.join(missing)} in the model directory; use --backend torch, or export "
-                f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model}'"
+                f"the ONNX pair with 'bevfg export {model / 'model.pt'} --out {model} --force'"
             )
         onnx = OnnxOdometry(model / "encoder.onnx", model / "matcher.onnx")
         if onnx.needs_attitude != self.needs_attitude:
             raise BevfgError(
                 f"{model}: encoder.onnx {'takes' if onnx.needs_attitude else 'lacks'} an attitude input "
                 f"but model.pt has attitude {cfg.attitude!r}; "
-                f"re-export with 'bevfg export {ckpt_path} --out {model}'"
+                f"re-export with 'bevfg export {ckpt_path} --out {model} --force'"
             )
         return onnx
 
@@ -195,7 +231,7 @@ class NetworkFrontEnd(FrontEnd):
         T = np.asarray(T, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
         if self.gap_factors:
-            from network.calibrate import gap_factor
+            from network.inference import gap_factor
 
             cov = cov * gap_factor(self.gap_factors["gaps"], self.gap_factors["factors"], code_j.k - code_i.k)
         w_sum = float(np.sum(w))

@@ -26,12 +26,12 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from bevfg.config import from_dict, load_yaml
 from bevfg.errors import BevfgError, ConfigError
 from bevfg.io import atomic_write_text
 from bevfg.pipeline.run import RunOptions, check_run_options
+from bevfg.progress import progress_bar
 
 SUMMARY_COLUMNS = (
     ("rte_pct", "RTE %", "{:.2f}"),
@@ -168,7 +168,7 @@ def run_batch(
     results = {j.key: _load_done(j, out) for j in jobs if is_done(j, out)}
     if progress and results:
         print(f"batch: {len(results)} of {len(jobs)} jobs already done, {len(todo)} to run")
-    bar = tqdm(total=len(todo), desc="batch", unit="job", disable=not progress)
+    bar = progress_bar(total=len(todo), desc="batch", unit="job", disable=not progress)
     if backend == "ray":
         try:
             import ray

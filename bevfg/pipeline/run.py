@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from bevfg.config import save_config, to_dict
 from bevfg.errors import BevfgError, ConfigError, InputFileError, MissingFileError
 from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.io import atomic_write_text, write_kitti_poses, write_tum
+from bevfg.progress import progress_bar
 from bevfg.types import Trajectory
 
 #: The models shipped in the repository, used when no --model is given (per learned front end).
@@ -245,7 +245,7 @@ def _odometry_loop(s: _Setup, progress: bool):
     codes_for_plots = {}
     every = max(len(s.frames) // 4, 1)
     t0 = time.perf_counter()
-    for n, k in enumerate(tqdm(s.frames, desc=f"run {s.seq.name}", unit="frame", disable=not progress)):
+    for n, k in enumerate(progress_bar(s.frames, desc=f"run {s.seq.name}", unit="frame", disable=not progress)):
         try:
             image = s.seq.image(k)
         except InputFileError as e:
@@ -299,7 +299,7 @@ def run_sequence(seq_dir, out, opts: RunOptions | None = None, progress: bool = 
 
     s = _setup(seq_dir, opts or RunOptions(), frontend)
     out = Path(out)
-    (out / "plots").mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # plots/ appears with its first plot, not before the loop
     odo, codes_for_plots, elapsed = _odometry_loop(s, progress)
     trajs, gt = _write_trajectories(out, s, odo)
     n_used = len(s.frames) - len(odo.log.skipped)

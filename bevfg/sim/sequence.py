@@ -23,7 +23,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
-from tqdm import tqdm
 
 from bevfg.attitude import body_rates
 from bevfg.config import from_dict, load_config, load_yaml, to_dict
@@ -39,6 +38,7 @@ from bevfg.io import (
     write_wheel_csv,
 )
 from bevfg.io.atomic import atomic_write_bytes
+from bevfg.progress import progress_bar
 from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
 from bevfg.sim.look import make_look
 from bevfg.sim.render import Renderer
@@ -178,7 +178,7 @@ def write_frames(
     frames = range(cfg.frames) if frames is None else frames
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="bevfg-sim-write") as writer:
         pending: deque[Future] = deque()
-        for f in tqdm(frames, desc=desc, unit="frame", disable=not progress, leave=False):
+        for f in progress_bar(frames, desc=desc, unit="frame", disable=not progress, leave=False):
             rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
             pending.append(writer.submit(_write_frame, seq_dir, f, rgb, depth if cfg.depth else None, cfg.render))
             while len(pending) > _WRITE_AHEAD or (pending and pending[0].done()):
@@ -350,7 +350,7 @@ def render_preset(
     out_root = Path(out_root)
     seqs = preset_sequences(preset)
     paths = []
-    for seq_name, seed in tqdm(seqs, desc=f"preset {name}", unit="seq"):
+    for seq_name, seed in progress_bar(seqs, desc=f"preset {name}", unit="seq"):
         if not force and is_complete(out_root, seq_name, seed, preset.sim):
             paths.append(out_root / "sequences" / seq_name)
             continue
