@@ -51,6 +51,22 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
+def start_helpers(width: int, height: int, nthreads: int = 0) -> AlbedoWorkers | None:
+    """Start the albedo helper processes of a ``width`` x ``height`` :class:`Renderer` of ``nthreads``
+    cores now, before its world exists (their start-up then overlaps the world's construction).
+
+    Returns None where the renderer would use none (one core, a tiny image) or they cannot start
+    here (the renderer then tries again at its first frame and says why it shades in one thread).
+    """
+    helpers = (int(nthreads) or _cores()) - 1
+    if helpers < 1 or width * height < _MIN_SHARED_HITS:
+        return None
+    try:
+        return AlbedoWorkers(None, helpers, width * height)
+    except (OSError, AssertionError):  # e.g. in a daemonic process, which may not have children
+        return None
+
+
 class Renderer:
     """Renders RGB and depth images of a :class:`World` through a pinhole camera.
 
@@ -63,9 +79,19 @@ class Renderer:
         nthreads: cores to use (0 = all): ray-casting threads, and the calling thread plus
             ``nthreads - 1`` helper processes for the albedo (see :meth:`render`). The output
             does not depend on it.
+        helpers: helper processes started earlier by :func:`start_helpers` (they get this
+            world); None: started at the first frame that needs them.
     """
 
-    def __init__(self, world: World, camera: Camera, cfg: RenderConfig, look: Look, nthreads: int = 0):
+    def __init__(
+        self,
+        world: World,
+        camera: Camera,
+        cfg: RenderConfig,
+        look: Look,
+        nthreads: int = 0,
+        helpers: AlbedoWorkers | None = None,
+    ):
         tune_malloc()
         self.world, self.camera, self.cfg, self.look = world, camera, cfg, look
         self.nthreads = nthreads
@@ -97,6 +123,12 @@ class Renderer:
         r = np.hypot((u - (W - 1) / 2) / (W / 2), (v - (H - 1) / 2) / (H / 2)).ravel() / np.sqrt(2)
         self.vignette = (1.0 - cfg.vignetting * r**2).astype(np.float32)[:, None]  # (H*W, 1)
         self._vignette3 = np.repeat(self.vignette, 3, axis=1)  # (H*W, 3), for unbroadcast products
+        if helpers is not None:
+            if helpers.capacity == len(self.dirs_cam):
+                helpers.set_world(world)
+                self._workers = helpers
+            else:
+                helpers.close()
 
     # ------------------------------------------------------------------ geometry
 

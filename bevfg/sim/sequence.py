@@ -41,7 +41,7 @@ from bevfg.io.atomic import atomic_write_bytes
 from bevfg.progress import progress_bar
 from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
 from bevfg.sim.look import make_look
-from bevfg.sim.render import Renderer
+from bevfg.sim.render import Renderer, start_helpers
 from bevfg.sim.roads import make_roads
 from bevfg.sim.route import plan_route
 from bevfg.sim.sensors import simulate_gyro, simulate_sensors
@@ -99,7 +99,22 @@ def _rng(seed: int, stream: int, *more: int) -> np.random.Generator:
 
 
 def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
-    """Build the world, drive the route and set up the renderer (no images yet)."""
+    """Build the world, drive the route and set up the renderer (no images yet).
+
+    The renderer's albedo helper processes start first, so that their start-up runs beside the
+    single-threaded route and world construction.
+    """
+    helpers = start_helpers(cfg.camera.width, cfg.camera.height, nthreads)
+    try:
+        return _prepare(cfg, seed, nthreads, helpers)
+    except BaseException:
+        if helpers is not None:
+            helpers.close()
+        raise
+
+
+def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers) -> SimResult:
+    """:func:`prepare` with the helper processes already started (or None)."""
     ratio = round(cfg.sensors.rate_hz / cfg.camera_rate_hz)
     n_log = (cfg.frames - 1) * ratio + 1
     duration = (n_log - 1) / cfg.sensors.rate_hz
@@ -114,7 +129,7 @@ def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
     camera = make_camera(cfg)
     T_Wc = body.T_Wb[frame_idx] @ camera.T_body_cam
     look = make_look(cfg.render, _rng(seed, 6))
-    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads)
+    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads, helpers=helpers)
     return SimResult(
         world,
         camera,

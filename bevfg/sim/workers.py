@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import signal
+import threading
 import time
 import traceback
 import weakref
@@ -78,10 +79,17 @@ def _shade_chunks(materials: Materials, v: dict[str, np.ndarray], bounds: list[i
         materials.albedo(*(v[name][s] for name in _INPUTS), out=v["albedo"][s])
 
 
-def _serve(conn, world: World, raw: dict, capacity: int, counter) -> None:
-    """Helper process: answer each list of chunk bounds with ("done", CPU seconds) or ("error", traceback)."""
+def _serve(conn, raw: dict, capacity: int, counter) -> None:
+    """Helper process: receive the world, then answer each list of chunk bounds with ("done", CPU
+    seconds) or ("error", traceback)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the renderer's to handle; it stops us
     tune_malloc()
+    try:
+        world = conn.recv()
+    except EOFError:
+        return
+    if world is None:
+        return
     materials = Materials(world)
     v = _views(raw, capacity)
     while True:
@@ -115,7 +123,9 @@ def _sigint_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def _stop(procs: list, conns: list) -> None:
+def _stop(procs: list, conns: list, senders: list) -> None:
+    for t in senders:  # a world still being sent goes first: one writer per pipe at a time
+        t.join(timeout=30)
     for conn in conns:
         try:
             conn.send(None)
@@ -135,13 +145,18 @@ class AlbedoWorkers:
     then :meth:`albedo` returns the (m, 3) result (a view of shared memory, valid until the
     next call).
 
+    The processes start at once and the scene follows when known (``world`` here, or
+    :meth:`set_world`), sent by a background thread: a simulation starts its helpers before it
+    builds the world, so their start-up (a fresh interpreter and its imports, about a second)
+    overlaps that single-threaded work instead of delaying the first frame.
+
     Args:
-        world: the scene, sent once to every helper.
+        world: the scene, sent once to every helper (None: later, by :meth:`set_world`).
         helpers: number of helper processes (>= 1).
         capacity: most points per frame.
     """
 
-    def __init__(self, world: World, helpers: int, capacity: int):
+    def __init__(self, world: World | None, helpers: int, capacity: int):
         if helpers < 1:
             raise ValueError(f"helpers must be >= 1, got {helpers}")
         ctx = mp.get_context("spawn")
@@ -151,11 +166,14 @@ class AlbedoWorkers:
         self.inputs = {name: self._views[name] for name in _INPUTS}
         self.capacity = capacity
         self._conns, self._procs = [], []
-        self._finalizer = weakref.finalize(self, _stop, self._procs, self._conns)
+        self._sender: threading.Thread | None = None
+        self._senders: list[threading.Thread] = []  # the sender, for _stop
+        self._send_error: BaseException | None = None
+        self._finalizer = weakref.finalize(self, _stop, self._procs, self._conns, self._senders)
         for k in range(helpers):
             parent, child = ctx.Pipe()
             p = ctx.Process(
-                target=_serve, args=(child, world, raw, capacity, self._counter), name=f"bevfg-albedo-{k}", daemon=True
+                target=_serve, args=(child, raw, capacity, self._counter), name=f"bevfg-albedo-{k}", daemon=True
             )
             with _sigint_blocked():
                 p.start()
@@ -163,6 +181,31 @@ class AlbedoWorkers:
             self._conns.append(parent)
             self._procs.append(p)
         self._cpu_s = [0.0] * helpers
+        if world is not None:
+            self.set_world(world)
+
+    def set_world(self, world: World) -> None:
+        """Send the scene to every helper, in a background thread (:meth:`albedo` waits for it)."""
+        if self._sender is not None:
+            raise RuntimeError("the helpers already have their world")
+
+        def send() -> None:
+            try:
+                for conn in self._conns:
+                    conn.send(world)
+            except BaseException as e:  # raised by the next albedo() call, in the caller's thread
+                self._send_error = e
+
+        self._sender = threading.Thread(target=send, name="bevfg-albedo-world", daemon=True)
+        self._senders.append(self._sender)
+        self._sender.start()
+
+    def _world_sent(self) -> None:
+        if self._sender is None:
+            raise RuntimeError("albedo helpers have no world: call set_world first")
+        self._sender.join()
+        if self._send_error is not None:
+            raise OSError(f"sending the world to the albedo helpers failed: {self._send_error}")
 
     @property
     def helpers(self) -> int:
@@ -177,6 +220,7 @@ class AlbedoWorkers:
         """Albedo (m, 3) of the first m points of :attr:`inputs`, shared between this thread and the helpers."""
         if not 0 <= m <= self.capacity:
             raise ValueError(f"{m} points exceed the capacity {self.capacity}")
+        self._world_sent()
         bounds = chunk_bounds(m, self.helpers + 1)
         self._counter.value = 0
         for conn in self._conns:

@@ -120,3 +120,50 @@ def test_piped_run_progress_has_no_carriage_returns(tiny_sim_root, tmp_path):
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr and "\r" not in r.stdout
     assert "run 00: done 40/40 frame (100%)" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tiny_sim_root, tmp_path_factory):
+    """A random-weight tiny model exported (ONNX pair) for the tiny sequence's camera."""
+    import torch
+
+    from bevfg.config import to_dict
+    from bevfg.data import open_sequence
+    from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
+    from network.config import load_network_config
+    from network.model import BEVOdometryNet
+    from network.package import package_model
+    from tests.conftest import TINY_NET
+
+    seq = open_sequence(tiny_sim_root / "sequences" / "00")
+    cfg = load_network_config("cpu", TINY_NET)
+    torch.manual_seed(0)
+    net = BEVOdometryNet(cfg, seq.camera.resized(cfg.image_width, cfg.image_height)).eval()
+    tmp = tmp_path_factory.mktemp("det_model")
+    state = {"format": CHECKPOINT_FORMAT, "network_config": to_dict(cfg), "camera": camera_to_dict(net.camera),
+             "model": net.state_dict(), "train_config": {}}  # fmt: skip
+    torch.save(state, tmp / "x.ckpt")
+    return package_model(tmp / "x.ckpt", tmp / "model")
+
+
+def test_the_encoder_runs_on_one_thread_by_default(tiny_model):
+    from network.onnx_runner import OnnxOdometry
+
+    runner = OnnxOdometry(tiny_model / "encoder.onnx", tiny_model / "matcher.onnx", threads=2)
+    assert runner.encoder.get_session_options().intra_op_num_threads == 1
+    assert runner.matcher.get_session_options().intra_op_num_threads == 2
+    free = OnnxOdometry(tiny_model / "encoder.onnx", tiny_model / "matcher.onnx", threads=2, deterministic=False)
+    assert free.encoder.get_session_options().intra_op_num_threads == 2
+
+
+@pytest.mark.slow
+def test_the_same_run_twice_gives_the_same_bytes(tiny_sim_root, tiny_model, tmp_path):
+    from bevfg.pipeline.run import RunOptions, run_sequence
+
+    seq = tiny_sim_root / "sequences" / "00"
+    opts = RunOptions(frontend="bev-dwpvo", model=str(tiny_model), wheel="auto", plots=False)
+    for name in ("a", "b"):
+        run_sequence(seq, tmp_path / name, opts, progress=False)
+    files = ["raw.txt", "online.txt", "smoothed.txt", "batch.txt", "visual_batch.txt", "edges.csv"]
+    for f in files:
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
