@@ -101,9 +101,13 @@ def _serve(conn, raw: dict, capacity: int, counter) -> None:
             return
         try:
             _shade_chunks(materials, v, bounds, counter)
-            conn.send(("done", time.process_time()))
+            reply = ("done", time.process_time())
         except Exception:
-            conn.send(("error", traceback.format_exc()))
+            reply = ("error", traceback.format_exc())
+        try:
+            conn.send(reply)
+        except OSError:  # the renderer's end is closed (it stopped, e.g. on Ctrl-C): nobody to answer
+            return
 
 
 @contextlib.contextmanager
