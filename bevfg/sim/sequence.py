@@ -23,7 +23,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
-from tqdm import tqdm
 
 from bevfg.attitude import body_rates
 from bevfg.config import from_dict, load_config, load_yaml, to_dict
@@ -39,9 +38,10 @@ from bevfg.io import (
     write_wheel_csv,
 )
 from bevfg.io.atomic import atomic_write_bytes
+from bevfg.progress import progress_bar
 from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
 from bevfg.sim.look import make_look
-from bevfg.sim.render import Renderer
+from bevfg.sim.render import Renderer, start_helpers
 from bevfg.sim.roads import make_roads
 from bevfg.sim.route import plan_route
 from bevfg.sim.sensors import simulate_gyro, simulate_sensors
@@ -99,7 +99,22 @@ def _rng(seed: int, stream: int, *more: int) -> np.random.Generator:
 
 
 def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
-    """Build the world, drive the route and set up the renderer (no images yet)."""
+    """Build the world, drive the route and set up the renderer (no images yet).
+
+    The renderer's albedo helper processes start first, so that their start-up runs beside the
+    single-threaded route and world construction.
+    """
+    helpers = start_helpers(cfg.camera.width, cfg.camera.height, nthreads)
+    try:
+        return _prepare(cfg, seed, nthreads, helpers)
+    except BaseException:
+        if helpers is not None:
+            helpers.close()
+        raise
+
+
+def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers) -> SimResult:
+    """:func:`prepare` with the helper processes already started (or None)."""
     ratio = round(cfg.sensors.rate_hz / cfg.camera_rate_hz)
     n_log = (cfg.frames - 1) * ratio + 1
     duration = (n_log - 1) / cfg.sensors.rate_hz
@@ -114,7 +129,7 @@ def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
     camera = make_camera(cfg)
     T_Wc = body.T_Wb[frame_idx] @ camera.T_body_cam
     look = make_look(cfg.render, _rng(seed, 6))
-    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads)
+    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads, helpers=helpers)
     return SimResult(
         world,
         camera,
@@ -178,7 +193,7 @@ def write_frames(
     frames = range(cfg.frames) if frames is None else frames
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="bevfg-sim-write") as writer:
         pending: deque[Future] = deque()
-        for f in tqdm(frames, desc=desc, unit="frame", disable=not progress, leave=False):
+        for f in progress_bar(frames, desc=desc, unit="frame", disable=not progress, leave=False):
             rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
             pending.append(writer.submit(_write_frame, seq_dir, f, rgb, depth if cfg.depth else None, cfg.render))
             while len(pending) > _WRITE_AHEAD or (pending and pending[0].done()):
@@ -350,7 +365,7 @@ def render_preset(
     out_root = Path(out_root)
     seqs = preset_sequences(preset)
     paths = []
-    for seq_name, seed in tqdm(seqs, desc=f"preset {name}", unit="seq"):
+    for seq_name, seed in progress_bar(seqs, desc=f"preset {name}", unit="seq"):
         if not force and is_complete(out_root, seq_name, seed, preset.sim):
             paths.append(out_root / "sequences" / seq_name)
             continue
