@@ -12,6 +12,9 @@ travelled translation; with ``scale_model: state`` the smoother estimates the sc
 Gyro yaw increments are the midpoint-rule integral of ``gyro_z``; the variance is the
 angle random walk ``noise_density^2 * dt`` plus, for ``BiasModel.ALLOWANCE``, the
 bounded-bias term ``(bias_sigma * dt)^2``.
+
+The increments carry the sensor's own covariance only: the configured ``sigma_floor``
+is added once, by the noise models of :mod:`graph.noise`.
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ class WheelIncrement:
 
     Attributes:
         T_ij: (3, 3) SE(2) pose of the body at t1 seen from the body at t0.
-        cov: (3, 3) covariance in the local tangent (x, y, theta) of ``T_ij``.
+        cov: (3, 3) covariance in the local tangent (x, y, theta) of ``T_ij`` (no floor:
+            ``graph.noise.wheel_covariance`` adds ``sigma_floor``).
         t0, t1: the interval, s.
         distance: path length driven, m (>= 0).
     """
@@ -56,7 +60,8 @@ class GyroIncrement:
 
     Attributes:
         dtheta: integrated yaw rate, rad (not wrapped: a full turn stays 2 pi).
-        var: variance of ``dtheta``, rad^2 (bias allowance included where configured).
+        var: variance of ``dtheta``, rad^2 (bias allowance included where configured; no
+            floor: ``graph.noise`` adds ``sigma_floor^2``).
         t0, t1: the interval, s.
     """
 
@@ -151,7 +156,6 @@ def integrate_wheel(log: WheelLog, t0: float, t1: float, cfg: GraphConfig | Whee
     if wc.scale_model is ScaleModel.ALLOWANCE:
         u = np.concatenate([T[:2, :2].T @ T[:2, 2], [0.0]])
         cov = cov + wc.scale_error**2 * np.outer(u, u)
-    cov = cov + np.diag(np.square(wc.sigma_floor))
     cov = 0.5 * (cov + cov.T)
     return WheelIncrement(T, cov, float(t0), float(t1), float(np.abs(ds).sum()))
 
@@ -174,7 +178,7 @@ def integrate_gyro(log: ImuLog, t0: float, t1: float, cfg: GraphConfig | GyroNoi
     mid, h = _sub_intervals("gyro", t, float(t0), float(t1), gc.max_gap)
     w = np.interp(mid, t, np.asarray(log.gyro_z, dtype=np.float64))
     dt = float(t1) - float(t0)
-    var = gc.noise_density**2 * dt + gc.sigma_floor**2
+    var = gc.noise_density**2 * dt
     if gc.bias_model is BiasModel.ALLOWANCE:
         var += (gc.bias_sigma * dt) ** 2
     return GyroIncrement(float(np.sum(w * h)), float(var), float(t0), float(t1))

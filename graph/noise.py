@@ -14,8 +14,8 @@ Covariances and sigmas are in GTSAM's local tangent (x, y, theta), m and rad. Th
 - wheel scale: the prior ``scale_error`` on the scale state;
 - prior on the first pose and the constant-velocity bridge: diagonal sigmas.
 
-The wheel and gyro floors are added here on top of the ones ``graph.measurements``
-already put into the increments.
+The wheel and gyro floors are added here, once: the increments of ``graph.measurements``
+carry the sensors' own covariances only.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-# Visual edges + wheel odometry + gyro yaw increments with an estimated bias state.
+# Visual edges + wheel odometry + gyro yaw increments with a bounded-bias allowance.
+# bias_model: state (a bias state B(k)) suits logs where something fixes the bias (a
+# standstill, an absolute heading); with relative yaw sources only it is barely observable
+# and the online output swings with each update of its estimate (docs/graph.md).
 window: 20
 max_visual_edges: 3
 smoother: incremental
@@ -14,9 +17,9 @@ wheel:
   scale_error: 0.02       # prior sigma of the scale state
 gyro:
   noise_density: 0.001     # rad/s/sqrt(Hz)
-  bias_model: state        # none | allowance | state
-  bias_sigma: 0.005        # rad/s, prior on the first bias state
-  bias_random_walk: 0.0001 # rad/s/sqrt(s)
+  bias_model: allowance    # none | allowance | state
+  bias_sigma: 0.005        # rad/s: the bias bound (allowance), the first state's prior (state)
+  bias_random_walk: 0.0001 # rad/s/sqrt(s), bias_model: state only
   sigma_floor: 0.0001      # rad
   max_gap: 0.5             # s
 sensors:

@@ -20,7 +20,7 @@ def test_named_configs_differ_where_they_should():
     assert not load_graph_config("default").sensors.wheel
     assert load_graph_config("wheel").sensors.wheel and not load_graph_config("wheel").sensors.gyro
     g = load_graph_config("wheel_gyro")
-    assert g.sensors.wheel and g.sensors.gyro and g.gyro.bias_model is BiasModel.STATE
+    assert g.sensors.wheel and g.sensors.gyro and g.gyro.bias_model is BiasModel.ALLOWANCE
     assert load_graph_config("no_kernel").visual.kernel is RobustKernel.NONE
     assert load_graph_config("default").visual.kernel is not RobustKernel.NONE
 

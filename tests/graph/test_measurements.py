@@ -136,3 +136,20 @@ def test_gyro_noise_is_calibrated_by_monte_carlo():
     err = np.array([i.dtheta - 0.5 for i in incs])
     assert abs(err.mean()) < 4 * 0.01 / np.sqrt(400)
     assert err.var() == pytest.approx(incs[0].var, rel=0.25)
+
+
+def test_noise_floors_are_added_once():
+    """A standing wheel's factor has exactly the configured floor; the gyro's sigma is sqrt(q dt + floor^2)."""
+    from graph import noise
+
+    cfg = GraphConfig()
+    still = integrate_wheel(_const_log(0.0, 0.0, 100.0), 0.5, 0.6, cfg)
+    np.testing.assert_allclose(still.cov, np.zeros((3, 3)), atol=1e-15)
+    sigmas = np.sqrt(np.diag(noise.wheel_covariance(still, cfg.wheel)))
+    np.testing.assert_allclose(sigmas, cfg.wheel.sigma_floor, rtol=1e-12)  # 2 mm, not 2.83 mm
+    gc = dataclasses.replace(cfg.gyro, bias_model=BiasModel.NONE)
+    t = np.arange(0.0, 2.0, 0.01)
+    inc = integrate_gyro(ImuLog(t, np.zeros_like(t)), 0.5, 0.6, gc)
+    expected = np.sqrt(gc.noise_density**2 * 0.1 + gc.sigma_floor**2)  # 3.32e-4 rad with the defaults
+    assert noise.gyro_noise(inc, gc).sigmas()[0] == pytest.approx(expected, rel=1e-9)
+    assert expected == pytest.approx(3.317e-4, rel=1e-3)

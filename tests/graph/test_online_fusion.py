@@ -1,0 +1,62 @@
+"""The online and fixed-lag outputs of the fused graph on a fast straight drive (no zigzag)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from bevfg.geometry import se2, se2_relative
+from graph.config import BiasModel, load_graph_config
+from graph.measurements import integrate_gyro, integrate_wheel
+from graph.simulate import VisualSimConfig, simulate_imu_log, simulate_visual_edges, simulate_wheel_log
+from graph.smoother import SlidingWindowSmoother
+
+SPEED = 25.0  # m/s
+N = 300  # frames at 10 Hz: 30 s, 750 m
+
+
+def _straight_drive(seed: int = 0):
+    stamps = np.arange(N) * 0.1
+    gt = se2(SPEED * stamps, np.zeros(N), np.zeros(N))
+    rng = np.random.default_rng(seed)
+    # Edges of realistic noise: 5 cm + 2 % of the baseline forward, 0.3 degrees + 0.1 mrad/m of yaw.
+    sim = VisualSimConfig(base=(0.05, 0.02, 0.003), per_metre=(0.02, 0.01, 0.001))
+    edges, _ = simulate_visual_edges(gt, sim, rng)
+    wheel = simulate_wheel_log(stamps, gt, rng, 100.0, 0.0, 0.02, 0.002, 0.05)
+    imu = simulate_imu_log(stamps, gt, rng, 100.0, 0.0, 0.0)  # an ideal gyro
+    return gt, stamps, edges, wheel, imu
+
+
+def _lateral_steps(poses: np.ndarray) -> np.ndarray:
+    """(N-1,) lateral component of each step T_{k-1,k}, m."""
+    return se2_relative(poses[:-1], poses[1:])[:, 1, 2]
+
+
+def _fuse(cfg, stamps, edges, wheel, imu) -> SlidingWindowSmoother:
+    s = SlidingWindowSmoother(cfg, log_warnings=False)
+    for k in range(N):
+        w = g = None
+        if k:
+            w = integrate_wheel(wheel, stamps[k - 1], stamps[k], cfg)
+            g = integrate_gyro(imu, stamps[k - 1], stamps[k], cfg)
+        s.add_frame(k, stamps[k], edges[k], w, g)
+    return s
+
+
+@pytest.mark.slow
+def test_shipped_wheel_gyro_online_output_does_not_zigzag():
+    gt, stamps, edges, wheel, imu = _straight_drive()
+    assert np.sqrt(np.mean(_lateral_steps(gt) ** 2)) < 1e-9
+    cfg = load_graph_config("wheel_gyro")
+    s = _fuse(cfg, stamps, edges, wheel, imu)
+    for name in ("online", "smoothed", "batch"):
+        lat = _lateral_steps(getattr(s, name)().poses)
+        assert np.sqrt(np.mean(lat**2)) <= 0.05, name
+    # The bias state (the former default) on the same drive: the online output swings
+    # laterally with each update of the bias estimate, the batch solve stays smooth.
+    state = dataclasses.replace(cfg, gyro=dataclasses.replace(cfg.gyro, bias_model=BiasModel.STATE))
+    s = _fuse(state, stamps, edges, wheel, imu)
+    assert np.sqrt(np.mean(_lateral_steps(s.online().poses) ** 2)) > 0.2
+    assert np.sqrt(np.mean(_lateral_steps(s.batch().poses) ** 2)) <= 0.05
