@@ -119,23 +119,33 @@ class RelativePose:
 
 @dataclass(frozen=True)
 class WheelLog:
-    """Wheel odometry samples on the camera clock.
+    """Wheel odometry (or any vehicle speed source) samples on the camera clock.
 
     Attributes:
         t: (M,) seconds, strictly increasing.
         v: (M,) forward speed of the body origin, m/s.
-        omega: (M,) yaw rate from the wheel speed difference, rad/s (positive = left turn).
+        omega: (M,) yaw rate from the wheel speed difference, rad/s (positive = left turn);
+            None for a speed-only log (a CAN speed, an INS velocity): the yaw then comes
+            from the gyro.
         v_left, v_right: (M,) wheel speeds in m/s when the source gives them.
+        v_lat: (M,) lateral speed of the body origin, m/s (positive = left), when the
+            source measures it (an INS); None = no lateral motion (non-holonomic).
     """
 
     t: np.ndarray
     v: np.ndarray
-    omega: np.ndarray
+    omega: np.ndarray | None
     v_left: np.ndarray | None = None
     v_right: np.ndarray | None = None
+    v_lat: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def speed_only(self) -> bool:
+        """True when the log has no yaw rate (``omega`` is None)."""
+        return self.omega is None
 
 
 @dataclass(frozen=True)

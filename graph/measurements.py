@@ -1,8 +1,10 @@
 """Wheel and gyro increments between two frame timestamps (pure numpy functions).
 
 Wheel odometry is integrated sample interval by sample interval with the midpoint value
-of (v, omega) held over each sub-interval and the exact constant-curvature arc
-``se2_exp((v h, 0, omega h))`` (no small-step approximation). Its covariance follows the
+of (v, v_lat, omega) held over each sub-interval and the exact constant-curvature arc
+``se2_exp((v h, v_lat h, omega h))`` (no small-step approximation; ``v_lat`` is 0 unless the
+log has it). A speed-only log takes omega from the gyro log, and its increment carries no
+yaw information. Its covariance follows the
 composition ``T <- T @ dT``: in GTSAM's local (right-perturbation) tangent,
 ``Sigma <- Ad(dT)^-1 Sigma Ad(dT)^-T + Q(dT)`` with a random-walk noise ``Q`` that grows with
 the distance driven and the angle turned (variances per metre and per radian), and at
@@ -28,7 +30,7 @@ from bevfg.types import ImuLog, WheelLog
 from graph.config import BiasModel, GraphConfig, GyroNoiseConfig, ScaleModel, WheelNoiseConfig
 from graph.errors import SensorCoverageError
 
-__all__ = ["GyroIncrement", "WheelIncrement", "integrate_gyro", "integrate_wheel"]
+__all__ = ["SPEED_ONLY_YAW_SIGMA", "GyroIncrement", "WheelIncrement", "integrate_gyro", "integrate_wheel"]
 
 # Tolerance (s) on the log's end points: timestamps written with float repr round-trip,
 # this only absorbs arithmetic on them.
@@ -115,32 +117,56 @@ def _gyro_cfg(cfg: GraphConfig | GyroNoiseConfig) -> GyroNoiseConfig:
     return cfg.gyro if isinstance(cfg, GraphConfig) else cfg
 
 
-def integrate_wheel(log: WheelLog, t0: float, t1: float, cfg: GraphConfig | WheelNoiseConfig) -> WheelIncrement:
-    """Integrate wheel odometry (v, omega) over [t0, t1].
+#: Sigma (rad) of the yaw of a speed-only wheel increment: the wheel says nothing about it.
+SPEED_ONLY_YAW_SIGMA = 1e3
+
+
+def _yaw_rate(log: WheelLog, imu: ImuLog | None, mid: np.ndarray, t0: float, t1: float, wc) -> np.ndarray:
+    """(n,) yaw rate at ``mid``: the wheel's, else (speed only) the gyro's, else 0 (straight)."""
+    if log.omega is not None:
+        return np.interp(mid, np.asarray(log.t, dtype=np.float64), np.asarray(log.omega, dtype=np.float64))
+    if imu is None:
+        return np.zeros_like(mid)
+    ti = np.asarray(imu.t, dtype=np.float64)
+    _sub_intervals("gyro (the arcs of a speed-only wheel log)", ti, t0, t1, wc.max_gap)
+    return np.interp(mid, ti, np.asarray(imu.gyro_z, dtype=np.float64))
+
+
+def integrate_wheel(
+    log: WheelLog, t0: float, t1: float, cfg: GraphConfig | WheelNoiseConfig, imu: ImuLog | None = None
+) -> WheelIncrement:
+    """Integrate wheel odometry (v[, v_lat], omega) over [t0, t1].
 
     Args:
-        log: wheel samples (``t`` strictly increasing, s; ``v`` m/s; ``omega`` rad/s).
+        log: wheel samples (``t`` strictly increasing, s; ``v`` m/s; ``omega`` rad/s, or None
+            for a speed-only log; ``v_lat`` m/s when given, else no lateral motion).
         t0, t1: frame timestamps, s, ``t0 <= t1``, inside the log.
         cfg: the graph config (its ``wheel`` section is used) or a WheelNoiseConfig.
+        imu: gyro samples that shape the arcs of a speed-only log (without them, or with a
+            yaw rate in the log, unused; a speed-only log without them is integrated straight).
     Returns:
         WheelIncrement with ``T_ij`` (3, 3) and ``cov`` (3, 3) in the local tangent of ``T_ij``.
+        A speed-only increment's yaw is uncorrelated with sigma ``SPEED_ONLY_YAW_SIGMA``
+        (the gyro factor, not the wheel, then carries the yaw).
     Raises:
-        SensorCoverageError: the log does not cover [t0, t1], has a gap longer than
-            ``max_gap`` inside it, or [t0, t1] is not an interval.
+        SensorCoverageError: the log (or, for a speed-only log, ``imu``) does not cover
+            [t0, t1], has a gap longer than ``max_gap`` inside it, or [t0, t1] is not an interval.
     """
     wc = _wheel_cfg(cfg)
     t = np.asarray(log.t, dtype=np.float64)
     mid, h = _sub_intervals("wheel", t, float(t0), float(t1), wc.max_gap)
     v = np.interp(mid, t, np.asarray(log.v, dtype=np.float64))
-    w = np.interp(mid, t, np.asarray(log.omega, dtype=np.float64))
-    ds, dth = v * h, w * h
-    steps = se2_exp(np.stack([ds, np.zeros_like(ds), dth], axis=-1))  # (n, 3, 3) exact arcs
+    lat = np.zeros_like(v) if log.v_lat is None else np.interp(mid, t, np.asarray(log.v_lat, dtype=np.float64))
+    w = _yaw_rate(log, imu, mid, float(t0), float(t1), wc)
+    ds, dl, dth = v * h, lat * h, w * h
+    steps = se2_exp(np.stack([ds, dl, dth], axis=-1))  # (n, 3, 3) exact arcs
+    dist = np.hypot(ds, dl)
     # Random-walk noise of each step in its own local frame: variances per metre and per radian.
     q = np.stack(
         [
-            wc.sigma_along**2 * np.abs(ds),
-            wc.sigma_lateral**2 * np.abs(ds),
-            wc.sigma_yaw_per_m**2 * np.abs(ds) + wc.sigma_yaw_per_rad**2 * np.abs(dth),
+            wc.sigma_along**2 * dist,
+            wc.sigma_lateral**2 * dist,
+            wc.sigma_yaw_per_m**2 * dist + wc.sigma_yaw_per_rad**2 * np.abs(dth),
         ],
         axis=-1,
     )
@@ -156,8 +182,11 @@ def integrate_wheel(log: WheelLog, t0: float, t1: float, cfg: GraphConfig | Whee
     if wc.scale_model is ScaleModel.ALLOWANCE:
         u = np.concatenate([T[:2, :2].T @ T[:2, 2], [0.0]])
         cov = cov + wc.scale_error**2 * np.outer(u, u)
+    if log.omega is None:
+        cov[2, :] = cov[:, 2] = 0.0
+        cov[2, 2] = SPEED_ONLY_YAW_SIGMA**2
     cov = 0.5 * (cov + cov.T)
-    return WheelIncrement(T, cov, float(t0), float(t1), float(np.abs(ds).sum()))
+    return WheelIncrement(T, cov, float(t0), float(t1), float(dist.sum()))
 
 
 def integrate_gyro(log: ImuLog, t0: float, t1: float, cfg: GraphConfig | GyroNoiseConfig) -> GyroIncrement:

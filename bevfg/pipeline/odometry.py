@@ -97,7 +97,7 @@ class Odometry:
         wheel = gyro = None
         if self._use_wheel:
             try:
-                wheel = integrate_wheel(self.wheel, t0, t1, self.cfg)
+                wheel = integrate_wheel(self.wheel, t0, t1, self.cfg, self.imu)
             except BevfgError as e:
                 self.log.sensor_notes.append(f"wheel [{t0:.3f}, {t1:.3f}]: {e}")
         if self._use_gyro:

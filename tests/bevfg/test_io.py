@@ -221,8 +221,11 @@ def test_sensor_csv_bad_input(tmp_path):
     from bevfg.io import read_imu_csv, read_wheel_csv
 
     p = tmp_path / "wheel.csv"
-    p.write_text("t,v\n0,1\n")
-    with pytest.raises(InputFileError, match=r"wheel\.csv:1: header lacks column\(s\) omega"):
+    p.write_text("time,speed\n0,1\n")
+    with pytest.raises(InputFileError, match=r"wheel\.csv:1: header lacks column\(s\) t, v \(needs t and v"):
+        read_wheel_csv(p)
+    p.write_text("t,v_left\n0,1\n")
+    with pytest.raises(InputFileError, match=r":1: header has v_left but not v_right"):
         read_wheel_csv(p)
     p.write_text("t,gyro_z\n0,1\n0.01,x\n")
     with pytest.raises(InputFileError, match=r":3: non-numeric value 'x'"):
@@ -236,3 +239,49 @@ def test_sensor_csv_bad_input(tmp_path):
     p.write_text("t,gyro_z,gyro_x,gyro_y\n0,1,0,0\n0.01,1,,0\n")
     with pytest.raises(InputFileError, match=r":3: non-finite gyro_x"):
         read_imu_csv(p)
+
+
+def test_speed_only_and_lateral_speed_wheel_logs(tmp_path):
+    from bevfg.io import read_wheel_csv, write_wheel_csv
+    from bevfg.types import WheelLog
+
+    p = tmp_path / "wheel.csv"
+    p.write_text("t,v\n0,1.5\n0.01,1.25\n")
+    log = read_wheel_csv(p)
+    assert log.speed_only and log.omega is None and log.v_lat is None
+    np.testing.assert_array_equal(log.v, [1.5, 1.25])
+    p.write_text("t,v_left,v_right,accel\n0,1,2,9\n0.01,3,5,9\n")  # per-wheel speeds, no yaw rate
+    log = read_wheel_csv(p)
+    assert log.speed_only
+    np.testing.assert_array_equal(log.v, [1.5, 4.0])
+    np.testing.assert_array_equal(log.v_right, [2.0, 5.0])
+    t = np.arange(5) * 0.1
+    ins = WheelLog(t, np.full(5, 10.0), None, v_lat=np.linspace(-0.1, 0.1, 5))
+    back = read_wheel_csv(write_wheel_csv(tmp_path / "ins.csv", ins))
+    assert back.speed_only
+    np.testing.assert_array_equal(back.v_lat, ins.v_lat)
+    assert (tmp_path / "ins.csv").read_text().splitlines()[0] == "t,v_left,v_right,v,v_lat"
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("t,v\n0,1\n0.02,1\n0.01,1\n", r":4: timestamps are not strictly increasing"),
+        ("t,v\n0,1\n0.01,1\n0.02,1\n", None),
+        ("t,v\n0,1\n0.01,\n0.02,1\n", r":3: non-finite v"),
+        ("t,v,omega\n0,1,0\n0.01,1,nan\n", r":3: non-finite omega"),
+        ("t,v,v_lat\n0,1,0\n0.01,1,inf\n", r":3: non-finite v_lat"),
+        ("t,v_left,v_right\n0,1,1\n0.01,1,\n", r":3: non-finite v_right"),
+        ("t,v\n", r"no wheel odometry samples"),
+    ],
+)
+def test_bad_wheel_logs_name_the_line(tmp_path, text, match):
+    from bevfg.io import read_wheel_csv
+
+    p = tmp_path / "wheel.csv"
+    p.write_text(text)
+    if match is None:
+        assert len(read_wheel_csv(p)) == 3
+        return
+    with pytest.raises(InputFileError, match=match):
+        read_wheel_csv(p)

@@ -153,3 +153,36 @@ def test_noise_floors_are_added_once():
     expected = np.sqrt(gc.noise_density**2 * 0.1 + gc.sigma_floor**2)  # 3.32e-4 rad with the defaults
     assert noise.gyro_noise(inc, gc).sigmas()[0] == pytest.approx(expected, rel=1e-9)
     assert expected == pytest.approx(3.317e-4, rel=1e-3)
+
+
+def test_speed_only_log_takes_its_arcs_from_the_gyro():
+    full = _const_log(4.0, 0.3, 100.0)
+    speed_only = WheelLog(full.t, full.v, None)
+    imu = ImuLog(full.t, np.full_like(full.t, 0.3))
+    cfg = GraphConfig().wheel
+    ref = integrate_wheel(full, 0.2, 1.2, cfg)
+    inc = integrate_wheel(speed_only, 0.2, 1.2, cfg, imu)
+    np.testing.assert_allclose(inc.T_ij, ref.T_ij, atol=1e-12)
+    np.testing.assert_allclose(inc.cov[:2, :2], ref.cov[:2, :2], atol=1e-15)
+    from graph.measurements import SPEED_ONLY_YAW_SIGMA
+
+    np.testing.assert_allclose(inc.cov[2], [0.0, 0.0, SPEED_ONLY_YAW_SIGMA**2])
+    straight = integrate_wheel(speed_only, 0.2, 1.2, cfg)  # no gyro: a straight 4 m
+    np.testing.assert_allclose(straight.T_ij, se2(4.0, 0.0, 0.0), atol=1e-12)
+    with pytest.raises(SensorCoverageError, match="speed-only"):
+        integrate_wheel(speed_only, 0.2, 1.2, cfg, ImuLog(full.t[:50], imu.gyro_z[:50]))
+
+
+def test_lateral_speed_enters_the_arc():
+    t = np.arange(0.0, 2.0 + 1e-12, 0.01)
+    log = WheelLog(t, np.full_like(t, 5.0), np.full_like(t, 0.2), v_lat=np.full_like(t, 0.3))
+    inc = integrate_wheel(log, 0.0, 1.0, GraphConfig().wheel)
+    np.testing.assert_allclose(inc.T_ij, se2_exp(np.array([5.0, 0.3, 0.2])), atol=1e-12)
+    assert inc.distance == pytest.approx(np.hypot(5.0, 0.3))
+
+
+def test_a_gap_in_the_log_is_refused_with_its_place():
+    t = np.r_[np.arange(0.0, 1.0, 0.01), np.arange(3.0, 4.0, 0.01)]  # 2 s without samples
+    log = WheelLog(t, np.ones_like(t), np.zeros_like(t))
+    with pytest.raises(SensorCoverageError, match=r"gap of 2\.010 s in the log at 0\.990000 s"):
+        integrate_wheel(log, 0.9, 3.1, GraphConfig())
