@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("bevfg.commands.train", "train the BEV-DWPVO front end from a config"),
     "export": ("bevfg.commands.export", "export a checkpoint to ONNX (encoder + matcher) with a model card"),
     "run": ("bevfg.commands.run", "run odometry over one recorded sequence: trajectories, metrics, plots"),
+    "fuse": ("bevfg.commands.fuse", "the graph back end alone: wheel/IMU logs and/or a run's edges.csv"),
     "eval": ("bevfg.commands.eval", "evaluate trajectories against ground truth (RTE, RRE, ATE, D_scale)"),
     "batch": ("bevfg.commands.batch", "run many sequences/configs, resumable, with a summary table"),
     "bench": ("bevfg.commands.bench", "run the speed benchmarks of bench/"),

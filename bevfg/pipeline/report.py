@@ -61,12 +61,16 @@ def write_plots(plot_dir: Path, gt, trajs: dict, results: dict, frontend, match_
     return [p for p in out if p is not None]
 
 
-def write_report(out: Path, seq, info: dict, result, plots: list[Path]) -> Path:
-    """A short markdown report that links every output."""
+def write_report(out: Path, seq, info: dict, result, plots: list[Path], *, title: str = "", source: str = "") -> Path:
+    """A short markdown report that links every output.
+
+    ``title`` and ``source`` replace the heading and the sequence line (``bevfg fuse``, which
+    has no sequence: ``seq`` may then be None).
+    """
     lines = [
-        f"# bevfg run: {seq.name}",
+        title or f"# bevfg run: {seq.name}",
         "",
-        f"- sequence: `{seq.root}` ({seq.kind}, {len(seq)} frames, {seq.camera.width}x{seq.camera.height})",
+        source or f"- sequence: `{seq.root}` ({seq.kind}, {len(seq)} frames, {seq.camera.width}x{seq.camera.height})",
         f"- frames used: {info['frames_used']} of {info['frames']} selected; {info['frames_per_s']:.1f} frames/s",
         f"- front end: {info['frontend']}",
         f"- fused sensors: {', '.join(info['fused']) or 'none (visual only)'}",

@@ -161,7 +161,7 @@ def _frame_attitudes(frontend, root, log, source: str, stamps: np.ndarray):
     return att, info
 
 
-def _edges_csv(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None) -> str:
+def edges_csv_text(edges, stamps: dict[int, float], gt: dict[int, np.ndarray] | None) -> str:
     diag_keys = sorted({k for e in edges for k in e.diagnostics})
     head = ["i", "j", "t_i", "t_j", "x", "y", "theta", "cov_xx", "cov_xy", "cov_xt", "cov_yy", "cov_yt", "cov_tt"]
     head += ["score", "ok", "failure", *diag_keys]
@@ -257,6 +257,13 @@ def _odometry_loop(s: _Setup, progress: bool):
     return odo, codes_for_plots, time.perf_counter() - t0
 
 
+def write_trajectory_files(out: Path, trajs: dict[str, Trajectory], gt: Trajectory | None) -> None:
+    """``NAME.txt`` (KITTI) and ``NAME.tum`` for every trajectory, and ``gt.*`` when given."""
+    for name, tr in ({**trajs, "gt": gt} if gt is not None else trajs).items():
+        write_kitti_poses(out / f"{name}.txt", tr.poses)
+        write_tum(out / f"{name}.tum", tr)
+
+
 def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory], Trajectory | None]:
     """Write every trajectory (and ground truth, when the sequence has it) and ``edges.csv``.
 
@@ -266,12 +273,10 @@ def _write_trajectories(out: Path, s: _Setup, odo) -> tuple[dict[str, Trajectory
     gt = s.seq.gt_trajectory(se2=True)
     if gt is not None:
         gt = gt.select(np.isin(gt.frame_ids, np.array(s.frames)))
-    for name, tr in ({**trajs, "gt": gt} if gt is not None else trajs).items():
-        write_kitti_poses(out / f"{name}.txt", tr.poses)
-        write_tum(out / f"{name}.tum", tr)
+    write_trajectory_files(out, trajs, gt)
     stamps = {int(k): float(s.seq.stamps[k]) for k in s.frames}
     gt_poses = None if gt is None else {int(k): p for k, p in zip(gt.frame_ids, gt.poses, strict=True)}
-    atomic_write_text(out / "edges.csv", _edges_csv(odo.log.edges, stamps, gt_poses))
+    atomic_write_text(out / "edges.csv", edges_csv_text(odo.log.edges, stamps, gt_poses))
     return trajs, gt
 
 
