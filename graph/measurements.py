@@ -47,6 +47,7 @@ class WheelIncrement:
             ``graph.noise.wheel_covariance`` adds ``sigma_floor``).
         t0, t1: the interval, s.
         distance: path length driven, m (>= 0).
+        yaw_known: False for a speed-only increment (its yaw sigma is ``SPEED_ONLY_YAW_SIGMA``).
     """
 
     T_ij: np.ndarray
@@ -54,6 +55,7 @@ class WheelIncrement:
     t0: float = 0.0
     t1: float = 0.0
     distance: float = 0.0
+    yaw_known: bool = True
 
 
 @dataclass(frozen=True)
@@ -186,7 +188,7 @@ def integrate_wheel(
         cov[2, :] = cov[:, 2] = 0.0
         cov[2, 2] = SPEED_ONLY_YAW_SIGMA**2
     cov = 0.5 * (cov + cov.T)
-    return WheelIncrement(T, cov, float(t0), float(t1), float(dist.sum()))
+    return WheelIncrement(T, cov, float(t0), float(t1), float(dist.sum()), log.omega is not None)
 
 
 def integrate_gyro(log: ImuLog, t0: float, t1: float, cfg: GraphConfig | GyroNoiseConfig) -> GyroIncrement:

@@ -267,6 +267,8 @@ class SlidingWindowSmoother:
                 init = self._window.estimate(kp) @ np.asarray(wheel.T_ij, dtype=np.float64)
         if not edges and not use_wheel:
             init = self._add_bridge(new, k, kp)
+        elif not edges and not wheel.yaw_known and gyro is None:  # a speed-only wheel leaves the yaw free
+            self._add_bridge(new, k, kp)
         if gyro is not None:
             self._add_gyro(new, k, kp, n, gyro)
         self._raw[k] = self._raw_step(k, kp, edges, wheel)

@@ -166,7 +166,7 @@ def fuse_frames(cfg, frames, stamps, edges, wheel=None, imu=None, visual_baselin
     fusing = (wheel is not None and cfg.sensors.wheel) or (imu is not None and cfg.sensors.gyro)
     sensors = replace(cfg.sensors, wheel=False, gyro=False)
     vis = None
-    if fusing and edges and visual_baseline:
+    if fusing and edges and cfg.sensors.visual and visual_baseline:
         vis = SlidingWindowSmoother(replace(cfg, sensors=sensors), frame_label=label, log_warnings=False)
     notes: list[str] = []
     for n, t in enumerate(stamps):
@@ -201,7 +201,7 @@ def fuse(out, opts: FuseOptions) -> RunResult:
         raise BevfgError("nothing to fuse: give a run directory with edges.csv, or a wheel (speed) log")
     sensors = [f"sensors.{n}=true" for n, log in (("wheel", wheel), ("gyro", imu)) if log is not None]
     sensors.append(f"sensors.visual={'true' if edges else 'false'}")
-    cfg = load_graph_config(opts.graph, (*opts.graph_overrides, *sensors))
+    cfg = load_graph_config(opts.graph, (*sensors, *opts.graph_overrides))  # --set wins (sensors.visual=false)
     gt = _load_gt(opts, seq)
     stamps = _frame_stamps(opts, edge_stamps, seq, gt, [log for log in (wheel, imu) if log is not None])
     frames = sorted(edge_stamps) if edge_stamps else list(range(len(stamps)))

@@ -9,7 +9,7 @@ import pytest
 
 from bevfg.errors import BevfgError
 from bevfg.geometry import se2, se2_inverse, se2_log, se2_relative
-from bevfg.types import RelativePose
+from bevfg.types import RelativePose, WheelLog
 from graph.config import BiasModel, GraphConfig, RobustKernel, SensorsConfig, SmootherKind, load_graph_config
 from graph.errors import GraphInputError
 from graph.measurements import integrate_gyro, integrate_wheel
@@ -335,3 +335,17 @@ def test_calls_that_cannot_be_honoured_raise_clear_errors():
     with pytest.raises(GraphInputError, match="SE\\(2\\)"):
         SlidingWindowSmoother(GraphConfig(), T_w0=np.eye(4))
     assert issubclass(GraphInputError, BevfgError)
+
+
+def test_speed_only_wheel_bridging_a_visual_gap_keeps_the_yaw_determined():
+    gt = straight_line(20)
+    stamps = np.arange(len(gt)) * 0.1
+    t = np.arange(0.0, stamps[-1] + 1e-9, 0.01)
+    speed_only = WheelLog(t, np.full_like(t, 10.0), None)  # 1 m per frame, no yaw rate
+    cfg = load_graph_config("default")
+    wheel = [None] + [integrate_wheel(speed_only, stamps[k - 1], stamps[k], cfg) for k in range(1, len(gt))]
+    edges = exact_edges(gt)
+    edges[10] = []  # frame 10 has no visual edge: the speed-only increment alone would leave its yaw free
+    s = run(cfg, gt, edges, stamps, wheel)
+    assert s.stats.wheel_bridged == 1 and s.stats.velocity_bridged == 1
+    assert pose_err(s.batch().poses, gt) < 1e-3
