@@ -21,7 +21,8 @@ def _straight_drive(seed: int = 0):
     stamps = np.arange(N) * 0.1
     gt = se2(SPEED * stamps, np.zeros(N), np.zeros(N))
     rng = np.random.default_rng(seed)
-    # Edges of realistic noise: 5 cm + 2 % of the baseline forward, 0.3 degrees + 0.1 mrad/m of yaw.
+    # Edges of realistic noise: 5 cm + 2 % of the baseline forward, 3 mrad + 1 mrad/m of yaw
+    # (0.3 degrees on a one-frame edge at 25 m/s).
     sim = VisualSimConfig(base=(0.05, 0.02, 0.003), per_metre=(0.02, 0.01, 0.001))
     edges, _ = simulate_visual_edges(gt, sim, rng)
     wheel = simulate_wheel_log(stamps, gt, rng, 100.0, 0.0, 0.02, 0.002, 0.05)
