@@ -104,6 +104,7 @@ FRONTENDS: dict[str, tuple[str, str]] = {
     "ipm": ("bevfg.frontends.ipm", "IpmFrontEnd"),
     "ipm-level": ("bevfg.frontends.ipm", "LevelledIpmFrontEnd"),
     "classic": ("bevfg.frontends.classic", "ClassicFrontEnd"),
+    "mono-ground": ("bevfg.frontends.mono_ground", "MonoGroundFrontEnd"),
 }
 
 

@@ -1,0 +1,320 @@
+"""``mono-ground``: training-free metric monocular odometry — epipolar motion, scale from the road.
+
+For a frame pair (i, j):
+
+1. **Tracks.** GFTT corners of frame i (a share of them detected inside the road corridor, where
+   texture is weak, with a lower quality level) are tracked into frame j by pyramidal
+   Lucas-Kanade with a forward-backward check (≤ 1 px).
+2. **Rotation and translation direction** from the five-point essential matrix in MAGSAC++ and
+   ``cv2.recoverPose``'s cheirality test (:func:`bevfg.frontends.two_view.essential_motion`).
+3. **Metric scale from the road.** The inliers whose frame-i pixel lies in the road corridor (the
+   calibrated ground plane seen between ``x_range`` ahead and ``corridor_m`` either side, from
+   ``T_body_cam``: camera height and pitch) are fitted with the plane-induced homography of the
+   known R, t (:func:`bevfg.frontends.plane_scale.fit_ground_plane`: 2-point RANSAC, the plane's
+   tilt free within ``max_tilt_deg`` of the calibration with a Gaussian prior, Gauss-Newton in
+   pixels); scale = the camera's height over that plane, in units of the pair's baseline. Cars,
+   kerbs and walls do not follow the road's homography and fall out as outliers; a road that
+   tilts is the free normal.
+4. **Scale that does not jump.** A scale inconsistent (beyond ``gate_sigma`` standard deviations)
+   with the one predicted from the last accepted speed — whose uncertainty grows with
+   ``max_accel`` over the time since — is replaced by that prediction, as is a scale the road
+   could not give (too few road inliers); the edge then carries the prediction's wider
+   covariance (``diagnostics["scale_source"]``: 1 road, 2 predicted). The speed is updated only
+   from road scales of consecutive edges.
+5. **SE(2).** ``X_j = R X_i + s t`` is conjugated into the body frame and projected onto the
+   ground (:func:`bevfg.frontends.two_view.body_motion`). The covariance propagates the
+   Gauss-Newton covariance of the epipolar fit (rotation and direction, from the Sampson
+   distances) and of the scale (from the homography fit) to (x, y, θ), plus ``cov_floor``.
+
+A pair that cannot be solved — too few tracks, an image that did not move (median flow below
+``min_parallax_px``), no essential matrix, too few inliers, or no road scale and no speed to
+predict from — has ``ok`` False, ``failure`` set and an uninformative covariance; it is never
+given a made-up pose.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from bevfg.errors import BevfgError
+from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
+from bevfg.frontends.procrustes import UNINFORMATIVE_COV
+from bevfg.frontends.two_view import body_covariance, body_motion, essential_motion, motion_covariance
+from bevfg.geometry import se2_xyt
+from bevfg.types import Camera, MatchFailure, RelativePose
+
+__all__ = ["MonoGroundFrontEnd", "road_mask"]
+
+
+def road_mask(camera: Camera, x_range: tuple[float, float], corridor_m: float) -> np.ndarray:
+    """(H, W) uint8, 255 where a pixel's ray meets the calibrated ground ``x_range`` ahead and within ±corridor_m."""
+    n, h = ground_normal(camera.T_body_cam)
+    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
+    rays = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1) @ np.linalg.inv(camera.K).T
+    down = rays @ n
+    X = rays * (h / np.where(down > 1e-9, down, np.inf))[:, None]  # on the ground plane, camera frame
+    T = np.asarray(camera.T_body_cam, dtype=np.float64)
+    xb = X @ T[:3, :3].T + T[:3, 3]
+    ok = (down > 1e-9) & (xb[:, 0] >= x_range[0]) & (xb[:, 0] <= x_range[1]) & (np.abs(xb[:, 1]) <= corridor_m)
+    return ok.reshape(camera.height, camera.width).astype(np.uint8) * 255
+
+
+def _tilt(n: np.ndarray, n0: np.ndarray) -> float:
+    """Angle between two unit normals, degrees."""
+    return float(np.degrees(np.arccos(np.clip(float(n @ n0), -1.0, 1.0))))
+
+
+class MonoGroundFrontEnd(FrontEnd):
+    """Essential-matrix motion of a monocular camera with its metric scale from the road plane.
+
+    Args:
+        camera: camera of the native images given to :meth:`encode` (intrinsics and ``T_body_cam``:
+            the camera's height over the ground and its pitch and roll).
+        max_features: GFTT corners per image outside the road corridor.
+        road_features: corners per image inside it (quality level ``road_quality``).
+        x_range: the corridor's extent ahead of the body origin, metres.
+        max_footprint_m: the corridor also ends where one pixel spans more than this along the road
+            (``x² / (f h)``, metres): beyond, the road's texture is not resolved and its tracks are biased.
+        corridor_m: its half-width, metres (kerbs and pavements beyond it are off the road plane).
+        ransac_px: essential-matrix inlier threshold (MAGSAC++), pixels.
+        plane_px: road-homography inlier threshold, pixels.
+        max_tilt_deg: the road plane's largest tilt from the calibrated ground, degrees.
+        tilt_sigma_deg: how far the road's normal may move between pairs (vehicle pitch, changes of grade),
+            sigma in degrees. The tilt prior of a fit is centred on the road normal tracked so far (the
+            calibrated one at first, uncertain by ``calib_tilt_deg``), with sigma
+            ``sqrt(tilt_sigma² + calib_tilt² / (1 + n))`` after n accepted consecutive fits; each moves the
+            tracked normal by ``max(normal_gain, 1 / (1 + n))`` of the way (a running mean, then a moving one).
+        min_matches: fewer tracks or essential inliers gives ok=False.
+        min_road_inliers: fewer road inliers means no road scale for the pair.
+        min_parallax_px: median flow below this gives ok=False (low_parallax).
+        max_accel: the vehicle's largest plausible acceleration, m/s² (scale gate's prediction).
+        gate_sigma: a road scale further than this many sigmas from the prediction is replaced by it.
+        sigma_floor_px: lower bound of the residual sigmas used for the covariances.
+        scale_floor: relative sigma of the scale added in quadrature (the road is not a perfect plane).
+        cov_floor: sigmas (m, m, rad) added in quadrature to every covariance.
+        seed: RANSAC seed (mixed with the frame indices).
+    """
+
+    name = "mono-ground"
+    description = "training-free metric monocular VO: essential matrix for the motion, the road plane for the scale"
+    metric_scale = True
+    has_covariance = True
+
+    def __init__(
+        self,
+        camera: Camera,
+        max_features: int = 1200,
+        road_features: int = 600,
+        road_quality: float = 0.001,
+        x_range: tuple[float, float] = (3.0, 30.0),
+        max_footprint_m: float = 0.5,
+        corridor_m: float = 5.0,
+        ransac_px: float = 1.0,
+        plane_px: float = 1.0,
+        max_tilt_deg: float = 8.0,
+        tilt_sigma_deg: float = 0.3,
+        calib_tilt_deg: float = 0.0,
+        normal_gain: float = 0.1,
+        min_matches: int = 30,
+        min_road_inliers: int = 15,
+        min_parallax_px: float = 0.5,
+        max_accel: float = 4.0,
+        gate_sigma: float = 4.0,
+        sigma_floor_px: float = 0.3,
+        scale_floor: float = 0.02,
+        cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.0005),
+        seed: int = 0,
+    ):
+        n0, h = ground_normal(camera.T_body_cam)
+        if not h > 0:
+            raise BevfgError(f"mono-ground: the camera must be above the ground (T_body_cam height {h:g} m)")
+        self.camera = camera
+        self.K = np.asarray(camera.K, dtype=np.float64)
+        self.K_inv = np.linalg.inv(self.K)
+        self.f = float(np.sqrt(self.K[0, 0] * self.K[1, 1]))
+        self.T_body_cam = np.asarray(camera.T_body_cam, dtype=np.float64)
+        self.n0, self.h = n0, h
+        self.max_features, self.road_features, self.road_quality = int(max_features), int(road_features), road_quality
+        self.x_max = min(float(x_range[1]), float(np.sqrt(max_footprint_m * self.f * h)))
+        self.road = road_mask(camera, (float(x_range[0]), self.x_max), float(corridor_m))
+        if not self.road.any():
+            raise BevfgError("mono-ground: the camera sees no ground in the road corridor (check T_body_cam)")
+        self.off_road = cv2.bitwise_not(self.road)
+        self.ransac_px, self.plane_px = float(ransac_px), float(plane_px)
+        self.max_tilt_deg, self.tilt_sigma_deg = float(max_tilt_deg), float(tilt_sigma_deg)
+        self.normal_gain, self.calib_tilt_deg = float(normal_gain), float(calib_tilt_deg)
+        self.min_matches, self.min_road_inliers = int(min_matches), int(min_road_inliers)
+        self.min_parallax_px = float(min_parallax_px)
+        self.max_accel, self.gate_sigma = float(max_accel), float(gate_sigma)
+        self.sigma_floor_px, self.scale_floor = float(sigma_floor_px), float(scale_floor)
+        self.cov_floor = np.diag(np.square(np.asarray(cov_floor, dtype=np.float64)))
+        self.seed = int(seed)
+        self._speed: tuple[float, float, float] | None = None  # (speed m/s, its sigma, time it was measured)
+        self._last_j = -1
+        self._normal = n0.copy()  # the road normal tracked over accepted fits (prior of the next fit)
+        self._n_fits = 0  # accepted consecutive road fits
+        self._rejected = 0  # road scales rejected in a row by the gate
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "camera_height_m": self.h,
+            "road_x_max_m": self.x_max,
+            "road_fraction": float(np.mean(self.road > 0)),
+            "features": f"{self.max_features} + {self.road_features} road",
+        }
+
+    # ------------------------------------------------------------------ encode
+
+    def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
+        self.check_attitude(attitude)
+        image = np.asarray(image)
+        if image.ndim == 3 and image.shape[2] == 3:
+            gray = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
+        elif image.ndim == 2:
+            gray = np.ascontiguousarray(image, dtype=np.uint8)
+        else:
+            raise BevfgError(f"mono-ground: expected an (H, W, 3) RGB image, got shape {image.shape}")
+        if gray.shape != self.road.shape:
+            raise BevfgError(
+                f"mono-ground: image is {gray.shape[1]}x{gray.shape[0]}, "
+                f"the camera is {self.camera.width}x{self.camera.height}"
+            )
+        pts = []
+        for mask, n, q in ((self.off_road, self.max_features, 0.01), (self.road, self.road_features, self.road_quality)):
+            c = cv2.goodFeaturesToTrack(gray, n, q, 8, mask=mask, blockSize=7)
+            if c is not None:
+                pts.append(c.reshape(-1, 2))
+        kpts = np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 2), np.float32)
+        return FrameCode(int(k), float(t), (gray, kpts))
+
+    # ------------------------------------------------------------------ match
+
+    def correspondences(self, code_i: FrameCode, code_j: FrameCode) -> tuple[np.ndarray, np.ndarray]:
+        """Tracked pixels (M, 2) in frame i and frame j (forward-backward checked)."""
+        (gi, kpts), (gj, _) = code_i.data, code_j.data
+        if len(kpts) < 2:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        lk = {"winSize": (21, 21), "maxLevel": 3, "criteria": term}
+        p0 = kpts.reshape(-1, 1, 2)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(gi, gj, p0, None, **lk)
+        p0b, st_b, _ = cv2.calcOpticalFlowPyrLK(gj, gi, p1, None, **lk)
+        p0, p1, p0b = p0.reshape(-1, 2), p1.reshape(-1, 2), p0b.reshape(-1, 2)
+        H, W = gj.shape
+        good = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(p0b - p0, axis=1) < 1.0)
+        good &= (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1)
+        return p0[good].astype(np.float64), p1[good].astype(np.float64)
+
+    def _normalised(self, p: np.ndarray) -> np.ndarray:
+        return (np.c_[p, np.ones(len(p))] @ self.K_inv.T)[:, :2]
+
+    def _failed(self, code_i, code_j, failure: MatchFailure, diag: dict) -> RelativePose:
+        return RelativePose(code_i.k, code_j.k, np.eye(3), UNINFORMATIVE_COV.copy(), 0.0, False, diag, failure)
+
+    def match(self, code_i: FrameCode, code_j: FrameCode, prior: np.ndarray | None = None) -> RelativePose:
+        """T_ij (pose of frame j seen from frame i) in metres with covariance; never raises on image content.
+
+        ``prior`` is not used. A consecutive pair with a road scale updates the speed that later
+        pairs' scales are gated against (the pipeline matches the consecutive pair first).
+        """
+        p_i, p_j = self.correspondences(code_i, code_j)
+        diag: dict[str, float] = {"n_matches": float(len(p_i))}
+        if len(p_i) < self.min_matches:
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_MATCHES, diag)
+        flow = float(np.median(np.linalg.norm(p_j - p_i, axis=1)))
+        diag["median_flow_px"] = flow
+        if flow < self.min_parallax_px:
+            return self._failed(code_i, code_j, MatchFailure.LOW_PARALLAX, diag)
+        sol = essential_motion(p_i, p_j, self.K, self.ransac_px)
+        if sol is None:
+            return self._failed(code_i, code_j, MatchFailure.ESSENTIAL_FAILED, diag)
+        R, t, inl = sol
+        diag["n_essential_inliers"] = float(inl.sum())
+        if inl.sum() < self.min_matches:
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
+        x_i, x_j = self._normalised(p_i), self._normalised(p_j)
+        px = np.round(p_i).astype(int)
+        on_road = self.road[px[:, 1], px[:, 0]] > 0  # every track in the corridor: the road fit has its own RANSAC
+        plane = fit_road_motion(
+            (x_i[on_road], x_j[on_road]), (x_i[inl & ~on_road], x_j[inl & ~on_road]), R, t, self.f,
+            self._normal, self.h, self.plane_px, self.max_tilt_deg,
+            float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits))), self.sigma_floor_px,
+            self.min_road_inliers,
+        )  # fmt: skip
+        if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
+            plane = None  # beyond the mounting's bound from the calibration, whatever the tracked normal
+        x_i, x_j = x_i[inl], x_j[inl]
+        diag["n_road"] = float(on_road.sum())
+        scale = self._scale(code_i, code_j, plane, diag)
+        if scale is None:
+            return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
+        s, var_s = scale
+        if plane is not None and diag["scale_source"] == 1.0:
+            R, t = plane.R, plane.t
+            cov6 = plane.cov.copy()
+            cov6[5, 5] += (self.scale_floor * s) ** 2
+        else:
+            cov6 = np.zeros((6, 6))
+            cov6[:5, :5], _ = motion_covariance(R, t, x_i, x_j, self.f, self.sigma_floor_px)
+            cov6[5, 5] = var_s
+        T = body_motion(R, t, s, self.T_body_cam)
+        cov = body_covariance(R, t, s, cov6, self.T_body_cam) + self.cov_floor
+        diag.update({"scale": s, "scale_sigma": float(np.sqrt(cov6[5, 5]))})
+        diag["yaw_deg"] = float(np.degrees(se2_xyt(T)[2]))
+        return RelativePose(code_i.k, code_j.k, T, cov, float(inl.sum()), True, diag)
+
+    def _update_speed(self, accepted, road, dt: float, t: float) -> None:
+        """Kalman update of the speed (constant speed, acceleration noise ``max_accel``) by an accepted road scale.
+
+        Three rejected road scales in a row restart the speed from the road (the prediction was wrong).
+        """
+        if accepted is None:
+            self._rejected += road is not None
+            if self._rejected < 3 or road is None:
+                return
+            accepted = road
+        self._rejected = 0
+        z, r = accepted[0] / dt, accepted[1] / dt**2
+        if self._speed is None:
+            self._speed = (z, float(np.sqrt(r)), t)
+            return
+        v, sv, t0 = self._speed
+        p = sv**2 + (self.max_accel * (t - t0)) ** 2
+        gain = p / (p + r)
+        self._speed = (v + gain * (z - v), float(np.sqrt((1 - gain) * p)), t)
+
+    def _scale(self, code_i, code_j, plane, diag: dict) -> tuple[float, float] | None:
+        """(scale, its variance) of the pair: the road's, or the prediction from the last speed (see module doc)."""
+        dt = code_j.t - code_i.t
+        pred = None
+        if self._speed is not None and dt > 0:
+            v, sv, t0 = self._speed
+            gap = max(code_j.t - t0, dt)
+            pred = (v * dt, np.hypot(sv * dt, self.max_accel * gap * dt))
+        road = None
+        if plane is not None:
+            var = plane.sigma**2 + (self.scale_floor * plane.scale) ** 2
+            road = (plane.scale, var)
+            diag.update({"road_scale": plane.scale, "road_tilt_deg": plane.tilt_deg, "road_rms_px": plane.rms_px})
+            diag.update(plane.diagnostics)
+        use = road
+        if road is not None and pred is not None:
+            if abs(road[0] - pred[0]) > self.gate_sigma * np.sqrt(road[1] + pred[1] ** 2):
+                use = None  # a jump: the road fit of this pair is not believed
+        if use is None and pred is not None:
+            use = (pred[0], pred[1] ** 2 + (self.scale_floor * pred[0]) ** 2)
+            diag["scale_source"] = 2.0
+        elif use is not None:
+            diag["scale_source"] = 1.0
+        if code_j.k > self._last_j and dt > 0:  # the consecutive pair: update the speed and the road normal
+            self._update_speed(road if use is road else None, road, dt, code_j.t)
+            if use is road and road is not None:
+                gain = max(self.normal_gain, 1.0 / (1 + self._n_fits))
+                n = (1 - gain) * self._normal + gain * plane.normal
+                self._normal = n / np.linalg.norm(n)
+                self._n_fits += 1
+        self._last_j = max(self._last_j, code_j.k)
+        return use
