@@ -183,7 +183,10 @@ class MonoGroundFrontEnd(FrontEnd):
                 f"the camera is {self.camera.width}x{self.camera.height}"
             )
         pts = []
-        for mask, n, q in ((self.off_road, self.max_features, 0.01), (self.road, self.road_features, self.road_quality)):
+        for mask, n, q in (
+            (self.off_road, self.max_features, 0.01),
+            (self.road, self.road_features, self.road_quality),
+        ):
             c = cv2.goodFeaturesToTrack(gray, n, q, 8, mask=mask, blockSize=7)
             if c is not None:
                 pts.append(c.reshape(-1, 2))
@@ -197,8 +200,13 @@ class MonoGroundFrontEnd(FrontEnd):
         (gi, kpts), (gj, _) = code_i.data, code_j.data
         if len(kpts) < 2:
             return np.zeros((0, 2)), np.zeros((0, 2))
+        return self._klt(gi, gj, kpts)
+
+    @staticmethod
+    def _klt(gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramidal Lucas-Kanade of (N, 2) float32 points from image gi to gj, forward-backward checked."""
         term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        lk = {"winSize": (21, 21), "maxLevel": 3, "criteria": term}
+        lk = {"winSize": (21, 21), "maxLevel": levels, "criteria": term}
         p0 = kpts.reshape(-1, 1, 2)
         p1, st, _ = cv2.calcOpticalFlowPyrLK(gi, gj, p0, None, **lk)
         p0b, st_b, _ = cv2.calcOpticalFlowPyrLK(gj, gi, p1, None, **lk)
@@ -238,12 +246,11 @@ class MonoGroundFrontEnd(FrontEnd):
         x_i, x_j = self._normalised(p_i), self._normalised(p_j)
         px = np.round(p_i).astype(int)
         on_road = self.road[px[:, 1], px[:, 0]] > 0  # every track in the corridor: the road fit has its own RANSAC
-        plane = fit_road_motion(
-            (x_i[on_road], x_j[on_road]), (x_i[inl & ~on_road], x_j[inl & ~on_road]), R, t, self.f,
-            self._normal, self.h, self.plane_px, self.max_tilt_deg,
-            float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits))), self.sigma_floor_px,
-            self.min_road_inliers,
-        )  # fmt: skip
+        tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
+        epi = (x_i[inl & ~on_road], x_j[inl & ~on_road])
+        plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
+        if plane is not None:  # track the road again through the fitted homography, and refit
+            plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
         if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
             plane = None  # beyond the mounting's bound from the calibration, whatever the tracked normal
         x_i, x_j = x_i[inl], x_j[inl]
@@ -285,6 +292,32 @@ class MonoGroundFrontEnd(FrontEnd):
         p = sv**2 + (self.max_accel * (t - t0)) ** 2
         gain = p / (p + r)
         self._speed = (v + gain * (z - v), float(np.sqrt((1 - gain) * p)), t)
+
+    def _road_fit(self, road, epi, R, t, sigma_tilt_deg):
+        return fit_road_motion(
+            road, epi, R, t, self.f, self._normal, self.h, self.plane_px, self.max_tilt_deg, sigma_tilt_deg,
+            self.sigma_floor_px, self.min_road_inliers,
+        )  # fmt: skip
+
+    def _retracked_fit(self, code_i, code_j, p_road, plane, R, t, epi):
+        """The road fit of tracks found again in frame j warped by the first fit's road homography.
+
+        KLT assumes a patch that only translates; a road patch ahead also expands, and its tracks then
+        lag (about 4 % of the flow on rendered roads). In frame j warped onto frame i by the road's
+        homography the road does not move, so the residual tracks are unbiased; the pair is refitted
+        on them (same R, t start). Returns the first fit when the second one fails.
+        """
+        (gi, _), (gj, _) = code_i.data, code_j.data
+        H = self.K @ (plane.R + np.outer(plane.t, plane.normal * plane.scale / self.h)) @ self.K_inv  # i -> j
+        warped = cv2.warpPerspective(gj, H, (gj.shape[1], gj.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        q_i, q_w = self._klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
+        if len(q_i) < self.min_road_inliers:
+            return plane
+        hw = np.c_[q_w, np.ones(len(q_w))] @ H.T
+        q_j = hw[:, :2] / hw[:, 2:3]
+        tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
+        again = self._road_fit((self._normalised(q_i), self._normalised(q_j)), epi, R, t, tilt)
+        return plane if again is None else again
 
     def _scale(self, code_i, code_j, plane, diag: dict) -> tuple[float, float] | None:
         """(scale, its variance) of the pair: the road's, or the prediction from the last speed (see module doc)."""

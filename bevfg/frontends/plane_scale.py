@@ -132,9 +132,14 @@ def _joint_solve(R, t, m, road, epi, f, n0, tilt_sigma, sigma_floor_px, iters=4)
         for k in range(8):
             d = np.zeros(8)
             d[k] = eps[k]
-            J[:, k] = (np.r_[_joint_residuals(d, R, t, m, road, epi, f, n0, tilt_sigma)] - np.r_[
-                _joint_residuals(-d, R, t, m, road, epi, f, n0, tilt_sigma)
-            ]) * w / (2 * eps[k])
+            J[:, k] = (
+                (
+                    np.r_[_joint_residuals(d, R, t, m, road, epi, f, n0, tilt_sigma)]
+                    - np.r_[_joint_residuals(-d, R, t, m, road, epi, f, n0, tilt_sigma)]
+                )
+                * w
+                / (2 * eps[k])
+            )
         info = J.T @ J
         if it == iters:
             return R, t, m, np.linalg.pinv(info, rcond=1e-12)

@@ -3,6 +3,8 @@ scale, a camera pitched off its calibration), failure flags, the scale gate, and
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -39,8 +41,8 @@ def test_plane_scale_known_answer(motion):
     cam = synth.test_camera(width=1226, height=370, f=707.0, T_body_cam=pitched(synth.T_BODY_CAM_FORWARD, 0.02))
     pts = _scene(rng)
     T = se2(*motion)
-    uv0, z0 = _project(cam, np.eye(3), pts)
-    uv1, z1 = _project(cam, T, pts)
+    uv0, _z0 = _project(cam, np.eye(3), pts)
+    uv1, _z1 = _project(cam, T, pts)
     uv0 = uv0 + rng.normal(0, 0.2, uv0.shape)
     uv1 = uv1 + rng.normal(0, 0.2, uv1.shape)
     R, t, inl = essential_motion(uv0, uv1, cam.K)
@@ -162,7 +164,7 @@ def test_kitti06_snippet_consecutive(kitti06_snippet):
     codes = [fe.encode(seq.image(k), k, float(seq.stamps[k])) for k in range(12)]
     est = gt = 0.0
     yaw = gyaw = 0.0
-    for a, b in zip(codes[:-1], codes[1:], strict=True):
+    for a, b in itertools.pairwise(codes):
         rel = fe.match(a, b)
         assert rel.ok, rel.failure
         g = se2_xyt(se3_to_se2(se3_relative(seq.gt_poses[a.k], seq.gt_poses[b.k])))
