@@ -1,10 +1,15 @@
 """NEES of a run's visual edges against ground truth (edges.csv of `bevfg run`).
 
-    python experiments/mono_ground/nees.py OUT_DIR [OUT_DIR ...]
+    python experiments/mono_ground/nees.py OUT_DIR [OUT_DIR ...] [--scale-floor F --run-floor F0]
 
 Per ok edge: e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF: ideal mean 3, median 2.37);
 printed for consecutive edges and for all, with the share of edges inside the chi²(3) 95 % bound,
 and the consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
+
+``--scale-floor F`` recomputes the NEES as if mono-ground's ``scale_floor`` (relative sigma of the
+scale, added in quadrature) were F instead of the run's ``--run-floor`` (default 0.02): the floor
+adds ``(F² - F0²) |t|² u uᵀ`` along the edge's translation direction u. The trajectories do not
+depend on it (the raw chain ignores covariances).
 """
 
 from __future__ import annotations
@@ -20,8 +25,11 @@ from bevfg.geometry import se2, se2_inverse, se2_log
 CHI2_3_95 = 7.815
 
 
-def edge_nees(path: Path) -> dict[str, np.ndarray]:
-    """NEES (N,), consecutive flag (N,) and step ratios of the ok edges of one edges.csv."""
+def edge_nees(path: Path, extra_floor2: float = 0.0) -> dict[str, np.ndarray]:
+    """NEES (N,), consecutive flag (N,) and step ratios of the ok edges of one edges.csv.
+
+    ``extra_floor2``: F² - F0², the change of the squared relative scale floor (see the module doc).
+    """
     nees, cons, ratio = [], [], []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
@@ -30,6 +38,8 @@ def edge_nees(path: Path) -> dict[str, np.ndarray]:
             v = {k: float(row[k]) for k in ("x", "y", "theta", "gt_x", "gt_y", "gt_theta")}
             C = np.array([[float(row[f"cov_{a}{b}"] if f"cov_{a}{b}" in row else row[f"cov_{b}{a}"]) for b in "xyt"]
                           for a in "xyt"])  # fmt: skip
+            d = np.array([v["x"], v["y"], 0.0])
+            C = C + extra_floor2 * np.outer(d, d)
             e = se2_log(se2_inverse(se2(v["x"], v["y"], v["theta"])) @ se2(v["gt_x"], v["gt_y"], v["gt_theta"]))
             nees.append(float(e @ np.linalg.solve(C, e)))
             cons.append(int(row["j"]) - int(row["i"]) == 1)
@@ -37,10 +47,22 @@ def edge_nees(path: Path) -> dict[str, np.ndarray]:
     return {"nees": np.array(nees), "cons": np.array(cons, bool), "ratio": np.array(ratio)}
 
 
-def main(dirs: list[str]) -> None:
+def main(argv: list[str]) -> None:
+    floor = run_floor = None
+    if "--scale-floor" in argv:
+        i = argv.index("--scale-floor")
+        floor = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2 :]
+    run_floor = 0.02
+    if "--run-floor" in argv:
+        i = argv.index("--run-floor")
+        run_floor = float(argv[i + 1])
+        argv = argv[:i] + argv[i + 2 :]
+    extra = 0.0 if floor is None else floor**2 - run_floor**2
+    dirs = argv
     print("run | edges | NEES mean (consecutive) | median | in 95 % | NEES mean (all) | step ratio p10/p50/p90")
     for d in dirs:
-        r = edge_nees(Path(d) / "edges.csv")
+        r = edge_nees(Path(d) / "edges.csv", extra)
         c = r["nees"][r["cons"]]
         p = np.percentile(r["ratio"][r["cons"]], [10, 50, 90])
         print(
