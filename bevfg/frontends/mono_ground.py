@@ -7,15 +7,19 @@ For a frame pair (i, j):
    Lucas-Kanade with a forward-backward check (≤ 1 px).
 2. **Rotation and translation direction** from the five-point essential matrix in MAGSAC++ and
    ``cv2.recoverPose``'s cheirality test (:func:`bevfg.frontends.two_view.essential_motion`).
-3. **Metric scale from the road.** The inliers whose frame-i pixel lies in the road corridor (the
-   calibrated ground plane seen between ``x_range`` ahead and ``corridor_m`` either side, from
-   ``T_body_cam``: camera height and pitch) are fitted with the plane-induced homography of the
-   known R, t (:func:`bevfg.frontends.plane_scale.fit_ground_plane`: 2-point RANSAC, the plane's
-   tilt free within ``max_tilt_deg`` of the calibration with a Gaussian prior, Gauss-Newton in
-   pixels); scale = the camera's height over that plane, in units of the pair's baseline. Cars,
-   kerbs and walls do not follow the road's homography and fall out as outliers; a road that
-   tilts is the free normal.
-4. **Scale that does not jump.** A scale inconsistent (beyond ``gate_sigma`` standard deviations)
+3. **Metric scale from the road.** The tracks whose frame-i pixel lies in the road corridor (the
+   calibrated ground plane seen between ``x_range`` ahead — cut where a pixel spans more than
+   ``max_footprint_m`` of road — and ``corridor_m`` either side, from ``T_body_cam``: camera height
+   and pitch) are fitted with the plane-induced homography of the motion
+   (:func:`bevfg.frontends.plane_scale.fit_road_motion`: RANSAC, then R, t and the plane refined
+   together in pixels, the plane's tilt free within ``max_tilt_deg`` of the calibration with a
+   Gaussian prior centred on the road normal tracked so far); scale = the camera's height over
+   that plane, in units of the pair's baseline. Cars, kerbs and walls do not follow the road's
+   homography and fall out as outliers; a road that tilts is the free normal. The road is then
+   tracked again in frame j warped by that homography (a road patch ahead expands, and plain
+   KLT tracks of it lag) and refitted (:meth:`MonoGroundFrontEnd._retracked_fit`).
+4. **Scale that does not jump.** A constant-speed Kalman filter runs over the consecutive pairs'
+   road scales. A scale inconsistent (beyond ``gate_sigma`` standard deviations)
    with the one predicted from the last accepted speed — whose uncertainty grows with
    ``max_accel`` over the time since — is replaced by that prediction, as is a scale the road
    could not give (too few road inliers); the edge then carries the prediction's wider

@@ -3,17 +3,19 @@
 A calibrated pair gives the camera motion ``X_j = R X_i + s t`` up to the scale s (``|t| = 1``).
 Points of the ground plane ``nᵀ X_i = h`` (n: the plane's unit normal in camera i, pointing
 down; h: the camera's height over it) move by the homography ``R + t mᵀ`` with ``m = (s / h) n``:
-their rays obey ``x_j ~ R x_i + t (mᵀ x_i)``, linear in m. :func:`fit_ground_plane` estimates m
-from the tracked road features — a 2-point RANSAC on the linear equations (hypotheses whose
-normal tilts more than ``max_tilt`` from the calibrated one are dropped), then Gauss-Newton on
-the image-space residuals of the inliers with a Gaussian prior on the tilt — and returns
-``s = h |m|``, the fitted normal (the camera's pitch and roll over the road in this pair) and
-the scale's standard deviation from the fit (``σ² (JᵀJ)⁻¹`` with σ² the inliers' residual
-variance). Working in the image rather than on triangulated points keeps the small-baseline
-pairs honest: a road point that barely moves has a small Jacobian instead of a wild depth.
+their rays obey ``x_j ~ R x_i + t (mᵀ x_i)``, linear in m. :func:`fit_road_motion` screens the
+tracked road features with a free homography in RANSAC, solves m linearly with R and t fixed,
+then refines R, t and m together by Gauss-Newton on the road points' transfer residuals, the
+other epipolar inliers' Sampson distances and a Gaussian prior on the plane's tilt (a plane
+tilted more than ``max_tilt`` from the prior normal is refused). It returns ``s = h |m|``, the
+refined motion, the fitted normal (the camera's pitch and roll over the road in this pair) and
+the covariance of (rotation, direction, scale) from the fit (``σ² (JᵀJ)⁻¹``, each residual
+group weighted by its own variance). Working in the image rather than on triangulated points
+keeps the small-baseline pairs honest: a road point that barely moves has a small Jacobian
+instead of a wild depth.
 
-Everything here is pure numpy on normalised image coordinates (``K⁻¹`` applied); residuals are
-in pixels through the focal length ``f``.
+Coordinates are normalised (``K⁻¹`` applied); residuals are in pixels through the focal length
+``f``. numpy, and OpenCV for the homography's RANSAC.
 """
 
 from __future__ import annotations
