@@ -36,9 +36,9 @@ What the sequence holds:
 - ``imu``: the OXTS rates ``wx, wy, wz`` rotated into the body axes by
   ``R_body_imu = R_body_cam0 R_rect0_imu`` (a fraction of a degree on the shipped rig);
   ``extras["imu_accel"]`` (M, 3): ``ax, ay, az`` rotated the same way, m/s^2.
-- ``wheel``: a speed log ``v`` = the OXTS forward velocity ``vf`` (with ``vl``, turned by the
-  mount's yaw into the body's forward axis) and ``omega`` = the body yaw rate of ``imu`` (the
-  project's wheel type needs one); ``extras["speed"] = {"t", "v_forward", "v_lateral"}``.
+- ``wheel``: a speed-only log (``omega`` None: the yaw comes from the gyro), ``v`` = the OXTS
+  forward velocity ``vf`` and ``v_lat`` its lateral one (``vf``, ``vl`` turned by the mount's yaw
+  into the body axes); also ``extras["speed"] = {"t", "v_forward", "v_lateral"}``.
 """
 
 from __future__ import annotations
@@ -371,4 +371,4 @@ def _logs_at_frames(
     v_fwd = np.cos(yaw) * v[:, 0] - np.sin(yaw) * v[:, 1]
     v_lat = np.sin(yaw) * v[:, 0] + np.cos(yaw) * v[:, 1]
     extras["speed"] = {"t": t_frames, "v_forward": v_fwd, "v_lateral": v_lat}
-    return WheelLog(t_frames, v_fwd, w[:, 2]), ImuLog(t_frames, w[:, 2], w[:, 0], w[:, 1])
+    return WheelLog(t_frames, v_fwd, None, v_lat=v_lat), ImuLog(t_frames, w[:, 2], w[:, 0], w[:, 1])

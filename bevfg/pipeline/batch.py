@@ -9,6 +9,7 @@ file::
     variants:                     # optional: name -> RunOptions fields
       visual: {}
       wheel: {wheel: auto, graph: wheel}
+      imu: {imu: auto, sequences: [drive_0001]}   # a variant may run on some sequences only
 
 Each job writes into ``OUT/<variant>/<sequence>/``. A job runs in a temporary directory
 beside its target and is renamed into place only when complete, so a crash or Ctrl-C
@@ -94,6 +95,25 @@ def expand_sequences(specs) -> list[Path]:
     return out
 
 
+def _variant_sequences(only, names: list[str], where: str) -> set[str]:
+    """The sequence names a variant runs on: all of ``names``, or its ``sequences:`` list.
+
+    A listed name matches a sequence whose name equals it or ends with ``_NAME``; one that
+    matches none is an error naming the known sequences.
+    """
+    if only is None:
+        return set(names)
+    if isinstance(only, str) or not isinstance(only, list) or not only:
+        raise ConfigError(f"{where}: 'sequences' must be a non-empty list of sequence names")
+    chosen = set()
+    for want in map(str, only):
+        hits = [n for n in names if n == want or n.endswith("_" + want)]
+        if not hits:
+            raise ConfigError(f"{where}: no sequence named {want!r} (sequences: {', '.join(names)})")
+        chosen.update(hits)
+    return chosen
+
+
 def jobs_from_spec(spec: str | Path, base: RunOptions | None = None) -> tuple[list[BatchJob], str | None]:
     """Jobs of a batch spec (directory or YAML) -> (jobs, the YAML's ``out`` if any).
 
@@ -125,9 +145,11 @@ def jobs_from_spec(spec: str | Path, base: RunOptions | None = None) -> tuple[li
         if not isinstance(vopts, dict):
             raise ConfigError(f"{spec}: variant {vname!r} must be a mapping of run options")
         where = f"{spec}:variants.{vname}" if spec.is_file() else ""
+        vopts = dict(vopts)
+        only = _variant_sequences(vopts.pop("sequences", None), names, where or str(spec))
         opts = from_dict(RunOptions, {**base_dict, **vopts}, f"{spec}:variants.{vname}")
         check_run_options(opts, where)
-        jobs += [BatchJob(str(vname), str(d), n, opts) for d, n in zip(dirs, names, strict=True)]
+        jobs += [BatchJob(str(vname), str(d), n, opts) for d, n in zip(dirs, names, strict=True) if n in only]
     return jobs, out
 
 

@@ -147,6 +147,7 @@ def test_shared_drive_imu_and_speed(raw_date):
     # Speed: ~9.7 m/s forward; the speed log's path length matches the ground truth's.
     assert wheel.v.mean() == pytest.approx(9.7, abs=0.2)
     assert np.abs(seq.extras["speed"]["v_lateral"]).max() < 0.5
+    assert wheel.speed_only and np.array_equal(wheel.v_lat, seq.extras["speed"]["v_lateral"])
     dist = np.sum(0.5 * (wheel.v[1:] + wheel.v[:-1]) * np.diff(wheel.t))
     assert dist == pytest.approx(path_length(seq.gt_poses)[-1], rel=0.01)
     assert seq.extras["imu_accel"].shape == (108, 3)

@@ -246,6 +246,19 @@ def test_batch_yaml_variants(tiny_sim_root, tmp_path):
         jobs_from_spec(spec)
 
 
+
+def test_batch_variant_runs_on_its_listed_sequences(tiny_sim_root, tmp_path):
+    spec = tmp_path / "batch.yaml"
+    name = jobs_from_spec(tiny_sim_root)[0][0].name
+    spec.write_text(
+        f"sequences: [{tiny_sim_root}]\nvariants:\n  all: {{}}\n  some: {{wheel: auto, sequences: ['{name}']}}\n"
+    )
+    jobs, _ = jobs_from_spec(spec)
+    assert [(j.variant, j.name) for j in jobs] == [("all", name), ("some", name)]
+    spec.write_text(f"sequences: [{tiny_sim_root}]\nvariants:\n  some: {{sequences: [nosuch]}}\n")
+    with pytest.raises(BevfgError, match=f"no sequence named 'nosuch' \\(sequences: {name}\\)"):
+        jobs_from_spec(spec)
+
 class LevelledOracle(OracleFrontEnd):
     """An oracle that, like a levelled network, needs each frame's pitch and roll; it records them."""
 
