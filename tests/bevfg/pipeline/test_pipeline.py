@@ -246,7 +246,6 @@ def test_batch_yaml_variants(tiny_sim_root, tmp_path):
         jobs_from_spec(spec)
 
 
-
 def test_batch_variant_runs_on_its_listed_sequences(tiny_sim_root, tmp_path):
     spec = tmp_path / "batch.yaml"
     name = jobs_from_spec(tiny_sim_root)[0][0].name
@@ -258,6 +257,7 @@ def test_batch_variant_runs_on_its_listed_sequences(tiny_sim_root, tmp_path):
     spec.write_text(f"sequences: [{tiny_sim_root}]\nvariants:\n  some: {{sequences: [nosuch]}}\n")
     with pytest.raises(BevfgError, match=f"no sequence named 'nosuch' \\(sequences: {name}\\)"):
         jobs_from_spec(spec)
+
 
 class LevelledOracle(OracleFrontEnd):
     """An oracle that, like a levelled network, needs each frame's pitch and roll; it records them."""

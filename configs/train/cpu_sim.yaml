@@ -1,6 +1,7 @@
-# The study's base recipe: the cpu network config trained on the simulator's training seeds
-# (the variants cpu, cpu_ukvw, cpu_noprior and cpu_v3 add their overrides to it).
-#   bevfg train experiments/forward_motion/configs/train/cpu_sim.yaml
+# The cpu network config trained from scratch on the simulator's training seeds: the base
+# recipe for a new model on CPU (the forward-motion study's variants cpu, cpu_ukvw,
+# cpu_noprior and cpu_v3 add their overrides to it).
+#   bevfg train cpu_sim
 # Data: bevfg sim --preset train --out data/sim ; bevfg sim --preset val --out data/sim
 # (train = sequences 00-19, seeds 1000+; val = 20-23, seeds 2000+; test 30-33 is never read here)
 network: cpu
