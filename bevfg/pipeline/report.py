@@ -77,9 +77,11 @@ def write_report(out: Path, seq, info: dict, result, plots: list[Path], *, title
         source or f"- sequence: `{seq.root}` ({seq.kind}, {len(seq)} frames, {seq.camera.width}x{seq.camera.height})",
         f"- frames used: {info['frames_used']} of {info['frames']} selected; {info['frames_per_s']:.1f} frames/s",
         f"- front end: {info['frontend']}",
-        f"- front end used: {info['frontend_choice']['frontend']} ({info['frontend_choice']['reason']})",
         f"- fused sensors: {', '.join(info['fused']) or 'none (visual only)'}",
     ]
+    if "frontend_choice" in info:  # (a run's; bevfg fuse re-uses edges and has no choice of its own)
+        choice = info["frontend_choice"]
+        lines.insert(4, f"- front end used: {choice['frontend']} ({choice['reason']})")
     if info["skipped"]:
         lines.append(f"- skipped frames ({len(info['skipped'])}):")
         lines += [f"  - {s['frame']}: {s['reason']}" for s in info["skipped"]]
