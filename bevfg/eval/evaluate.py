@@ -23,7 +23,7 @@ from bevfg.eval._checks import EvalError, as_poses, is_se2, path_dist
 from bevfg.eval.alignment import Align
 from bevfg.eval.association import Association
 from bevfg.eval.association import associate as _associate
-from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, RteRreResult, ate, log2_ratio, rte_rre
+from bevfg.eval.metrics import KITTI_LENGTHS, AteResult, RteRreResult, ate, log2_ratio, path_and_heading, rte_rre
 from bevfg.eval.scale import ScaleDriftResult, ScaleFirstResult, scale_by_first_m, scale_drift
 from bevfg.geometry import se2_to_se3
 from bevfg.types import Trajectory
@@ -142,6 +142,9 @@ class EvalResult:
     log2_ate_se2_sim2: float | None
     scale_drift: ScaleDriftResult
     notes: tuple[str, ...] = ()
+    path_ratio: float | None = None  # estimated path length / ground truth's
+    heading_gt_deg: float | None = None  # accumulated heading change, first to last pose
+    heading_est_deg: float | None = None
     gt: Trajectory | None = field(default=None, repr=False, compare=False)
     est: Trajectory | None = field(default=None, repr=False, compare=False)
 
@@ -173,6 +176,8 @@ class EvalResult:
             "log2_se3_sim3": self.log2_ate_se3_sim3,
             "d_scale": ds if np.isfinite(ds) else None,
             "scale": self.scale_first.scale if self.scale_first else None,
+            "path_ratio": self.path_ratio,
+            "heading_err_deg": None if self.heading_est_deg is None else self.heading_est_deg - self.heading_gt_deg,
             "n_matched": self.n_matched,
             "lengths_m": _lengths_text(self.lengths_m),
         }
@@ -221,6 +226,9 @@ class EvalResult:
             "log2_ate_se3_sim3": self.log2_ate_se3_sim3,
             "log2_ate_se2_sim2": self.log2_ate_se2_sim2,
             "scale_drift": self.scale_drift.to_dict(),
+            "path_ratio": self.path_ratio,
+            "heading_gt_deg": self.heading_gt_deg,
+            "heading_est_deg": self.heading_est_deg,
             "notes": list(self.notes),
         }
         return _finite(out)
@@ -299,6 +307,7 @@ def evaluate(
     r3, r2 = _relative_errors(gt_a, (est_a, est_2d), L, step, planar, T_body_cam, notes)
     a_se3, a_sim3, a_se2, a_sim2 = _absolute_errors(gt_a, (est_a, est_2d), planar)
     sd = _scale_drift(gt_a, est_a, dscale_segment_m, gt_len, notes)
+    ratio, heading_gt, heading_est = path_and_heading(P_gt, as_poses(est_a, "estimate"))
     return EvalResult(
         n_gt=assoc.n_gt,
         n_est=assoc.n_est,
@@ -323,6 +332,9 @@ def evaluate(
         log2_ate_se2_sim2=log2_ratio(a_se2.mean, a_sim2.mean) if planar else None,
         scale_drift=sd,
         notes=tuple(notes),
+        path_ratio=ratio,
+        heading_gt_deg=heading_gt,
+        heading_est_deg=heading_est,
         gt=gt_a,
         est=est_a,
     )

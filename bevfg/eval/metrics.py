@@ -317,3 +317,29 @@ def log2_ratio(ate_rigid: float, ate_sim: float, eps: float = 1e-6) -> float:
     values (centimetres and more) by less than 1e-4.
     """
     return float(np.log2((ate_rigid + eps) / (ate_sim + eps)))
+
+
+def path_and_heading(gt: np.ndarray, est: np.ndarray) -> tuple[float, float, float]:
+    """Path-length ratio and accumulated heading change of two associated trajectories.
+
+    Args:
+        gt, est: (N, 4, 4) body poses (z up), the same frames in the same order.
+    Returns:
+        ``(path_ratio, heading_gt_deg, heading_est_deg)``: the estimate's path length over the
+        ground truth's (positions in 3-D), and each trajectory's heading change from the
+        first pose to the last, summed from the wrapped per-step yaw increments (so a turn of
+        more than 180 degrees is counted in full); yaw of the body's x axis in the ground plane.
+    """
+    gt, est = np.asarray(gt, dtype=np.float64), np.asarray(est, dtype=np.float64)
+    if gt.shape != est.shape or gt.ndim != 3 or gt.shape[1:] != (4, 4) or len(gt) < 2:
+        raise EvalError(
+            f"path_and_heading needs two (N >= 2, 4, 4) pose arrays of one shape, got {gt.shape} and {est.shape}"
+        )
+    gt_len = float(path_dist(gt[:, :3, 3])[-1])
+    ratio = float(path_dist(est[:, :3, 3])[-1]) / gt_len if gt_len > 0 else float("nan")
+
+    def turned(P):
+        yaw = np.arctan2(P[:, 1, 0], P[:, 0, 0])
+        return float(np.rad2deg(np.sum(np.angle(np.exp(1j * np.diff(yaw))))))
+
+    return ratio, turned(gt), turned(est)

@@ -22,6 +22,8 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "log2_se3_sim3": ("log2(SE3/Sim3)", "{:.3f}"),
     "d_scale": ("D_scale", "{:.4f}"),
     "scale": ("scale", "{:.4f}"),
+    "path_ratio": ("path ratio", "{:.3f}"),
+    "heading_err_deg": ("heading err °", "{:+.2f}"),
     "n_matched": ("N", "{:d}"),
     "lengths_m": ("lengths m", "{}"),
 }

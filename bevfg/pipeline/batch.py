@@ -50,6 +50,8 @@ SUMMARY_COLUMNS = tuple(
         "ate_sim3_mean_m",
         "log2_se3_sim3",
         "d_scale",
+        "path_ratio",
+        "heading_err_deg",
         "rte2d_pct",
         "rre2d_deg_per_100m",
         "ate_se2_rmse_m",
