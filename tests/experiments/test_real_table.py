@@ -10,8 +10,9 @@ def test_rows_read_each_job(tmp_path):
     smoothed = {**raw, "rte_pct": 2.0, "heading_err_deg": -0.5}
     job = tmp_path / "auto" / "clip"
     job.mkdir(parents=True)
+    run = {"frontend": {"name": "mono-ground"}, "frontend_choice": {"frontend": "mono-ground"}, "frames_per_s": 4.25}
     metrics = {
-        "run": {"frontend": {"name": "mono-ground"}, "frontend_choice": {"frontend": "mono-ground"}, "frames_per_s": 4.25},
+        "run": run,
         "metrics": {"raw": {"row": raw}, "smoothed": {"row": smoothed}},
     }
     (job / "metrics.json").write_text(json.dumps(metrics))
