@@ -11,6 +11,7 @@ command trains with DistributedDataParallel.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 from pathlib import Path
 
@@ -65,5 +66,6 @@ def run(args: argparse.Namespace) -> int:
             (out / name).unlink(missing_ok=True)
         shutil.rmtree(out / "export", ignore_errors=True)
     final = train(cfg, resume=True, progress=not args.no_progress)
-    print(f"final checkpoint: {final}")
+    if os.environ.get("RANK", "0") == "0":  # under torchrun every rank returns here; one says it
+        print(f"final checkpoint: {final}")
     return 0
