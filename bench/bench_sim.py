@@ -11,7 +11,7 @@ Prints frames per second for, on the same frames of one world:
 with the wall-clock rate, the CPU time per frame (summed over this process's threads and the
 renderer's albedo helper processes, so roughly independent of other load on a shared machine)
 and the 1-minute load average before and after. Compare the rows with each other rather than
-with runs made at other times. The issue's target is 20 frames/s at 640x192 for the full frame.
+with runs made at other times. The target is 20 frames/s at 640x192 for the full frame.
 
 Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T]
 """
