@@ -35,15 +35,15 @@ Preprocessing: optional ``crop=(left, top, width, height)`` and ``resize=(width,
 
 from __future__ import annotations
 
-import datetime as _dt
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from bevfg.data.base import Preprocess, Sequence
-from bevfg.data.files import note, png_size, require_images, require_increasing
-from bevfg.errors import InputFileError, MissingFileError, require_file
+from bevfg.data.files import note, png_size, require_images
+from bevfg.data.oxts import read_oxts_packets
+from bevfg.errors import InputFileError, MissingFileError
 from bevfg.geometry import T_BODY_CAM_FORWARD, camera_to_body, ground_plane_frame, se3
 from bevfg.io import read_imu_csv, read_kitti_calib, read_kitti_poses, read_times, read_wheel_csv
 from bevfg.io.calib import KittiCalib
@@ -288,57 +288,22 @@ def _depth_paths(root: Path, images: list[Path], notes: list[str]) -> list[Path]
 
 # ------------------------------------------------------------------------------- OXTS
 
-#: Field order of a KITTI raw OXTS packet (30 values per line, see the KITTI raw devkit).
-OXTS_FIELDS = (
-    "lat lon alt roll pitch yaw vn ve vf vl vu ax ay az af al au wx wy wz wf wl wu "
-    "pos_accuracy vel_accuracy navstat numsats posmode velmode orimode"
-).split()
-
-
-def _parse_oxts_time(text: str) -> float:
-    """'2011-09-26 13:02:25.964389445' -> POSIX seconds (nanosecond digits kept as a fraction)."""
-    date, _, frac = text.strip().partition(".")
-    t = _dt.datetime.strptime(date, "%Y-%m-%d %H:%M:%S").replace(tzinfo=_dt.timezone.utc).timestamp()
-    return t + (float("0." + frac) if frac else 0.0)
-
 
 def read_oxts(folder: str | Path, frame_stamps: np.ndarray | None = None) -> tuple[WheelLog, ImuLog]:
     """Read KITTI raw OXTS packets -> (speed/yaw-rate log, gyro log).
 
-    ``folder`` holds ``data/%010d.txt`` (30 numbers each, :data:`OXTS_FIELDS`) and
-    ``timestamps.txt``. The OXTS frame is x forward, y left, z up, like ours:
-    ``v = vf`` (m/s), ``omega = wu`` (rad/s about the up axis), ``gyro_z = wz``.
+    ``folder`` holds ``data/%010d.txt`` (30 numbers each, :data:`bevfg.data.oxts.OXTS_FIELDS`)
+    and ``timestamps.txt`` (read and checked by :func:`bevfg.data.oxts.read_oxts_packets`).
+    The OXTS frame is x forward, y left, z up, like ours: ``v = vf`` (m/s), ``omega = wu``
+    (rad/s about the up axis), ``gyro_z = wz``.
 
     Times: when there is one packet per frame (KITTI raw *synced* data) and
     ``frame_stamps`` is given, the packets take the frame times; otherwise their own
     timestamps, shifted so that the first packet is at ``frame_stamps[0]`` (or 0).
     """
-    folder = Path(folder)
-    files = require_images(folder / "data", "*.txt", "OXTS packet")
-    rows = []
-    for f in files:
-        text = f.read_text(encoding="utf-8", errors="replace").split()
-        if len(text) != len(OXTS_FIELDS):
-            raise InputFileError(f, f"expected {len(OXTS_FIELDS)} numbers in an OXTS packet, found {len(text)}", 1)
-        try:
-            rows.append([float(v) for v in text])
-        except ValueError:
-            raise InputFileError(f, "non-numeric value in an OXTS packet", 1) from None
-    data = np.array(rows)
-    col = {name: data[:, k] for k, name in enumerate(OXTS_FIELDS)}
-    if frame_stamps is not None and len(frame_stamps) == len(data):
+    col, t = read_oxts_packets(Path(folder))
+    if frame_stamps is not None and len(frame_stamps) == len(t):
         t = np.asarray(frame_stamps, dtype=np.float64)
     else:
-        ts_file = require_file(folder / "timestamps.txt", "OXTS timestamps")
-        lines = [ln for ln in ts_file.read_text(encoding="utf-8").splitlines() if ln.strip()]
-        if len(lines) != len(data):
-            raise InputFileError(ts_file, f"{len(lines)} timestamps for {len(data)} OXTS packets")
-        t = np.empty(len(lines))
-        for k, ln in enumerate(lines):
-            try:
-                t[k] = _parse_oxts_time(ln)
-            except ValueError:
-                raise InputFileError(ts_file, f"cannot parse timestamp {ln.strip()!r}", k + 1) from None
         t = t - t[0] + (float(frame_stamps[0]) if frame_stamps is not None and len(frame_stamps) else 0.0)
-        require_increasing(ts_file, t, np.arange(1, len(t) + 1))
     return WheelLog(t, col["vf"], col["wu"]), ImuLog(t, col["wz"], col["wx"], col["wy"])
