@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.frontends.images import gray_uint8
 from bevfg.geometry import camera_to_body, se2_xyt, se3, se3_inverse, se3_to_se2
 from bevfg.types import Camera, MatchFailure, RelativePose
 
@@ -151,13 +152,7 @@ class ClassicFrontEnd(FrontEnd):
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
         self.check_attitude(attitude)
-        image = np.asarray(image)
-        if image.ndim == 3 and image.shape[2] == 3:
-            gray = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
-        elif image.ndim == 2:
-            gray = np.ascontiguousarray(image, dtype=np.uint8)
-        else:
-            raise BevfgError(f"classic: expected an (H, W, 3) RGB image, got shape {image.shape}")
+        gray = gray_uint8(image, "classic")
         desc = None
         if self.features == "orb":
             kps, desc = self._orb.detectAndCompute(gray, None)

@@ -43,6 +43,7 @@ import numpy as np
 
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.frontends.images import gray_uint8
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
 from bevfg.frontends.procrustes import UNINFORMATIVE_COV
 from bevfg.frontends.two_view import body_covariance, body_motion, essential_motion, motion_covariance
@@ -174,13 +175,7 @@ class MonoGroundFrontEnd(FrontEnd):
 
     def encode(self, image: np.ndarray, k: int, t: float, attitude=None) -> FrameCode:
         self.check_attitude(attitude)
-        image = np.asarray(image)
-        if image.ndim == 3 and image.shape[2] == 3:
-            gray = cv2.cvtColor(np.ascontiguousarray(image, dtype=np.uint8), cv2.COLOR_RGB2GRAY)
-        elif image.ndim == 2:
-            gray = np.ascontiguousarray(image, dtype=np.uint8)
-        else:
-            raise BevfgError(f"mono-ground: expected an (H, W, 3) RGB image, got shape {image.shape}")
+        gray = gray_uint8(image, "mono-ground")
         if gray.shape != self.road.shape:
             raise BevfgError(
                 f"mono-ground: image is {gray.shape[1]}x{gray.shape[0]}, "
