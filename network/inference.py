@@ -1,4 +1,5 @@
-"""What running a model needs without torch: its input images and camera, the covariance gap factor.
+"""What running a model needs without torch: its input images and camera, the covariance gap factor,
+the hash that identifies its checkpoint file.
 
 Shared by training (:mod:`network.dataset`, :mod:`network.calibrate`) and inference
 (``bevfg.frontends.network``, whose ONNX path does not import torch).
@@ -6,11 +7,23 @@ Shared by training (:mod:`network.dataset`, :mod:`network.calibrate`) and infere
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from bevfg.data.base import crop_camera
 from bevfg.types import Camera
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (model cards record its first 16 digits for each file)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def input_size(net_cfg) -> tuple[int, int]:

@@ -40,6 +40,7 @@ from bevfg.config import to_dict
 from bevfg.errors import BevfgError
 from bevfg.types import Camera
 from network.export import ENCODER_FILE, MATCHER_FILE, OPSET, export_onnx
+from network.inference import file_sha256
 from network.model import BEVOdometryNet
 
 __all__ = ["CachedPair", "cache_key", "cache_root", "cached_onnx_pair", "file_sha256"]
@@ -63,15 +64,6 @@ def cache_root() -> Path:
         return Path(os.environ["BEVFG_CACHE"]).expanduser()
     xdg = os.environ.get("XDG_CACHE_HOME")
     return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "bevfg"
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _code_hash() -> str:

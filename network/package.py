@@ -7,7 +7,6 @@ is encoded once), and ``OUT/model_card.json`` (config, data, steps, metrics, siz
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -19,13 +18,14 @@ from bevfg.config import to_dict
 from bevfg.io import atomic_write_text
 from network.checkpoint import camera_to_dict, load_checkpoint, model_from_checkpoint
 from network.dataset import input_camera
+from network.inference import file_sha256
 
 #: Model-card fields package_model writes itself (everything else is an extra field).
 _GENERATED = ("name", "created", "network", "network_config", "camera", "training", "validation", "parameters", "files")
 
 
 def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return file_sha256(path)[:16]
 
 
 def package_model(

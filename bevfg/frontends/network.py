@@ -69,22 +69,25 @@ def _missing_checkpoint(model: Path, ckpt_path: Path, camera: Camera, backend: s
     )
 
 
-def _card_checkpoint(card: dict, ckpt_path: Path) -> dict | None:
+def _card_checkpoint(card: dict, ckpt_path: Path, sha256: str | None = None) -> dict | None:
     """What the ONNX backend needs of ``ckpt_path`` (model.pt), read from its model card without torch.
 
     Returns a dict with the checkpoint's ``network_config``, ``train_config`` and ``state`` (its
     step) plus ``net_cfg`` (the NetworkConfig) and ``camera`` (the network input's Camera), or None
-    when the card lacks them or its recorded sha256 of model.pt is not this file's.
+    when the card lacks them or its recorded sha256 of model.pt is not this file's (``sha256``,
+    its :func:`network.inference.file_sha256` when the caller has it).
     """
-    import hashlib
-
     from bevfg.config import from_dict
     from network.config import NetworkConfig
 
     recorded = card.get("files", {}).get("model.pt", {}).get("sha256")
     if not recorded or "network_config" not in card or "camera" not in card:
         return None
-    if hashlib.sha256(ckpt_path.read_bytes()).hexdigest()[: len(recorded)] != recorded:
+    if sha256 is None:
+        from network.inference import file_sha256
+
+        sha256 = file_sha256(ckpt_path)
+    if sha256[: len(recorded)] != recorded:
         return None
     c = card["camera"]
     camera = Camera(np.array(c["K"]), np.array(c["T_body_cam"]), int(c["width"]), int(c["height"]))
@@ -123,7 +126,7 @@ class NetworkFrontEnd(FrontEnd):
     pose_head = "procrustes"  # the network config's pose_head this front end runs
 
     def __init__(self, camera: Camera, model: str | Path, backend: str = "onnx", device: str = "cpu"):
-        from network.inference import input_camera, preprocess
+        from network.inference import file_sha256, input_camera, preprocess
 
         model = Path(model)
         if not model.exists():
@@ -137,7 +140,8 @@ class NetworkFrontEnd(FrontEnd):
             self.card = json.loads((model / "model_card.json").read_text())
         # The ONNX backend reads the configs from the model card when it describes this model.pt
         # (no torch import: ~190 MB of the run's memory); the torch backend rebuilds the network.
-        light = _card_checkpoint(self.card, ckpt_path) if backend == "onnx" else None
+        self._ckpt_sha256 = file_sha256(ckpt_path) if backend == "onnx" else None
+        light = _card_checkpoint(self.card, ckpt_path, self._ckpt_sha256) if backend == "onnx" else None
         if light is not None:
             self.net, self.ckpt, cfg, self.trained_camera = None, light, light["net_cfg"], light["camera"]
         else:
@@ -191,14 +195,14 @@ class NetworkFrontEnd(FrontEnd):
                 )
             self.onnx_dir = model
         else:  # graphs baked for another camera: a pair for this one, from the cache (exported on first use)
-            from network.onnx_cache import cached_onnx_pair, file_sha256
+            from network.onnx_cache import cached_onnx_pair
 
             net = self.net
             if net is None:  # configs came from the model card: the export needs the network itself
                 from network.checkpoint import model_from_checkpoint
 
                 net, _ = model_from_checkpoint(ckpt_path)
-            self.onnx_dir = cached_onnx_pair(net, self.input_camera, file_sha256(ckpt_path)).directory
+            self.onnx_dir = cached_onnx_pair(net, self.input_camera, self._ckpt_sha256).directory
         onnx = OnnxOdometry.from_dir(self.onnx_dir)
         if onnx.needs_attitude != self.needs_attitude:
             raise BevfgError(
