@@ -28,7 +28,7 @@ import numpy as np
 
 from bevfg.config import save_config, to_dict
 from bevfg.errors import BevfgError, InputFileError, require_file
-from bevfg.geometry import se2, se3_to_se2
+from bevfg.geometry import se2
 from bevfg.pipeline.run import RunResult
 from bevfg.types import MatchFailure, RelativePose, Trajectory
 
@@ -88,9 +88,17 @@ def _load_gt(opts: FuseOptions, seq) -> Trajectory | None:
 
     path = opts.gt or (str(Path(opts.run_dir) / "gt.tum") if opts.run_dir else "")
     if path and (opts.gt or Path(path).is_file()):
-        tr = read_tum(path)
-        return Trajectory(tr.stamps, se3_to_se2(tr.poses))
-    return seq.gt_trajectory(se2=True) if seq is not None else None
+        return read_tum(path)  # 3-D, scored as bevfg run scores it (the devkit's protocol, planar beside)
+    return seq.gt_trajectory(se2=False) if seq is not None else None
+
+
+def _camera_mount(opts: FuseOptions, seq) -> np.ndarray | None:
+    """The camera mount (4, 4) the devkit's RTE is scored on: the sequence's, else the run's."""
+    from bevfg.eval.report import read_camera_mount
+
+    if seq is not None:
+        return seq.camera.T_body_cam
+    return read_camera_mount(opts.run_dir) if opts.run_dir else None
 
 
 def _log(spec: str, seq, attr: str, reader, what: str):
@@ -209,14 +217,16 @@ def fuse(out, opts: FuseOptions) -> RunResult:
     trajs, smoother, notes = fuse_frames(cfg, frames, stamps, edges, wheel, imu)
     elapsed = time.perf_counter() - t_start
     out = Path(out)
-    (out / "plots").mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # plots/ appears with its first plot
     write_trajectory_files(out, trajs, gt)
     stamp_of = dict(zip((int(k) for k in frames), (float(t) for t in stamps), strict=True))
     atomic_write_text(out / "edges.csv", edges_csv_text(edges, stamp_of, None))
     result = RunResult(out, trajs, frames_per_s=len(frames) / max(elapsed, 1e-9))
     results = {}
     if gt is not None:
-        result.metrics, result.table, results = evaluate_run(gt, trajs, lengths=opts.lengths)
+        result.metrics, result.table, results = evaluate_run(
+            gt, trajs, lengths=opts.lengths, T_body_cam=_camera_mount(opts, seq)
+        )
     inputs = {"run_dir": opts.run_dir, "sequence": opts.sequence, "wheel": opts.wheel, "imu": opts.imu}
     info = {
         "inputs": inputs,
