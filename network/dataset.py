@@ -20,8 +20,8 @@ from bevfg.types import Camera
 from network.inference import crop_rows, input_camera, input_size, preprocess
 
 
-def open_training_sequences(specs, where: str) -> list:
-    """Open every sequence named by ``specs``; all need ground truth.
+def open_training_sequences(specs, where: str, need_gt: bool = True) -> list:
+    """Open every sequence named by ``specs``; all need ground truth unless ``need_gt`` is False.
 
     Each spec is a sequence directory, a dataset root (all its sequences), or a glob
     pattern of either (``data/sim/sequences/1?``).
@@ -40,7 +40,7 @@ def open_training_sequences(specs, where: str) -> list:
             raise ConfigError(f"{where}: no sequences found under {spec}")
         for d in dirs:
             seq = open_sequence(d)
-            if seq.gt_se2 is None:
+            if need_gt and seq.gt_se2 is None:
                 raise ConfigError(f"{where}: sequence {d} has no ground-truth poses; training needs them")
             seqs.append(seq)
     return seqs

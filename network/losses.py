@@ -20,13 +20,15 @@ __all__ = ["attitude_loss", "depth_bin_targets", "depth_ce", "match_ce", "match_
 
 
 def pose_loss(
-    T_pred: torch.Tensor, T_gt: torch.Tensor, alpha: float = 10.0
+    T_pred: torch.Tensor, T_gt: torch.Tensor, alpha: float = 10.0, weight: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """L1 pose loss between predicted and ground-truth ``T_ij``.
 
     Args:
-        T_pred: (B, 3, 3) predicted SE(2) poses; T_gt: (B, 3, 3) ground truth.
+        T_pred: (B, 3, 3) predicted SE(2) poses; T_gt: (B, 3, 3) ground truth (or pseudo-labels).
         alpha: weight of the angle term, metres per radian.
+        weight: (B,) non-negative per-pair weights (a pseudo-label's confidence), or None (all 1):
+            the loss and its parts are then the weighted means ``sum(w l) / sum(w)``.
     Returns:
         ``(loss, parts)``: scalar loss; parts has detached batch means ``tx``, ``ty`` (m)
         and ``theta`` (rad) of the absolute errors.
@@ -38,8 +40,15 @@ def pose_loss(
     ey = (T_pred[:, 1, 2] - T_gt[:, 1, 2]).abs()
     d = se2_theta(T_pred) - se2_theta(T_gt)
     et = wrap_angle(d).abs()
-    loss = (ex + ey + alpha * et).mean()
-    return loss, {"tx": ex.mean().detach(), "ty": ey.mean().detach(), "theta": et.mean().detach()}
+    if weight is None:
+        mean = torch.mean
+    else:
+        if weight.shape != ex.shape:
+            raise ValueError(f"weight must be (B,) = {tuple(ex.shape)}, got {tuple(weight.shape)}")
+        w = weight.to(ex.dtype)
+        mean = lambda e: (w * e).sum() / w.sum().clamp(min=1e-12)  # noqa: E731
+    loss = mean(ex + ey + alpha * et)
+    return loss, {"tx": mean(ex).detach(), "ty": mean(ey).detach(), "theta": mean(et).detach()}
 
 
 # ----------------------------------------------------------------------------- match supervision

@@ -32,6 +32,7 @@ from network.checkpoint import TrainState, build_model, init_from_checkpoint, re
 from network.config import NetworkConfig, load_network_config
 from network.dataset import FrameStore, open_training_sequences
 from network.distributed import PhaseDDP, Process, check_batch_fits, mean_over_ranks, shard, start_process
+from network.labels import PseudoTargets
 from network.losses import attitude_loss, depth_ce, match_ce, match_loss, pose_loss
 from network.mirror import check_mirror_symmetric, mirror_batch, mirror_flags
 from network.pairs import PairPools, build_pools, pair_targets, sample_epoch
@@ -50,7 +51,9 @@ class TrainingData:
     """A run's sequences, frame stores and candidate pairs, and the fixed validation pairs.
 
     ``val_pairs`` (V, 3) rows (sequence, i, j) and ``val_targets`` (V, 3, 3) their true ``T_ij``;
-    the validation fields are None when the run has no validation sequences.
+    the validation fields are None when the run has no validation sequences. ``pseudo``: pair
+    targets and weights that take the place of the training sequences' ground truth (None: train
+    on the ground truth, every pair of weight 1).
     """
 
     train_seqs: list
@@ -60,33 +63,52 @@ class TrainingData:
     val_store: FrameStore | None
     val_pairs: np.ndarray | None
     val_targets: np.ndarray | None
+    pseudo: PseudoTargets | None = None
+
+    def _poses(self, s: int) -> np.ndarray:
+        """(N, 3, 3) the trajectory the pair targets of training sequence ``s`` come from."""
+        seq = self.train_seqs[s]
+        return seq.gt_se2 if self.pseudo is None else self.pseudo.of(seq).poses
 
     def targets(self, rows: np.ndarray) -> np.ndarray:
-        """True ``T_ij`` (B, 3, 3) of training pairs ``rows`` (B, 3) (sequence, i, j)."""
-        return np.concatenate([pair_targets(self.train_seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in rows])
+        """Target ``T_ij`` (B, 3, 3) of training pairs ``rows`` (B, 3) (sequence, i, j)."""
+        return np.concatenate([pair_targets(self._poses(s), np.array([[i, j]])) for s, i, j in rows])
+
+    def weights(self, rows: np.ndarray) -> np.ndarray | None:
+        """Pose-loss weights (B,) of training pairs ``rows`` (B, 3); None without pseudo-labels."""
+        if self.pseudo is None:
+            return None
+        return np.array([self.pseudo.of(self.train_seqs[s]).pair_weights(np.array([[i, j]]))[0] for s, i, j in rows])
 
     def roots(self) -> dict:
         """The sequence directories, as a checkpoint stores them."""
         return {"train": [str(s.root) for s in self.train_seqs], "val": [str(s.root) for s in self.val_seqs]}
 
 
-def open_training_data(cfg: TrainConfig, net_cfg: NetworkConfig) -> TrainingData:
-    """Open the sequences of ``cfg.data``, build the pair pools and draw the validation pairs."""
-    train_seqs = open_training_sequences(cfg.data.train, "data.train")
+def open_training_data(cfg: TrainConfig, net_cfg: NetworkConfig, pseudo: PseudoTargets | None = None) -> TrainingData:
+    """Open the sequences of ``cfg.data``, build the pair pools and draw the validation pairs.
+
+    With ``pseudo`` the training sequences need no ground truth: the pools come from their
+    pseudo trajectories, less the pairs of weight 0.
+    """
+    train_seqs = open_training_sequences(cfg.data.train, "data.train", need_gt=pseudo is None)
     val_seqs = open_training_sequences(cfg.data.val, "data.val") if cfg.data.val else []
     store = FrameStore(train_seqs, net_cfg, augment=cfg.data.augment, seed=cfg.seed)
     if cfg.optim.depth_weight > 0:
         store.require_depth()
     if cfg.data.mirror_prob > 0:
         check_mirror_symmetric(store.camera, f"data.mirror_prob {cfg.data.mirror_prob} ({train_seqs[0].root})")
-    pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in train_seqs]
+    if pseudo is None:
+        pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in train_seqs]
+    else:
+        pools = [pseudo.of(s).restrict(build_pools(pseudo.of(s).poses, cfg.data.pairs)) for s in train_seqs]
     val_store = FrameStore(val_seqs, net_cfg, augment=False, seed=cfg.seed, camera=store.camera) if val_seqs else None
     val_pairs = val_targets = None
     if val_store is not None:
         val_pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in val_seqs]
         val_pairs = sample_epoch(val_pools, cfg.data.val_pairs, cfg.data.pairs, cfg.seed + 7919, 0)
         val_targets = np.concatenate([pair_targets(val_seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in val_pairs])
-    return TrainingData(train_seqs, val_seqs, store, pools, val_store, val_pairs, val_targets)
+    return TrainingData(train_seqs, val_seqs, store, pools, val_store, val_pairs, val_targets, pseudo)
 
 
 def _save_run_files(out: Path, cfg: TrainConfig, net_cfg: NetworkConfig, pools: list[PairPools]) -> None:
@@ -208,25 +230,29 @@ class _Trainer:
         return m
 
     def _inputs(self, batch: np.ndarray, b: int) -> tuple:
-        """This rank's share of the batch ``batch`` (B, 3) at ``b``: images (b, 3, H, W) x 2, true steps
-        (b, 3, 3), attitude (2b, 2) and depth targets, or None (b = B / ranks pairs)."""
+        """This rank's share of the batch ``batch`` (B, 3) at ``b``: images (b, 3, H, W) x 2, target steps
+        (b, 3, 3), attitude (2b, 2), depth targets and pose-loss weights (b,), or None (b = B / ranks pairs)."""
         cfg, store, dev, epoch = self.cfg, self.data.store, self.proc.device, self.state.epoch
         index = shard(len(batch), self.proc)
         rows = batch[index]
         targets = self.data.targets(rows)
         img_i, img_j = store.batch(rows, augment_seed=(epoch, b), device=dev, index=index, size=len(batch))
         T_gt = torch.as_tensor(targets, dtype=torch.float32, device=dev)
-        att = store.attitude_batch(rows, dev) if self.net_cfg.attitude != "none" else None
+        att_source = "true" if self.data.pseudo is None else self.data.pseudo.attitude_source
+        att = store.attitude_batch(rows, dev, source=att_source) if self.net_cfg.attitude != "none" else None
         depth = store.depth_batch(rows, dev) if cfg.optim.depth_weight > 0 else None
         flip = mirror_flags(len(batch), cfg.data.mirror_prob, (cfg.seed, 1361, 0, epoch, b))[index]
         if flip.any():
             img_i, img_j, T_gt, att, depth = mirror_batch(flip, img_i, img_j, T_gt, att, depth)
-        return img_i, img_j, T_gt, att, depth
+        w = self.data.weights(rows)
+        w = None if w is None else torch.as_tensor(w, dtype=torch.float32, device=dev)
+        return img_i, img_j, T_gt, att, depth, w
 
-    def _loss(self, est, T_gt, att, depth) -> tuple[torch.Tensor, dict]:
-        """The pose loss plus each supervision the config weights (its parts by name, for the log)."""
+    def _loss(self, est, T_gt, att, depth, w=None) -> tuple[torch.Tensor, dict]:
+        """The pose loss (a mean weighted by ``w`` (B,) when given) plus each supervision the config
+        weights (its parts by name, for the log)."""
         o = self.cfg.optim
-        loss, parts = pose_loss(est.T_ij.float(), T_gt, alpha=o.alpha)
+        loss, parts = pose_loss(est.T_ij.float(), T_gt, alpha=o.alpha, weight=w)
         if o.match_weight > 0:
             parts["match"] = match_loss(est, T_gt, self.net_cfg)
             loss = loss + o.match_weight * parts["match"]
@@ -248,14 +274,14 @@ class _Trainer:
         """One optimiser step on the batch ``batch`` (B, 3) at ``b`` (this rank takes its shard): log row, seconds."""
         cfg, state = self.cfg, self.state
         t0 = time.perf_counter()
-        img_i, img_j, T_gt, att, depth = self._inputs(batch, b)
+        img_i, img_j, T_gt, att, depth, w = self._inputs(batch, b)
         gct = state.step < cfg.optim.gct_steps
         use_valid = cfg.use_valid and state.step >= cfg.optim.gkp_steps
         module = self.ddp.module_for((gct, use_valid))
         with torch.autocast(self.proc.device.type, dtype=torch.bfloat16, enabled=self.use_amp):
             est = module(img_i, img_j, R_ij_gt=T_gt[:, :2, :2] if gct else None, use_valid=use_valid,
                          return_depth=cfg.optim.depth_weight > 0, attitude=att)  # fmt: skip
-        loss, parts = self._loss(est, T_gt, att, depth)
+        loss, parts = self._loss(est, T_gt, att, depth, w)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.ddp.after_backward()  # gradients: the mean over ranks
@@ -301,8 +327,12 @@ class _Trainer:
         return False
 
 
-def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
-    """Train (or resume) a run. Returns the path of the final checkpoint."""
+def train(cfg: TrainConfig, resume: bool = True, progress: bool = True, pseudo: PseudoTargets | None = None) -> Path:
+    """Train (or resume) a run. Returns the path of the final checkpoint.
+
+    ``pseudo``: pair targets and weights in place of the training sequences' ground truth
+    (:mod:`network.labels`; ``bevfg adapt``).
+    """
     check_train_config(cfg)
     proc = start_process(cfg.device, cfg.threads)
     check_batch_fits(cfg.optim.batch_size, proc)
@@ -312,7 +342,7 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True) -> Path:
     torch.manual_seed(cfg.seed)
     net_cfg = load_network_config(cfg.network, cfg.network_overrides)
     check_network_fits(cfg, net_cfg)
-    data = open_training_data(cfg, net_cfg)
+    data = open_training_data(cfg, net_cfg, pseudo)
     if proc.main:
         _save_run_files(out, cfg, net_cfg, data.pools)
     run = _Trainer(cfg, net_cfg, proc, data, resume)
