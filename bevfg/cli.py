@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("bevfg.commands.sim", "render synthetic driving sequences (KITTI layout, wheel/IMU logs)"),
     "data": ("bevfg.commands.data", "inspect datasets on disk (KITTI, NCLT, Oxford RobotCar, sim)"),
     "train": ("bevfg.commands.train", "train the BEV-DWPVO front end from a config"),
+    "adapt": ("bevfg.commands.adapt", "fine-tune a model on your own unlabelled footage (speed or geometric labels)"),
     "export": ("bevfg.commands.export", "export a checkpoint to ONNX (encoder + matcher) with a model card"),
     "run": ("bevfg.commands.run", "run odometry over one recorded sequence: trajectories, metrics, plots"),
     "fuse": ("bevfg.commands.fuse", "the graph back end alone: wheel/IMU logs and/or a run's edges.csv"),

@@ -1,7 +1,7 @@
 """The rule for an existing output directory, the same for every command that writes one.
 
 A command writes into OUT when it does not exist or is empty. A non-empty OUT that holds the
-command's own results is continued by the commands that resume (`batch`, `sim`, `train`:
+command's own results is continued by the commands that resume (`adapt`, `batch`, `sim`, `train`:
 finished work is skipped) and refused by the others (`run`, `export`); one that holds
 anything else is refused by all. ``--force`` writes into it anyway (files of the same name are
 replaced). The refusal names OUT, what it found there and the way out, before any work starts.
@@ -20,9 +20,10 @@ OWN_RESULTS: dict[str, tuple[str, ...]] = {
     "sim": ("sequences", "poses", "splits", ".partial"),
     "train": ("last.ckpt", "final.ckpt", "log.csv", "network.yaml"),
     "export": ("model_card.json", "model.pt", "encoder.onnx"),
+    "adapt": ("adapt.json", "train/last.ckpt", "labels/*.npz"),
 }
 #: The commands that continue their own results in OUT.
-RESUMES = ("batch", "sim", "train")
+RESUMES = ("adapt", "batch", "sim", "train")
 
 
 def holds_results_of(out: Path) -> list[str]:
