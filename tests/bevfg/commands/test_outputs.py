@@ -72,10 +72,14 @@ def test_out_dir_rule(tmp_path):
     (batch / "default" / "00").mkdir(parents=True)
     (batch / "default" / "00" / "metrics.json").write_text("{}")
     check_out_dir(batch, "batch")  # an unfinished batch (no summary yet) resumes
+    adapted = tmp_path / "a"
+    (adapted / "train").mkdir(parents=True)
+    (adapted / "train" / "last.ckpt").write_text("")
+    check_out_dir(adapted, "adapt")  # an interrupted adaptation resumes
     other = tmp_path / "o"
     other.mkdir()
     (other / "notes.txt").write_text("mine")
-    for command in ("run", "batch", "sim", "train", "export"):
+    for command in ("run", "batch", "sim", "train", "adapt", "export"):
         with pytest.raises(BevfgError, match=r"other files \(notes.txt\).*--force"):
             check_out_dir(other, command)
 
