@@ -75,6 +75,11 @@ def test_tiny_adaptation_lowers_the_pseudo_label_error_and_resumes(tiny_model, t
     fe = NetworkFrontEnd(s.camera, out, backend="torch")
     a, b = fe.encode(s.image(0), 0, 0.0), fe.encode(s.image(3), 3, 0.3)
     assert np.isfinite(fe.match(a, b).T_ij).all()
+    # and its card puts the camera it was adapted on inside its domain (--frontend auto takes it)
+    from bevfg.pipeline.domain import check_domain, image_is_grey, model_domain
+
+    checks = check_domain(model_domain(out), s.camera, s.kind, image_is_grey(s.image(0)))
+    assert all(c.ok for c in checks), [c for c in checks if not c.ok]
 
 
 def test_speed_labels_on_a_clip_without_a_speed_log_are_refused(kitti06_snippet, tmp_path, capsys):
