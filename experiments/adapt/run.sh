@@ -14,7 +14,8 @@ RAW=$DATA/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync
 K06=$DATA/kitti06_snippet
 K07=$DATA/kitti07_snippet
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
-bevfg() { python -m bevfg "$@"; }
+PY=${PYTHON:-.venv/bin/python}  # the project's environment
+bevfg() { "$PY" -m bevfg "$@"; }
 
 # (a) speed labels from the raw drive's OXTS forward speed and gyro; (b) geometric labels on 07.
 bevfg adapt models/bevdwpvo-cpu "$RAW" --out "$OUT/a_raw_speed" --labels speed --no-progress "$@"
@@ -29,6 +30,6 @@ for clip in k06:$K06 k07:$K07 raw:$RAW; do
   name=${clip%%:*}; dir=${clip#*:}
   run shipped models/bevdwpvo-cpu "$name" "$dir"
   run a_raw_speed "$OUT/a_raw_speed" "$name" "$dir"
-  [ "$name" = k07 ] || run b_07_geometric "$OUT/b_07_geometric" "$name" "$dir"
+  run b_07_geometric "$OUT/b_07_geometric" "$name" "$dir"
 done
-python -m experiments.adapt.table "$OUT/runs" --out "$OUT/table.md"
+"$PY" -m experiments.adapt.table "$OUT/runs" --out "$OUT/table.md"
