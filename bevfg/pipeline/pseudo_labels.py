@@ -42,6 +42,7 @@ __all__ = [
     "resolve_source",
     "sequence_labels",
     "speed_labels",
+    "step_table",
 ]
 
 
