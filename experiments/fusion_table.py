@@ -1,11 +1,17 @@
-"""The fusion table of docs/graph.md: one run's edges re-fused with each sensor, via ``bevfg fuse``.
+"""The fusion tables of docs/graph.md: runs' edges re-fused with each sensor, via ``bevfg fuse``.
 
-For a run directory of ``bevfg run`` on a simulator sequence (its edges.csv and gt.tum) and the
-sequence's own logs, prints RTE (%), RRE (°/100 m) and the final position drift (m) of the
-online and batch outputs for: dead reckoning (wheel v + omega; speed + gyro), the visual raw
-chain and graph, and the graph with each sensor added::
+For each ``--drive RUN SEQUENCE`` (a run directory of ``bevfg run`` and the sequence it ran
+on, whose own logs are the vehicle's), prints RTE (%; the devkit's 3-D figure on the camera
+poses where the ground truth is 3-D, as ``bevfg run`` scores), RRE (°/100 m) and the final
+position drift (m, both trajectories from their first pose) of the online and batch
+outputs for: dead reckoning (wheel v + omega; speed + gyro), the visual raw chain and
+graph, and the graph with each sensor added. A sequence whose wheel log is speed-only (a
+KITTI raw drive: the OXTS forward and lateral velocity) has no v + omega rows; its "wheel"
+is that speed log. Each drive's table ends with the fused outputs that are worse than the
+visual graph's output of the same kind on RRE::
 
-    .venv/bin/python -m experiments.fusion_table --run runs/seq90 --sequence data/sim/sequences/90 --out /tmp/ft
+    .venv/bin/python -m experiments.fusion_table --out /tmp/ft \\
+        --drive runs/seq90 data/sim/sequences/90
 """
 
 from __future__ import annotations
@@ -30,54 +36,89 @@ VARIANTS = [
     ("visual + wheel", "wheel", "auto", "", (), ("online", "batch")),
     ("visual + gyro", "wheel_gyro", "", "auto", (), ("online", "batch")),
     ("visual + wheel + gyro", "wheel_gyro", "auto", "auto", (), ("online", "batch")),
+    ("visual + speed + gyro", "wheel_gyro", "speed", "auto", (), ("online", "batch")),
     (
-        "visual + wheel + gyro, bias state",
+        "visual + wheel + gyro, bias allowance",
         "wheel_gyro",
         "auto",
         "auto",
-        ("gyro.bias_model=state",),
+        ("gyro.bias_model=allowance",),
         ("online", "batch"),
     ),
-    ("visual + speed + gyro", "wheel_gyro", "speed", "auto", (), ("online", "batch")),
 ]
 
 
-def _final_drift(tr, gt) -> float:
+def final_drift(tr, gt) -> float:
     """Final position error (m), both trajectories expressed from their first pose, matched by stamp."""
-    idx = np.searchsorted(gt.stamps, tr.stamps[-1])
+    i0 = min(int(np.searchsorted(gt.stamps, tr.stamps[0] - 1e-6)), len(gt) - 1)
+    i1 = min(int(np.searchsorted(gt.stamps, tr.stamps[-1] - 1e-6)), len(gt) - 1)
     e = se2_inverse(tr.poses[0]) @ tr.poses[-1]
-    g = se2_inverse(gt.poses[0]) @ gt.poses[min(idx, len(gt) - 1)]
+    g = se2_inverse(gt.poses[i0]) @ gt.poses[i1]
     return float(np.hypot(*(e[:2, 2] - g[:2, 2])))
+
+
+def _rows_for(seq) -> list[tuple]:
+    """The variants this sequence's logs allow (a speed-only wheel log: its speed is "wheel")."""
+    rows = []
+    for v in VARIANTS:
+        name, graph, wheel, imu, sets, outputs = v
+        if seq.wheel.omega is None:
+            if name == "dead reckoning: wheel v + omega" or (wheel == "speed" and not name.startswith("dead")):
+                continue
+            wheel = "auto" if wheel == "speed" else wheel
+        rows.append((name, graph, wheel, imu, sets, outputs))
+    return rows
+
+
+def drive_table(run: str, sequence: str, out: Path, overrides=()) -> tuple[list[str], dict]:
+    """Markdown rows of one drive and {(variant, output): (RTE, RRE, drift)}."""
+    seq = open_sequence(sequence)
+    out.mkdir(parents=True, exist_ok=True)
+    speed = write_wheel_csv(out / "speed.csv", WheelLog(seq.wheel.t, seq.wheel.v, None))
+    gt = seq.gt_trajectory(se2=True)
+    lines, res = [], {}
+    for n, (name, graph, wheel, imu, sets, outputs) in enumerate(_rows_for(seq)):
+        opts = FuseOptions(
+            run_dir=run,
+            sequence=sequence,
+            wheel=str(speed) if wheel == "speed" else wheel,
+            imu=imu,
+            graph=graph,
+            graph_overrides=(*sets, *overrides),
+            plots=False,
+        )
+        r = fuse(out / f"v{n}", opts)
+        for o in outputs:
+            m = r.metrics[o]["row"]
+            res[(name, o)] = (m["rte_pct"], m["rre_deg_per_100m"], final_drift(r.trajectories[o], gt))
+            rte, rre, drift = res[(name, o)]
+            lines.append(f"| {name} | {o} | {rte:.2f} | {rre:.2f} | {drift:.2f} |")
+    return lines, res
+
+
+def worse_heading(res: dict) -> list[str]:
+    """Fused outputs whose RRE exceeds the visual graph's output of the same kind."""
+    bad = []
+    for (name, o), (_, rre, _) in res.items():
+        if name.startswith("visual +") and "allowance" not in name and rre > res[("visual graph", o)][1] + 5e-3:
+            bad.append(f"{name} ({o}): RRE {rre:.2f} > visual graph {res[('visual graph', o)][1]:.2f}")
+    return bad
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", required=True)
-    ap.add_argument("--sequence", required=True)
+    ap.add_argument("--drive", nargs=2, action="append", required=True, metavar=("RUN", "SEQUENCE"))
     ap.add_argument("--out", required=True)
+    ap.add_argument("--set", action="append", default=[], help="graph override for every variant")
     args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    seq = open_sequence(args.sequence)
-    speed = write_wheel_csv(out / "speed.csv", WheelLog(seq.wheel.t, seq.wheel.v, None))
-    gt = seq.gt_trajectory(se2=True)
-    print("| variant | output | RTE % | RRE °/100 m | final drift m |")
-    print("|---|---|---|---|---|")
-    for n, (name, graph, wheel, imu, sets, outputs) in enumerate(VARIANTS):
-        opts = FuseOptions(
-            run_dir=args.run,
-            sequence=args.sequence,
-            wheel=str(speed) if wheel == "speed" else wheel,
-            imu=imu,
-            graph=graph,
-            graph_overrides=sets,
-            plots=False,
-        )
-        res = fuse(out / f"v{n}", opts)
-        for o in outputs:
-            m = res.metrics[o]["row"]
-            drift = _final_drift(res.trajectories[o], gt)
-            print(f"| {name} | {o} | {m['rte_pct']:.2f} | {m['rre_deg_per_100m']:.2f} | {drift:.2f} |")
+    for d, (run, sequence) in enumerate(args.drive):
+        lines, res = drive_table(run, sequence, Path(args.out) / f"d{d}", args.set)
+        print(f"\n{sequence} (edges of {run})\n")
+        print("| variant | output | RTE % | RRE °/100 m | final drift m |")
+        print("|---|---|---|---|---|")
+        print("\n".join(lines))
+        bad = worse_heading(res)
+        print("\nfused heading worse than the visual graph's: " + ("; ".join(bad) if bad else "none"), flush=True)
 
 
 if __name__ == "__main__":

@@ -101,7 +101,9 @@ class WheelNoiseConfig:
 
     sigma_along: float = 0.02  # forward noise, m/sqrt(m): variance grows by sigma^2 per metre driven
     sigma_lateral: float = 0.05  # lateral noise (slip, lever arm to the axle), m/sqrt(m)
-    sigma_yaw_per_m: float = 0.002  # yaw noise from driving, rad/sqrt(m)
+    # Yaw noise from driving, rad/sqrt(m): covers a left/right wheel-scale asymmetry of a few
+    # 1e-3 over a 1.6 m track (a systematic 2 mrad per metre; docs/graph.md).
+    sigma_yaw_per_m: float = 0.01
     sigma_yaw_per_rad: float = 0.05  # yaw noise from turning, rad/sqrt(rad)
     scale_model: ScaleModel = ScaleModel.STATE
     scale_error: float = 0.02  # 1-sigma systematic scale error: the allowance, or the prior sigma of the state
@@ -125,10 +127,10 @@ class WheelNoiseConfig:
 class GyroNoiseConfig:
     """Gyro yaw increments: white rate noise plus a bias (see BiasModel)."""
 
-    noise_density: float = 0.001  # rad/s/sqrt(Hz): angle random walk, var = density^2 * dt
+    noise_density: float = 0.0005  # rad/s/sqrt(Hz): angle random walk, var = density^2 * dt
     bias_model: BiasModel = BiasModel.STATE
     bias_sigma: float = 0.005  # rad/s: bias bound (allowance) or prior sigma of the first bias state
-    bias_random_walk: float = 0.0001  # rad/s/sqrt(s): drift of the bias state between frames
+    bias_random_walk: float = 0.0002  # rad/s/sqrt(s): drift of the bias state between frames
     sigma_floor: float = 0.0001  # rad, added in quadrature to every increment
     max_gap: float = 0.5  # s; a longer gap between gyro samples inside an interval is an error
 
@@ -156,7 +158,14 @@ class SensorsConfig:
 
 @dataclass(frozen=True)
 class GraphConfig:
-    """The sliding-window Pose2 graph. See docs/graph.md."""
+    """The sliding-window Pose2 graph. See docs/graph.md.
+
+    The defaults are those of the shipped configs: ``GraphConfig()`` is
+    ``configs/graph/default.yaml`` (visual edges only); ``wheel.yaml`` differs from it only
+    in the sensors it switches on, ``wheel_gyro.yaml`` also in ``wheel.sigma_yaw_per_m``
+    (0.1: with a gyro the yaw is the gyro's), ``no_kernel.yaml`` in ``visual.kernel``
+    (``tests/graph/test_config.py`` holds them to that).
+    """
 
     window: int = 20  # frames kept in the fixed-lag window (older frames are marginalised)
     max_visual_edges: int = 3  # K: visual edges per new frame, to the K most recent frames offered

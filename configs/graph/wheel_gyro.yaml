@@ -1,7 +1,8 @@
-# Visual edges + wheel odometry + gyro yaw increments with a bounded-bias allowance.
-# bias_model: state (a bias state B(k)) suits logs where something fixes the bias (a
-# standstill, an absolute heading); with relative yaw sources only it is barely observable
-# and the online output swings with each update of its estimate (docs/graph.md).
+# Visual edges + wheel odometry + gyro yaw increments with an estimated gyro bias state.
+# The bias state keeps an uncalibrated gyro (the simulator's: bias std 0.003 rad/s) from
+# turning the heading; bias_model: allowance treats the bias as white noise per interval,
+# smooths the online output of a fast drive better, but suits only a calibrated gyro (bias
+# well under bias_sigma; docs/graph.md, "The gyro bias").
 window: 20
 max_visual_edges: 3
 smoother: incremental
@@ -11,15 +12,16 @@ visual:
 wheel:
   sigma_along: 0.02
   sigma_lateral: 0.05     # m/sqrt(m): KITTI's body origin is not on the rear axle
-  sigma_yaw_per_m: 0.01   # rad/sqrt(m): covers a left/right wheel-scale asymmetry (docs/graph.md)
+  sigma_yaw_per_m: 0.1    # rad/sqrt(m): the yaw is the gyro's; the wheels' left/right asymmetry
+                          # (a systematic few mrad per metre) would pull the bias state (docs/graph.md)
   sigma_yaw_per_rad: 0.05
   scale_model: state      # estimate one scale state S (allowance: inflate each increment)
   scale_error: 0.02       # prior sigma of the scale state
 gyro:
-  noise_density: 0.001     # rad/s/sqrt(Hz)
-  bias_model: allowance    # none | allowance | state
+  noise_density: 0.0005    # rad/s/sqrt(Hz): the simulator's 2e-4, KITTI's OXTS 4e-4 (docs/graph.md)
+  bias_model: state        # none | allowance | state
   bias_sigma: 0.005        # rad/s: the bias bound (allowance), the first state's prior (state)
-  bias_random_walk: 0.0001 # rad/s/sqrt(s), bias_model: state only
+  bias_random_walk: 0.0002 # rad/s/sqrt(s), bias_model: state only (the simulator's)
   sigma_floor: 0.0001      # rad
   max_gap: 0.5             # s
 sensors:

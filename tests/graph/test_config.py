@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from bevfg.errors import ConfigError
@@ -20,9 +22,24 @@ def test_named_configs_differ_where_they_should():
     assert not load_graph_config("default").sensors.wheel
     assert load_graph_config("wheel").sensors.wheel and not load_graph_config("wheel").sensors.gyro
     g = load_graph_config("wheel_gyro")
-    assert g.sensors.wheel and g.sensors.gyro and g.gyro.bias_model is BiasModel.ALLOWANCE
+    assert g.sensors.wheel and g.sensors.gyro and g.gyro.bias_model is BiasModel.STATE
     assert load_graph_config("no_kernel").visual.kernel is RobustKernel.NONE
     assert load_graph_config("default").visual.kernel is not RobustKernel.NONE
+
+
+def test_dataclass_defaults_are_the_shipped_configs():
+    """GraphConfig() in Python gives what the shipped YAML files give, but for what each one is for."""
+    base = GraphConfig()
+    assert load_graph_config("default") == base
+    wheel, wheel_gyro = load_graph_config("wheel"), load_graph_config("wheel_gyro")
+    assert wheel.wheel == base.wheel and wheel.gyro == base.gyro
+    assert dataclasses.replace(wheel, sensors=base.sensors) == base
+    # With the gyro on, the wheel's yaw is left to the gyro (its one difference).
+    assert wheel_gyro.gyro == base.gyro and wheel_gyro.wheel.sigma_yaw_per_m == 0.1
+    assert dataclasses.replace(wheel_gyro.wheel, sigma_yaw_per_m=base.wheel.sigma_yaw_per_m) == base.wheel
+    no_kernel = load_graph_config("no_kernel")
+    assert dataclasses.replace(no_kernel, visual=base.visual) == base
+    assert no_kernel.visual == dataclasses.replace(base.visual, kernel=RobustKernel.NONE)
 
 
 def test_path_and_overrides():

@@ -150,9 +150,9 @@ def test_noise_floors_are_added_once():
     gc = dataclasses.replace(cfg.gyro, bias_model=BiasModel.NONE)
     t = np.arange(0.0, 2.0, 0.01)
     inc = integrate_gyro(ImuLog(t, np.zeros_like(t)), 0.5, 0.6, gc)
-    expected = np.sqrt(gc.noise_density**2 * 0.1 + gc.sigma_floor**2)  # 3.32e-4 rad with the defaults
+    expected = np.sqrt(gc.noise_density**2 * 0.1 + gc.sigma_floor**2)  # 1.87e-4 rad with the defaults
     assert noise.gyro_noise(inc, gc).sigmas()[0] == pytest.approx(expected, rel=1e-9)
-    assert expected == pytest.approx(3.317e-4, rel=1e-3)
+    assert expected == pytest.approx(1.871e-4, rel=1e-3)  # sqrt(5e-4^2 0.1 + 1e-4^2)
 
 
 def test_speed_only_log_takes_its_arcs_from_the_gyro():

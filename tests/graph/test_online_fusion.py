@@ -1,4 +1,4 @@
-"""The online and fixed-lag outputs of the fused graph on a fast straight drive (no zigzag)."""
+"""The fused graph on a fast straight drive: each gyro bias model's online, fixed-lag and batch outputs."""
 
 from __future__ import annotations
 
@@ -46,18 +46,30 @@ def _fuse(cfg, stamps, edges, wheel, imu) -> SlidingWindowSmoother:
     return s
 
 
+def _final_error(s: SlidingWindowSmoother, name: str, gt: np.ndarray) -> float:
+    return float(np.hypot(*(getattr(s, name)().poses[-1, :2, 2] - gt[-1, :2, 2])))
+
+
 @pytest.mark.slow
-def test_shipped_wheel_gyro_online_output_does_not_zigzag():
+def test_gyro_bias_models_on_a_fast_straight_drive():
     gt, stamps, edges, wheel, imu = _straight_drive()
     assert np.sqrt(np.mean(_lateral_steps(gt) ** 2)) < 1e-9
     cfg = load_graph_config("wheel_gyro")
+    assert cfg.gyro.bias_model is BiasModel.STATE
+    no_gyro = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, gyro=False))
+    without = _fuse(no_gyro, stamps, edges, wheel, imu)
+    # The shipped bias state: the gyro never makes the final position worse than leaving it
+    # out (about 28 m against 44 m: the bias is known only as well as the visual and wheel yaw
+    # give its slope). Its online and fixed-lag outputs swing laterally with each update of
+    # the bias estimate; the batch solve, one bias for the drive, stays smooth.
     s = _fuse(cfg, stamps, edges, wheel, imu)
+    for name in ("online", "smoothed", "batch"):
+        assert _final_error(s, name, gt) < _final_error(without, name, gt), name
+    assert np.sqrt(np.mean(_lateral_steps(s.online().poses) ** 2)) > 0.2
+    assert np.sqrt(np.mean(_lateral_steps(s.batch().poses) ** 2)) <= 0.05
+    # The allowance (for a calibrated gyro, as this ideal one is): no swing in any output.
+    allowance = dataclasses.replace(cfg, gyro=dataclasses.replace(cfg.gyro, bias_model=BiasModel.ALLOWANCE))
+    s = _fuse(allowance, stamps, edges, wheel, imu)
     for name in ("online", "smoothed", "batch"):
         lat = _lateral_steps(getattr(s, name)().poses)
         assert np.sqrt(np.mean(lat**2)) <= 0.05, name
-    # The bias state (the former default) on the same drive: the online output swings
-    # laterally with each update of the bias estimate, the batch solve stays smooth.
-    state = dataclasses.replace(cfg, gyro=dataclasses.replace(cfg.gyro, bias_model=BiasModel.STATE))
-    s = _fuse(state, stamps, edges, wheel, imu)
-    assert np.sqrt(np.mean(_lateral_steps(s.online().poses) ** 2)) > 0.2
-    assert np.sqrt(np.mean(_lateral_steps(s.batch().poses) ** 2)) <= 0.05
