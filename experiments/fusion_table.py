@@ -70,14 +70,16 @@ def _rows_for(seq) -> list[tuple]:
     return rows
 
 
-def drive_table(run: str, sequence: str, out: Path, overrides=()) -> tuple[list[str], dict]:
-    """Markdown rows of one drive and {(variant, output): (RTE, RRE, drift)}."""
+def drive_table(run: str, sequence: str, out: Path, overrides=(), only=()) -> tuple[list[str], dict]:
+    """Markdown rows of one drive and {(variant, output): (RTE, RRE, drift)} (the variants in ``only``)."""
     seq = open_sequence(sequence)
     out.mkdir(parents=True, exist_ok=True)
     speed = write_wheel_csv(out / "speed.csv", WheelLog(seq.wheel.t, seq.wheel.v, None))
     gt = seq.gt_trajectory(se2=True)
     lines, res = [], {}
     for n, (name, graph, wheel, imu, sets, outputs) in enumerate(_rows_for(seq)):
+        if only and name not in only:
+            continue
         opts = FuseOptions(
             run_dir=run,
             sequence=sequence,
@@ -100,8 +102,9 @@ def worse_heading(res: dict) -> list[str]:
     """Fused outputs whose RRE exceeds the visual graph's output of the same kind."""
     bad = []
     for (name, o), (_, rre, _) in res.items():
-        if name.startswith("visual +") and "allowance" not in name and rre > res[("visual graph", o)][1] + 5e-3:
-            bad.append(f"{name} ({o}): RRE {rre:.2f} > visual graph {res[('visual graph', o)][1]:.2f}")
+        vis = res.get(("visual graph", o))
+        if vis and name.startswith("visual +") and "allowance" not in name and rre > vis[1] + 5e-3:
+            bad.append(f"{name} ({o}): RRE {rre:.2f} > visual graph {vis[1]:.2f}")
     return bad
 
 
@@ -110,9 +113,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--drive", nargs=2, action="append", required=True, metavar=("RUN", "SEQUENCE"))
     ap.add_argument("--out", required=True)
     ap.add_argument("--set", action="append", default=[], help="graph override for every variant")
+    ap.add_argument("--only", action="append", default=[], help="a variant (row name) to run; default all")
     args = ap.parse_args(argv)
     for d, (run, sequence) in enumerate(args.drive):
-        lines, res = drive_table(run, sequence, Path(args.out) / f"d{d}", args.set)
+        lines, res = drive_table(run, sequence, Path(args.out) / f"d{d}", args.set, args.only)
         print(f"\n{sequence} (edges of {run})\n")
         print("| variant | output | RTE % | RRE °/100 m | final drift m |")
         print("|---|---|---|---|---|")

@@ -2,7 +2,7 @@
 
 A straight drive at ``--speed`` m/s (10 Hz, ``--frames`` frames) with simulated visual edges of
 realistic noise, wheel odometry and an ideal gyro, through ``configs/graph/wheel_gyro.yaml``
-with each ``bias_model``. Prints the per-step lateral RMS of the online, fixed-lag and batch
+with each ``bias_model`` and with the gyro off. Prints the per-step lateral RMS of the online, fixed-lag and batch
 outputs, the final position error, and how well the online output's lateral steps are
 predicted by the change of the bias estimate times its lever arm ``v t^2 / 2`` (the lateral
 shift of a pose ``t`` s after the start when the heading slope changes by ``db``)::
@@ -29,8 +29,8 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def run(speed: float, frames: int, bias_model: BiasModel, window: int, seed: int) -> dict:
-    """One drive through the shipped wheel_gyro config with ``bias_model``; the figures of the docstring."""
+def run(speed: float, frames: int, bias_model: BiasModel | None, window: int, seed: int) -> dict:
+    """One drive through the shipped wheel_gyro config with ``bias_model`` (None: the gyro off)."""
     stamps = np.arange(frames) * 0.1
     gt = se2(speed * stamps, np.zeros(frames), np.zeros(frames))
     rng = np.random.default_rng(seed)
@@ -38,7 +38,10 @@ def run(speed: float, frames: int, bias_model: BiasModel, window: int, seed: int
     wheel = simulate_wheel_log(stamps, gt, rng, 100.0, 0.0, 0.02, 0.002, 0.05)
     imu = simulate_imu_log(stamps, gt, rng, 100.0, 0.0, 0.0)
     base = load_graph_config("wheel_gyro", [f"window={window}"])
-    cfg = dataclasses.replace(base, gyro=dataclasses.replace(base.gyro, bias_model=bias_model))
+    if bias_model is None:
+        cfg = dataclasses.replace(base, sensors=dataclasses.replace(base.sensors, gyro=False))
+    else:
+        cfg = dataclasses.replace(base, gyro=dataclasses.replace(base.gyro, bias_model=bias_model))
     s = SlidingWindowSmoother(cfg, log_warnings=False)
     b_online = []
     for k in range(frames):
@@ -73,11 +76,13 @@ def main(argv: list[str] | None = None) -> None:
     print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|---|")
     variants = [(BiasModel.STATE, 20), (BiasModel.STATE, args.frames), (BiasModel.ALLOWANCE, 20), (BiasModel.NONE, 20)]
+    variants.append((None, 20))
     for bm, window in variants:
         r = run(args.speed, args.frames, bm, window, args.seed)
         corr = f"{r['corr']:.3f}" if "corr" in r else "-"
+        name = bm.value if bm else "gyro off"
         print(
-            f"| {bm.value} | {window} | {r['online']:.3f} | {r['smoothed']:.3f} | {r['batch']:.3f} | "
+            f"| {name} | {window} | {r['online']:.3f} | {r['smoothed']:.3f} | {r['batch']:.3f} | "
             f"{r['online_final_m']:.1f} | {r['batch_final_m']:.1f} | {corr} |"
         )
 
