@@ -7,8 +7,8 @@ truth: 5 % of the baseline forward, 0.3 degrees of yaw, 2 % gross outliers.
 
 Online outputs are held to the best single source on RTE, RRE and final drift; batch
 outputs on RTE and RRE. The final drift of the batch outputs with the gyro is not held: on
-this drive it is 1.3-1.5 m against the visual graph's 0.8 m (a heading offset of about 0.4
-degrees left by the first seconds, while the bias is still unknown; docs/graph.md).
+this drive it is 1.4-1.5 m against the visual graph's 0.8 m (a heading offset left by the
+first seconds, while the bias is still unknown; docs/graph.md).
 """
 
 from __future__ import annotations
