@@ -38,6 +38,8 @@ given a made-up pose.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -64,6 +66,45 @@ def road_mask(camera: Camera, x_range: tuple[float, float], corridor_m: float) -
     xb = X @ T[:3, :3].T + T[:3, 3]
     ok = (down > 1e-9) & (xb[:, 0] >= x_range[0]) & (xb[:, 0] <= x_range[1]) & (np.abs(xb[:, 1]) <= corridor_m)
     return ok.reshape(camera.height, camera.width).astype(np.uint8) * 255
+
+
+@dataclass(frozen=True)
+class _Tracks:
+    """The tracks that reached a frame j: ``pts`` (N, D + 1, 2) their pixels in frames j, j-1, ..., j-D
+    (NaN before a track began) and ``grays`` the images of frames j-1, j-2, ... they were tracked from."""
+
+    pts: np.ndarray
+    grays: tuple[np.ndarray, ...]
+
+    def column(self, gray: np.ndarray) -> int | None:
+        """The column d ≥ 1 of ``pts`` that holds the frame whose image is ``gray`` (by identity); None if none."""
+        return next((d + 1 for d, g in enumerate(self.grays) if g is gray), None)
+
+    def pairs(self, d: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (M, 2) in frame j-d and in frame j of the tracks that go back d frames."""
+        ok = ~np.isnan(self.pts[:, d, 0])
+        return self.pts[ok, d].copy(), self.pts[ok, 0].copy()
+
+
+@dataclass
+class _Frame:
+    """A frame's payload: the (H, W) grey image, its GFTT corners (N, 2) float32 and, once the frame
+    has been matched with the one before it, the tracks that reached it."""
+
+    gray: np.ndarray
+    corners: np.ndarray
+    tracks: _Tracks | None = None
+
+
+def _near(p: np.ndarray, q: np.ndarray, shape: tuple[int, int], radius: int) -> np.ndarray:
+    """(N,) bool: pixels p (N, 2) within about ``radius`` px (cells of radius/2, dilated by one) of any of q (M, 2)."""
+    cell = max(radius // 2, 1)
+    occ = np.zeros((shape[0] // cell + 3, shape[1] // cell + 3), np.uint8)
+    qc = np.clip(np.floor(q / cell).astype(int) + 1, 0, None)
+    occ[np.minimum(qc[:, 1], occ.shape[0] - 1), np.minimum(qc[:, 0], occ.shape[1] - 1)] = 1
+    occ = cv2.dilate(occ, np.ones((3, 3), np.uint8))
+    pc = np.floor(p / cell).astype(int) + 1
+    return occ[pc[:, 1], pc[:, 0]] > 0
 
 
 def _tilt(n: np.ndarray, n0: np.ndarray) -> float:
@@ -100,6 +141,12 @@ class MonoGroundFrontEnd(FrontEnd):
         scale_floor: relative sigma of the scale added in quadrature (the road is not a perfect plane).
         cov_floor: sigmas (m, m, rad) added in quadrature to every covariance.
         seed: RANSAC seed (mixed with the frame indices).
+        track_depth: how many frames back a frame's track table reaches: pairs (j - d, j) with
+            d ≤ track_depth take their correspondences from it (the graph's skip edges).
+        road_on_skips: fit the road on skip edges too. By default a skip edge (a pair whose frame j
+            was matched before) takes the scale predicted from the speed, as soon as there is one,
+            without a road fit: on the KITTI 06 snippet its road scales were further from the
+            truth than the prediction (mean |ratio - 1| 4.7 % against 4.2 % at k-2).
     """
 
     name = "mono-ground"
@@ -131,6 +178,8 @@ class MonoGroundFrontEnd(FrontEnd):
         scale_floor: float = 0.02,
         cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.0005),
         seed: int = 0,
+        track_depth: int = 3,
+        road_on_skips: bool = False,
     ):
         n0, h = ground_normal(camera.T_body_cam)
         if not h > 0:
@@ -156,6 +205,8 @@ class MonoGroundFrontEnd(FrontEnd):
         self.sigma_floor_px, self.scale_floor = float(sigma_floor_px), float(scale_floor)
         self.cov_floor = np.diag(np.square(np.asarray(cov_floor, dtype=np.float64)))
         self.seed = int(seed)
+        self.track_depth = int(track_depth)
+        self.road_on_skips = bool(road_on_skips)
         self._speed: tuple[float, float, float] | None = None  # (speed m/s, its sigma, time it was measured)
         self._last_j = -1
         self._normal = n0.copy()  # the road normal tracked over accepted fits (prior of the next fit)
@@ -190,20 +241,70 @@ class MonoGroundFrontEnd(FrontEnd):
             if c is not None:
                 pts.append(c.reshape(-1, 2))
         kpts = np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 2), np.float32)
-        return FrameCode(int(k), float(t), (gray, kpts))
+        return FrameCode(int(k), float(t), _Frame(gray, kpts))
 
     # ------------------------------------------------------------------ match
 
     def correspondences(self, code_i: FrameCode, code_j: FrameCode) -> tuple[np.ndarray, np.ndarray]:
-        """Tracked pixels (M, 2) in frame i and frame j (forward-backward checked)."""
-        (gi, kpts), (gj, _) = code_i.data, code_j.data
-        if len(kpts) < 2:
+        """Tracked pixels (M, 2) in frame i and frame j (forward-backward checked).
+
+        The first pair a frame j is matched in (the pipeline's consecutive pair) tracks frame i's
+        points into it: off the road corridor the tracks that reached frame i, topped up with frame
+        i's own corners where no track is near, up to ``max_features``; in it frame i's own road
+        corners (``road_features``; the road fit and its re-tracking start from corners, as a
+        pair of fresh tracks does). One KLT pass per frame. Frame j keeps them with their
+        positions in the ``track_depth`` frames before it (:class:`_Tracks`), and a later pair
+        (i', j) with i' among those frames takes its correspondences from that table instead of
+        tracking again. Any other pair tracks frame i's corners afresh.
+        """
+        fi, fj = code_i.data, code_j.data
+        if fj.tracks is None:
+            fj.tracks = self._track_on(fi, fj)
+            return fj.tracks.pairs(1)
+        d = fj.tracks.column(fi.gray)
+        if d is not None:
+            return fj.tracks.pairs(d)
+        if len(fi.corners) < 2:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        return self._klt(gi, gj, kpts)
+        return self._klt(fi.gray, fj.gray, fi.corners)
+
+    def _track_on(self, fi: _Frame, fj: _Frame) -> _Tracks:
+        """Frame i's tracks off the road, topped up by its corners, and its road corners, tracked into
+        frame j: the table of frame j."""
+        prev = fi.tracks
+        old = prev.pts if prev is not None else np.zeros((0, self.track_depth + 1, 2))
+        old = old[~self._on_road(old[:, 0])]  # the corridor takes the frame's own road corners
+        fresh = fi.corners.astype(np.float64)
+        if len(old) and len(fresh):
+            fresh = fresh[~_near(fresh, old[:, 0], fi.gray.shape, 8)]
+        keep = []
+        for region, cap in ((False, self.max_features), (True, self.road_features)):
+            n_old = int(np.sum(self._on_road(old[:, 0]) == region))
+            idx = np.flatnonzero(self._on_road(fresh) == region)  # GFTT's order: strongest first
+            keep.append(idx[: max(cap - n_old, 0)])
+        fresh = fresh[np.sort(np.concatenate(keep))]
+        hist = np.full((len(fresh), old.shape[1], 2), np.nan)
+        hist[:, 0] = fresh
+        pts = np.concatenate([old, hist])
+        if len(pts) < 2:
+            return _Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,))
+        ok, p_j = self._klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32))
+        table = np.concatenate([p_j[ok][:, None], pts[ok, :-1]], axis=1)
+        grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
+        return _Tracks(table, grays)
+
+    def _on_road(self, p: np.ndarray) -> np.ndarray:
+        """(N,) bool: pixels (N, 2) inside the road corridor."""
+        px = np.round(p).astype(int)
+        return self.road[px[:, 1], px[:, 0]] > 0
 
     @staticmethod
-    def _klt(gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
-        """Pyramidal Lucas-Kanade of (N, 2) float32 points from image gi to gj, forward-backward checked."""
+    def _klt_mask(gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramidal Lucas-Kanade of (N, 2) float32 points from gi to gj: (N,) bool kept and (N, 2) pixels in gj.
+
+        A point is kept when both directions converge, the backward track returns within 1 px and
+        the forward one stays inside the image.
+        """
         term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
         lk = {"winSize": (21, 21), "maxLevel": levels, "criteria": term}
         p0 = kpts.reshape(-1, 1, 2)
@@ -213,7 +314,13 @@ class MonoGroundFrontEnd(FrontEnd):
         H, W = gj.shape
         good = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(p0b - p0, axis=1) < 1.0)
         good &= (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1)
-        return p0[good].astype(np.float64), p1[good].astype(np.float64)
+        return good, p1.astype(np.float64)
+
+    @classmethod
+    def _klt(cls, gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
+        """Forward-backward checked tracks of (N, 2) float32 points from gi to gj: pixels (M, 2) in gi and gj."""
+        good, p1 = cls._klt_mask(gi, gj, kpts, levels)
+        return kpts.reshape(-1, 2)[good].astype(np.float64), p1[good]
 
     def _normalised(self, p: np.ndarray) -> np.ndarray:
         return (np.c_[p, np.ones(len(p))] @ self.K_inv.T)[:, :2]
@@ -247,7 +354,9 @@ class MonoGroundFrontEnd(FrontEnd):
         on_road = self.road[px[:, 1], px[:, 0]] > 0  # every track in the corridor: the road fit has its own RANSAC
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
         epi = (x_i[inl & ~on_road], x_j[inl & ~on_road])
-        plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
+        plane = None
+        if code_j.k > self._last_j or self.road_on_skips or self._speed is None:
+            plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
         if plane is not None:  # track the road again through the fitted homography, and refit
             plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
         if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
@@ -292,10 +401,10 @@ class MonoGroundFrontEnd(FrontEnd):
         gain = p / (p + r)
         self._speed = (v + gain * (z - v), float(np.sqrt((1 - gain) * p)), t)
 
-    def _road_fit(self, road, epi, R, t, sigma_tilt_deg):
+    def _road_fit(self, road, epi, R, t, sigma_tilt_deg, screen=None):
         return fit_road_motion(
             road, epi, R, t, self.f, self._normal, self.h, self.plane_px, self.max_tilt_deg, sigma_tilt_deg,
-            self.sigma_floor_px, self.min_road_inliers,
+            self.sigma_floor_px, self.min_road_inliers, screen,
         )  # fmt: skip
 
     def _retracked_fit(self, code_i, code_j, p_road, plane, R, t, epi):
@@ -306,7 +415,7 @@ class MonoGroundFrontEnd(FrontEnd):
         homography the road does not move, so the residual tracks are unbiased; the pair is refitted
         on them (same R, t start). Returns the first fit when the second one fails.
         """
-        (gi, _), (gj, _) = code_i.data, code_j.data
+        gi, gj = code_i.data.gray, code_j.data.gray
         H = self.K @ (plane.R + np.outer(plane.t, plane.normal * plane.scale / self.h)) @ self.K_inv  # i -> j
         warped = cv2.warpPerspective(gj, H, (gj.shape[1], gj.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         q_i, q_w = self._klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
@@ -315,7 +424,7 @@ class MonoGroundFrontEnd(FrontEnd):
         hw = np.c_[q_w, np.ones(len(q_w))] @ H.T
         q_j = hw[:, :2] / hw[:, 2:3]
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
-        again = self._road_fit((self._normalised(q_i), self._normalised(q_j)), epi, R, t, tilt)
+        again = self._road_fit((self._normalised(q_i), self._normalised(q_j)), epi, R, t, tilt, screen=plane)
         return plane if again is None else again
 
     def _scale(self, code_i, code_j, plane, diag: dict) -> tuple[float, float] | None:

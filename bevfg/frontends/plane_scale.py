@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from bevfg.frontends.two_view import perturbed, sampson_px
+from bevfg.frontends.two_view import perturbed, sampson_jacobian, sampson_px, tangent_basis
 
 __all__ = ["PlaneFit", "fit_road_motion", "ground_normal", "homography_residuals"]
 
@@ -71,7 +71,11 @@ def ground_normal(T_body_cam: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _rays(x: np.ndarray) -> np.ndarray:
-    return np.c_[np.asarray(x, dtype=np.float64).reshape(-1, 2), np.ones(len(x))]
+    """(N, 3) rays (x, y, 1) of normalised coordinates (N, 2)."""
+    x = np.asarray(x, dtype=np.float64).reshape(-1, 2)
+    r = np.ones((len(x), 3))
+    r[:, :2] = x
+    return r
 
 
 def homography_residuals(m: np.ndarray, x_i: np.ndarray, x_j: np.ndarray, R: np.ndarray, t: np.ndarray, f: float):
@@ -118,36 +122,79 @@ def _joint_residuals(p, R0, t0, m0, road, epi, f, n0, tilt_sigma):
     return r_road, r_epi, tilt
 
 
+def _road_jacobian(R, t, m, x_i, x_j, f):
+    """Road transfer residuals (2N,) and their Jacobian (2N, 8) in (ω, t angles, δm) at p = 0.
+
+    ``q = R r + t (mᵀ r)`` moves by ``-[R r]x`` per unit ω, by ``b_k (mᵀ r)`` per t angle and by
+    ``t rᵀ`` per δm; the pixel ``f q[:2] / q[2]`` by the projection's derivative. Points behind
+    camera j keep the residual 1e6 of :func:`homography_residuals` and a zero Jacobian.
+    """
+    r = _rays(x_i)
+    Rr = r @ R.T
+    mr = r @ m
+    q = Rr + mr[:, None] * t
+    z = q[:, 2]
+    bad = z <= 1e-9
+    zs = np.where(bad, 1.0, z)
+    dq = np.empty((len(r), 3, 8))
+    dq[:, :, :3] = 0.0  # e_k × R r: column k of -[R r]x
+    dq[:, 1, 0], dq[:, 2, 0] = -Rr[:, 2], Rr[:, 1]
+    dq[:, 0, 1], dq[:, 2, 1] = Rr[:, 2], -Rr[:, 0]
+    dq[:, 0, 2], dq[:, 1, 2] = -Rr[:, 1], Rr[:, 0]
+    B = tangent_basis(t)
+    dq[:, :, 3] = mr[:, None] * B[0]
+    dq[:, :, 4] = mr[:, None] * B[1]
+    dq[:, :, 5:] = t[None, :, None] * r[:, None, :]
+    pred = q[:, :2] / zs[:, None]
+    J = f * (dq[:, :2] - pred[:, :, None] * dq[:, 2:3]) / zs[:, None, None]  # (N, 2, 8)
+    res = f * (pred - x_j)
+    res[bad] = 1e6
+    J[bad] = 0.0
+    return res.reshape(-1), J.reshape(-1, 8)
+
+
+def _tilt_jacobian(m, n0, tilt_sigma):
+    """Tilt prior residuals (3,) ``P m / (|m| σ)`` (P: projection off n0) and their Jacobian (3, 8)."""
+    P = np.eye(3) - np.outer(n0, n0)
+    nm = max(float(np.linalg.norm(m)), 1e-12)
+    J = np.zeros((3, 8))
+    J[:, 5:] = (P / nm - np.outer(P @ m, m) / nm**3) / tilt_sigma
+    return P @ m / (nm * tilt_sigma), J
+
+
+def _joint_system(R, t, m, road, epi, f, n0, tilt_sigma, sigma_floor_px):
+    """Weighted residuals (K,) and Jacobian (K, 8) of the joint fit, each group by its own residual sigma."""
+    rr, Jr = _road_jacobian(R, t, m, road[0], road[1], f)
+    re, Je = sampson_jacobian(R, t, epi[0], epi[1], f)
+    rt, Jt = _tilt_jacobian(m, n0, tilt_sigma)
+    s_road = max(float(np.sqrt(rr @ rr / max(len(rr) - 3, 1))), sigma_floor_px)
+    s_epi = max(float(np.sqrt(re @ re / max(len(re) - 5, 1))), sigma_floor_px) if len(re) else 1.0
+    nr, ne = len(rr), len(re)
+    J = np.zeros((nr + ne + 3, 8))
+    J[:nr] = Jr / s_road
+    J[nr : nr + ne, :5] = Je / s_epi
+    J[nr + ne :] = Jt
+    return np.concatenate([rr / s_road, re / s_epi, rt]), J
+
+
 def _joint_solve(R, t, m, road, epi, f, n0, tilt_sigma, sigma_floor_px, iters=4):
     """Gauss-Newton of (R, t, m) on road and epipolar residuals, each group weighted by its own variance.
 
-    Returns (R, t, m, C) with C the (8, 8) covariance of (ω, t angles, δm) at the solution.
+    Analytic Jacobians (:func:`_road_jacobian`, :func:`bevfg.frontends.two_view.sampson_jacobian`,
+    :func:`_tilt_jacobian`); stops early once a step moves no parameter by more than 1e-7 (relative
+    for m). Returns (R, t, m, C) with C the (8, 8) covariance of (ω, t angles, δm)
+    at the solution.
     """
-    eps = np.array([1e-6] * 5 + [1e-6 * max(float(np.linalg.norm(m)), 1e-6)] * 3)
+    epi = (np.asarray(epi[0], dtype=np.float64).reshape(-1, 2), np.asarray(epi[1], dtype=np.float64).reshape(-1, 2))
     for it in range(iters + 1):
-        rr, re, rt = _joint_residuals(np.zeros(8), R, t, m, road, epi, f, n0, tilt_sigma)
-        s_road = max(float(np.sqrt(rr @ rr / max(len(rr) - 3, 1))), sigma_floor_px)
-        s_epi = max(float(np.sqrt(re @ re / max(len(re) - 5, 1))), sigma_floor_px) if len(re) else 1.0
-        w = np.r_[np.full(len(rr), 1 / s_road), np.full(len(re), 1 / s_epi), np.ones(len(rt))]
-        r0 = np.r_[rr, re, rt] * w
-        J = np.empty((len(r0), 8))
-        for k in range(8):
-            d = np.zeros(8)
-            d[k] = eps[k]
-            J[:, k] = (
-                (
-                    np.r_[_joint_residuals(d, R, t, m, road, epi, f, n0, tilt_sigma)]
-                    - np.r_[_joint_residuals(-d, R, t, m, road, epi, f, n0, tilt_sigma)]
-                )
-                * w
-                / (2 * eps[k])
-            )
-        info = J.T @ J
+        r0, J = _joint_system(R, t, m, road, epi, f, n0, tilt_sigma, sigma_floor_px)
         if it == iters:
-            return R, t, m, np.linalg.pinv(info, rcond=1e-12)
+            return R, t, m, np.linalg.pinv(J.T @ J, rcond=1e-12)
         step = -np.linalg.lstsq(J, r0, rcond=None)[0]
         R, t = perturbed(R, t, step[:5])
         m = m + step[5:]
+        if np.abs(step[:5]).max() < 1e-7 and np.abs(step[5:]).max() < 1e-7 * np.linalg.norm(m):
+            return R, t, m, np.linalg.pinv(J.T @ J, rcond=1e-12)  # converged: J is the solution's
     raise AssertionError("unreachable")
 
 
@@ -164,6 +211,7 @@ def fit_road_motion(
     tilt_sigma_deg: float = 2.0,
     sigma_floor_px: float = 0.3,
     min_inliers: int = 15,
+    screen: PlaneFit | None = None,
 ) -> PlaneFit | None:
     """The road plane of a pair, the metric scale it gives and the motion refined with it; None when it fails.
 
@@ -176,18 +224,26 @@ def fit_road_motion(
         max_tilt_deg: a plane tilted further from n0 is rejected; tilt_sigma_deg: the tilt prior's sigma.
         sigma_floor_px: lower bound of the residual sigmas used for the covariance.
         min_inliers: fewer road inliers gives None.
+        screen: a fit of the same pair (other tracks of its road): the candidates are screened by its
+            homography (within ``1.5 thresh_px``) instead of a free homography's RANSAC.
     """
     x_i, x_j = (np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in road)
     t = np.asarray(t, dtype=np.float64).reshape(3) / max(float(np.linalg.norm(t)), 1e-12)
     if len(x_i) < max(min_inliers, 8):
         return None
-    try:  # the road's inliers: a free homography absorbs the essential matrix's rotation error
-        H, mask = cv2.findHomography(x_i * f, x_j * f, cv2.RANSAC, 1.5 * thresh_px, maxIters=500, confidence=0.999)
-    except cv2.error:
+    if screen is not None:
+        m0 = screen.normal * screen.scale / h
+        inl = np.linalg.norm(homography_residuals(m0, x_i, x_j, screen.R, screen.t, f), axis=-1) < 1.5 * thresh_px
+    else:  # the road's inliers: a free homography absorbs the essential matrix's rotation error
+        try:
+            H, mask = cv2.findHomography(x_i * f, x_j * f, cv2.RANSAC, 1.5 * thresh_px, maxIters=500, confidence=0.999)
+        except cv2.error:
+            return None
+        if H is None or mask is None:
+            return None
+        inl = mask.ravel() > 0
+    if inl.sum() < min_inliers:
         return None
-    if H is None or mask is None or mask.sum() < min_inliers:
-        return None
-    inl = mask.ravel() > 0
     A, rhs = _linear_rows(x_i[inl], x_j[inl], R, t)
     m = np.linalg.lstsq(A.reshape(-1, 3), rhs.reshape(-1), rcond=None)[0]
     tilt_sigma = np.radians(tilt_sigma_deg)

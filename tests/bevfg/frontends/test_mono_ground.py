@@ -11,7 +11,7 @@ import pytest
 from bevfg.frontends import FrameCode, FrontEnd, make_frontend
 from bevfg.frontends.mono_ground import MonoGroundFrontEnd
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
-from bevfg.frontends.two_view import body_motion, essential_motion
+from bevfg.frontends.two_view import body_motion, essential_motion, sampson_px
 from bevfg.geometry import pitched, se2, se2_to_se3, se2_xyt, se3_inverse, se3_relative, se3_to_se2
 from bevfg.types import MatchFailure
 from tests.bevfg.frontends import synth
@@ -61,6 +61,33 @@ def test_plane_scale_known_answer(motion):
     est = se2_xyt(body_motion(fit.R, fit.t, fit.scale, cam.T_body_cam))
     np.testing.assert_allclose(est[:2], motion[:2], atol=0.02)
     assert abs(np.degrees(est[2] - motion[2])) < 0.05
+
+
+def test_joint_fit_jacobians_match_central_differences():
+    # The Gauss-Newton's analytic Jacobians against central differences of the residuals themselves.
+    from bevfg.frontends import plane_scale as ps
+    from bevfg.frontends.two_view import sampson_jacobian
+    from bevfg.geometry import so3_exp
+
+    rng = np.random.default_rng(3)
+    R, t = so3_exp(np.array([0.01, 0.05, -0.02])), np.array([0.1, -0.05, -1.0]) / np.sqrt(1.0125)
+    m, n0 = np.array([0.0, 0.7, 0.05]), np.array([0.0, 1.0, 0.02]) / np.sqrt(1.0004)
+    road = (rng.uniform(-0.5, 0.5, (40, 2)), rng.uniform(-0.5, 0.5, (40, 2)))
+    epi = (rng.uniform(-0.5, 0.5, (30, 2)), rng.uniform(-0.5, 0.5, (30, 2)))
+    eps = 1e-6
+    cols = [
+        (np.r_[ps._joint_residuals(d, R, t, m, road, epi, 700.0, n0, 0.01)]
+         - np.r_[ps._joint_residuals(-d, R, t, m, road, epi, 700.0, n0, 0.01)]) / (2 * eps)
+        for d in eps * np.eye(8)
+    ]  # fmt: skip
+    numeric = np.stack(cols, axis=1)
+    Jr, Je, Jt = (
+        ps._road_jacobian(R, t, m, *road, 700.0)[1],
+        sampson_jacobian(R, t, *epi, 700.0)[1],
+        ps._tilt_jacobian(m, n0, 0.01)[1],
+    )
+    analytic = np.r_[Jr, np.c_[Je, np.zeros((30, 3))], Jt]
+    np.testing.assert_allclose(analytic, numeric, atol=1e-5 * np.abs(numeric).max())
 
 
 def test_road_fit_refuses_without_road():
@@ -143,6 +170,37 @@ def test_scale_gate_keeps_speed(pairs, camera, monkeypatch):
     assert jump.ok and jump.diagnostics["scale_source"] == 2.0
     assert np.hypot(*se2_xyt(jump.T_ij)[:2]) == pytest.approx(v, rel=0.02)
     assert jump.cov[0, 0] > first.cov[0, 0]
+
+
+def test_skip_edge_from_shared_tracks(tex, camera, monkeypatch):
+    # Frames 0, 1, 2 along a known arc: the consecutive pairs track once per frame, and the skip
+    # edge (0, 2) takes its correspondences from frame 2's track table (no fresh tracking) —
+    # chained tracks that obey the true 0 -> 2 epipolar geometry and give its metric motion.
+    T1, T2 = se2(0.5, 0.07, np.radians(1.5)), se2(*MOTIONS["left"])
+    ims = [synth.render(camera, T, tex) for T in (np.eye(3), T1, T2)]
+    fe = MonoGroundFrontEnd(camera)
+    c = [fe.encode(im, k, 0.1 * k) for k, im in enumerate(ims)]
+    assert fe.match(c[0], c[1]).ok and fe.match(c[1], c[2]).ok
+    assert c[2].data.tracks.column(c[0].data.gray) == 2 and c[2].data.tracks.column(c[1].data.gray) == 1
+
+    def no_fresh(*a, **k):
+        raise AssertionError("the skip edge tracked afresh")
+
+    monkeypatch.setattr(MonoGroundFrontEnd, "_klt", no_fresh)
+    p0, p2 = fe.correspondences(c[0], c[2])
+    monkeypatch.undo()  # the road's re-tracking in match does track
+    assert len(p0) > 200
+    T_c2_c0 = se3_inverse(se3_relative(camera.T_body_cam, se2_to_se3(T2) @ camera.T_body_cam))  # X_2 = R X_0 + t
+    Kinv = np.linalg.inv(camera.K)
+    x0, x2 = ((np.c_[p, np.ones(len(p))] @ Kinv.T)[:, :2] for p in (p0, p2))
+    t = T_c2_c0[:3, 3] / np.linalg.norm(T_c2_c0[:3, 3])
+    d = np.abs(sampson_px(T_c2_c0[:3, :3], t, x0, x2, camera.K[0, 0]))
+    assert np.median(d) < 0.3 and np.mean(d < 1.0) > 0.9
+    skip = fe.match(c[0], c[2])
+    assert skip.ok, skip.failure
+    est, true = se2_xyt(skip.T_ij), se2_xyt(T2)
+    assert np.hypot(*(est[:2] - true[:2])) < 0.05 * np.hypot(*true[:2])
+    assert abs(np.degrees(est[2] - true[2])) < 0.3
 
 
 def test_bad_input(camera):
