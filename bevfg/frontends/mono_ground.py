@@ -147,6 +147,7 @@ class MonoGroundFrontEnd(FrontEnd):
             was matched before) takes the scale predicted from the speed, as soon as there is one,
             without a road fit: on the KITTI 06 snippet its road scales were further from the
             truth than the prediction (mean |ratio - 1| 4.7 % against 4.2 % at k-2).
+        track_win_px: KLT window of the per-frame tracking, pixels (the road's re-tracking keeps 21 × 21).
     """
 
     name = "mono-ground"
@@ -180,6 +181,7 @@ class MonoGroundFrontEnd(FrontEnd):
         seed: int = 0,
         track_depth: int = 3,
         road_on_skips: bool = False,
+        track_win_px: int = 15,
     ):
         n0, h = ground_normal(camera.T_body_cam)
         if not h > 0:
@@ -207,6 +209,7 @@ class MonoGroundFrontEnd(FrontEnd):
         self.seed = int(seed)
         self.track_depth = int(track_depth)
         self.road_on_skips = bool(road_on_skips)
+        self.track_win_px = int(track_win_px)
         self._speed: tuple[float, float, float] | None = None  # (speed m/s, its sigma, time it was measured)
         self._last_j = -1
         self._normal = n0.copy()  # the road normal tracked over accepted fits (prior of the next fit)
@@ -288,7 +291,7 @@ class MonoGroundFrontEnd(FrontEnd):
         pts = np.concatenate([old, hist])
         if len(pts) < 2:
             return _Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,))
-        ok, p_j = self._klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32))
+        ok, p_j = self._klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32), win=self.track_win_px)
         table = np.concatenate([p_j[ok][:, None], pts[ok, :-1]], axis=1)
         grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
         return _Tracks(table, grays)
@@ -299,14 +302,15 @@ class MonoGroundFrontEnd(FrontEnd):
         return self.road[px[:, 1], px[:, 0]] > 0
 
     @staticmethod
-    def _klt_mask(gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
-        """Pyramidal Lucas-Kanade of (N, 2) float32 points from gi to gj: (N,) bool kept and (N, 2) pixels in gj.
+    def _klt_mask(gi, gj, kpts: np.ndarray, levels: int = 3, win: int = 21) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramidal Lucas-Kanade (``win`` × ``win``) of (N, 2) float32 points from gi to gj: (N,) bool kept
+        and (N, 2) pixels in gj.
 
         A point is kept when both directions converge, the backward track returns within 1 px and
         the forward one stays inside the image.
         """
         term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        lk = {"winSize": (21, 21), "maxLevel": levels, "criteria": term}
+        lk = {"winSize": (win, win), "maxLevel": levels, "criteria": term}
         p0 = kpts.reshape(-1, 1, 2)
         p1, st, _ = cv2.calcOpticalFlowPyrLK(gi, gj, p0, None, **lk)
         p0b, st_b, _ = cv2.calcOpticalFlowPyrLK(gj, gi, p1, None, **lk)
@@ -401,10 +405,10 @@ class MonoGroundFrontEnd(FrontEnd):
         gain = p / (p + r)
         self._speed = (v + gain * (z - v), float(np.sqrt((1 - gain) * p)), t)
 
-    def _road_fit(self, road, epi, R, t, sigma_tilt_deg, screen=None):
+    def _road_fit(self, road, epi, R, t, sigma_tilt_deg):
         return fit_road_motion(
             road, epi, R, t, self.f, self._normal, self.h, self.plane_px, self.max_tilt_deg, sigma_tilt_deg,
-            self.sigma_floor_px, self.min_road_inliers, screen,
+            self.sigma_floor_px, self.min_road_inliers,
         )  # fmt: skip
 
     def _retracked_fit(self, code_i, code_j, p_road, plane, R, t, epi):
@@ -424,7 +428,7 @@ class MonoGroundFrontEnd(FrontEnd):
         hw = np.c_[q_w, np.ones(len(q_w))] @ H.T
         q_j = hw[:, :2] / hw[:, 2:3]
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
-        again = self._road_fit((self._normalised(q_i), self._normalised(q_j)), epi, R, t, tilt, screen=plane)
+        again = self._road_fit((self._normalised(q_i), self._normalised(q_j)), epi, R, t, tilt)
         return plane if again is None else again
 
     def _scale(self, code_i, code_j, plane, diag: dict) -> tuple[float, float] | None:

@@ -211,7 +211,6 @@ def fit_road_motion(
     tilt_sigma_deg: float = 2.0,
     sigma_floor_px: float = 0.3,
     min_inliers: int = 15,
-    screen: PlaneFit | None = None,
 ) -> PlaneFit | None:
     """The road plane of a pair, the metric scale it gives and the motion refined with it; None when it fails.
 
@@ -224,24 +223,18 @@ def fit_road_motion(
         max_tilt_deg: a plane tilted further from n0 is rejected; tilt_sigma_deg: the tilt prior's sigma.
         sigma_floor_px: lower bound of the residual sigmas used for the covariance.
         min_inliers: fewer road inliers gives None.
-        screen: a fit of the same pair (other tracks of its road): the candidates are screened by its
-            homography (within ``1.5 thresh_px``) instead of a free homography's RANSAC.
     """
     x_i, x_j = (np.asarray(a, dtype=np.float64).reshape(-1, 2) for a in road)
     t = np.asarray(t, dtype=np.float64).reshape(3) / max(float(np.linalg.norm(t)), 1e-12)
     if len(x_i) < max(min_inliers, 8):
         return None
-    if screen is not None:
-        m0 = screen.normal * screen.scale / h
-        inl = np.linalg.norm(homography_residuals(m0, x_i, x_j, screen.R, screen.t, f), axis=-1) < 1.5 * thresh_px
-    else:  # the road's inliers: a free homography absorbs the essential matrix's rotation error
-        try:
-            H, mask = cv2.findHomography(x_i * f, x_j * f, cv2.RANSAC, 1.5 * thresh_px, maxIters=500, confidence=0.999)
-        except cv2.error:
-            return None
-        if H is None or mask is None:
-            return None
-        inl = mask.ravel() > 0
+    try:  # the road's inliers: a free homography absorbs the essential matrix's rotation error
+        H, mask = cv2.findHomography(x_i * f, x_j * f, cv2.RANSAC, 1.5 * thresh_px, maxIters=500, confidence=0.999)
+    except cv2.error:
+        return None
+    if H is None or mask is None:
+        return None
+    inl = mask.ravel() > 0
     if inl.sum() < min_inliers:
         return None
     A, rhs = _linear_rows(x_i[inl], x_j[inl], R, t)

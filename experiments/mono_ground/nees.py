@@ -7,7 +7,8 @@ printed for consecutive edges and for all, with the share of edges inside the ch
 and the consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
 
 ``--scale-floor F`` recomputes the NEES as if mono-ground's ``scale_floor`` (relative sigma of the
-scale, added in quadrature) were F instead of the run's ``--run-floor`` (default 0.02): the floor
+scale, added in quadrature) were F instead of the run's ``--run-floor`` (default: the front end's
+default ``scale_floor``): the floor
 adds ``(F² - F0²) |t|² u uᵀ`` along the edge's translation direction u. The trajectories do not
 depend on it (the raw chain ignores covariances).
 """
@@ -15,11 +16,13 @@ depend on it (the raw chain ignores covariances).
 from __future__ import annotations
 
 import csv
+import inspect
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from bevfg.frontends.mono_ground import MonoGroundFrontEnd
 from bevfg.geometry import se2, se2_inverse, se2_log
 
 CHI2_3_95 = 7.815
@@ -53,7 +56,7 @@ def main(argv: list[str]) -> None:
         i = argv.index("--scale-floor")
         floor = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
-    run_floor = 0.02
+    run_floor = inspect.signature(MonoGroundFrontEnd).parameters["scale_floor"].default
     if "--run-floor" in argv:
         i = argv.index("--run-floor")
         run_floor = float(argv[i + 1])
