@@ -4,7 +4,9 @@ For a frame pair (i, j):
 
 1. **Tracks.** GFTT corners of frame i (a share of them detected inside the road corridor, where
    texture is weak, with a lower quality level) are tracked into frame j by pyramidal
-   Lucas-Kanade with a forward-backward check (≤ 1 px).
+   Lucas-Kanade with a forward-backward check (≤ 1 px), once per frame: the consecutive pair
+   carries the earlier tracks on, and the skip edges read their correspondences from frame j's
+   track table (:meth:`MonoGroundFrontEnd.correspondences`).
 2. **Rotation and translation direction** from the five-point essential matrix in MAGSAC++ and
    ``cv2.recoverPose``'s cheirality test (:func:`bevfg.frontends.two_view.essential_motion`).
 3. **Metric scale from the road.** The tracks whose frame-i pixel lies in the road corridor (the
@@ -24,7 +26,8 @@ For a frame pair (i, j):
    ``max_accel`` over the time since — is replaced by that prediction, as is a scale the road
    could not give (too few road inliers); the edge then carries the prediction's wider
    covariance (``diagnostics["scale_source"]``: 1 road, 2 predicted). The speed is updated only
-   from road scales of consecutive edges.
+   from road scales of consecutive edges; skip edges take the prediction without a road fit once
+   there is a speed (``road_on_skips``).
 5. **SE(2).** ``X_j = R X_i + s t`` is conjugated into the body frame and projected onto the
    ground (:func:`bevfg.frontends.two_view.body_motion`). The covariance propagates the
    Gauss-Newton covariance of the epipolar fit (rotation and direction, from the Sampson
@@ -48,6 +51,7 @@ from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.frontends.images import gray_uint8
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
 from bevfg.frontends.procrustes import UNINFORMATIVE_COV
+from bevfg.frontends.tracks import Tracks, klt, klt_mask, near
 from bevfg.frontends.two_view import body_covariance, body_motion, essential_motion, motion_covariance
 from bevfg.geometry import se2_xyt
 from bevfg.types import Camera, MatchFailure, RelativePose
@@ -68,24 +72,6 @@ def road_mask(camera: Camera, x_range: tuple[float, float], corridor_m: float) -
     return ok.reshape(camera.height, camera.width).astype(np.uint8) * 255
 
 
-@dataclass(frozen=True)
-class _Tracks:
-    """The tracks that reached a frame j: ``pts`` (N, D + 1, 2) their pixels in frames j, j-1, ..., j-D
-    (NaN before a track began) and ``grays`` the images of frames j-1, j-2, ... they were tracked from."""
-
-    pts: np.ndarray
-    grays: tuple[np.ndarray, ...]
-
-    def column(self, gray: np.ndarray) -> int | None:
-        """The column d ≥ 1 of ``pts`` that holds the frame whose image is ``gray`` (by identity); None if none."""
-        return next((d + 1 for d, g in enumerate(self.grays) if g is gray), None)
-
-    def pairs(self, d: int) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (M, 2) in frame j-d and in frame j of the tracks that go back d frames."""
-        ok = ~np.isnan(self.pts[:, d, 0])
-        return self.pts[ok, d].copy(), self.pts[ok, 0].copy()
-
-
 @dataclass
 class _Frame:
     """A frame's payload: the (H, W) grey image, its GFTT corners (N, 2) float32 and, once the frame
@@ -93,18 +79,7 @@ class _Frame:
 
     gray: np.ndarray
     corners: np.ndarray
-    tracks: _Tracks | None = None
-
-
-def _near(p: np.ndarray, q: np.ndarray, shape: tuple[int, int], radius: int) -> np.ndarray:
-    """(N,) bool: pixels p (N, 2) within about ``radius`` px (cells of radius/2, dilated by one) of any of q (M, 2)."""
-    cell = max(radius // 2, 1)
-    occ = np.zeros((shape[0] // cell + 3, shape[1] // cell + 3), np.uint8)
-    qc = np.clip(np.floor(q / cell).astype(int) + 1, 0, None)
-    occ[np.minimum(qc[:, 1], occ.shape[0] - 1), np.minimum(qc[:, 0], occ.shape[1] - 1)] = 1
-    occ = cv2.dilate(occ, np.ones((3, 3), np.uint8))
-    pc = np.floor(p / cell).astype(int) + 1
-    return occ[pc[:, 1], pc[:, 0]] > 0
+    tracks: Tracks | None = None
 
 
 def _tilt(n: np.ndarray, n0: np.ndarray) -> float:
@@ -138,7 +113,11 @@ class MonoGroundFrontEnd(FrontEnd):
         max_accel: the vehicle's largest plausible acceleration, m/s² (scale gate's prediction).
         gate_sigma: a road scale further than this many sigmas from the prediction is replaced by it.
         sigma_floor_px: lower bound of the residual sigmas used for the covariances.
-        scale_floor: relative sigma of the scale added in quadrature (the road is not a perfect plane).
+        scale_floor: relative sigma of the scale added in quadrature in the scale gate and the speed filter
+            (the road is not a perfect plane).
+        cov_scale_floor: relative sigma of the scale added in quadrature to the edges' covariance,
+            calibrated for a NEES of 3 on the simulator's demo world (docs/mono_ground.md). It leaves
+            the poses alone.
         cov_floor: sigmas (m, m, rad) added in quadrature to every covariance.
         seed: RANSAC seed (mixed with the frame indices).
         track_depth: how many frames back a frame's track table reaches: pairs (j - d, j) with
@@ -177,6 +156,7 @@ class MonoGroundFrontEnd(FrontEnd):
         gate_sigma: float = 4.0,
         sigma_floor_px: float = 0.3,
         scale_floor: float = 0.02,
+        cov_scale_floor: float = 0.02,
         cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.0005),
         seed: int = 0,
         track_depth: int = 3,
@@ -205,6 +185,7 @@ class MonoGroundFrontEnd(FrontEnd):
         self.min_parallax_px = float(min_parallax_px)
         self.max_accel, self.gate_sigma = float(max_accel), float(gate_sigma)
         self.sigma_floor_px, self.scale_floor = float(sigma_floor_px), float(scale_floor)
+        self.cov_scale_floor = float(cov_scale_floor)
         self.cov_floor = np.diag(np.square(np.asarray(cov_floor, dtype=np.float64)))
         self.seed = int(seed)
         self.track_depth = int(track_depth)
@@ -256,7 +237,7 @@ class MonoGroundFrontEnd(FrontEnd):
         i's own corners where no track is near, up to ``max_features``; in it frame i's own road
         corners (``road_features``; the road fit and its re-tracking start from corners, as a
         pair of fresh tracks does). One KLT pass per frame. Frame j keeps them with their
-        positions in the ``track_depth`` frames before it (:class:`_Tracks`), and a later pair
+        positions in the ``track_depth`` frames before it (:class:`bevfg.frontends.tracks.Tracks`), and a later pair
         (i', j) with i' among those frames takes its correspondences from that table instead of
         tracking again. Any other pair tracks frame i's corners afresh.
         """
@@ -269,9 +250,9 @@ class MonoGroundFrontEnd(FrontEnd):
             return fj.tracks.pairs(d)
         if len(fi.corners) < 2:
             return np.zeros((0, 2)), np.zeros((0, 2))
-        return self._klt(fi.gray, fj.gray, fi.corners)
+        return klt(fi.gray, fj.gray, fi.corners)
 
-    def _track_on(self, fi: _Frame, fj: _Frame) -> _Tracks:
+    def _track_on(self, fi: _Frame, fj: _Frame) -> Tracks:
         """Frame i's tracks off the road, topped up by its corners, and its road corners, tracked into
         frame j: the table of frame j."""
         prev = fi.tracks
@@ -279,7 +260,7 @@ class MonoGroundFrontEnd(FrontEnd):
         old = old[~self._on_road(old[:, 0])]  # the corridor takes the frame's own road corners
         fresh = fi.corners.astype(np.float64)
         if len(old) and len(fresh):
-            fresh = fresh[~_near(fresh, old[:, 0], fi.gray.shape, 8)]
+            fresh = fresh[~near(fresh, old[:, 0], fi.gray.shape, 8)]
         keep = []
         for region, cap in ((False, self.max_features), (True, self.road_features)):
             n_old = int(np.sum(self._on_road(old[:, 0]) == region))
@@ -290,41 +271,16 @@ class MonoGroundFrontEnd(FrontEnd):
         hist[:, 0] = fresh
         pts = np.concatenate([old, hist])
         if len(pts) < 2:
-            return _Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,))
-        ok, p_j = self._klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32), win=self.track_win_px)
+            return Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,))
+        ok, p_j = klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32), win=self.track_win_px)
         table = np.concatenate([p_j[ok][:, None], pts[ok, :-1]], axis=1)
         grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
-        return _Tracks(table, grays)
+        return Tracks(table, grays)
 
     def _on_road(self, p: np.ndarray) -> np.ndarray:
         """(N,) bool: pixels (N, 2) inside the road corridor."""
         px = np.round(p).astype(int)
         return self.road[px[:, 1], px[:, 0]] > 0
-
-    @staticmethod
-    def _klt_mask(gi, gj, kpts: np.ndarray, levels: int = 3, win: int = 21) -> tuple[np.ndarray, np.ndarray]:
-        """Pyramidal Lucas-Kanade (``win`` × ``win``) of (N, 2) float32 points from gi to gj: (N,) bool kept
-        and (N, 2) pixels in gj.
-
-        A point is kept when both directions converge, the backward track returns within 1 px and
-        the forward one stays inside the image.
-        """
-        term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        lk = {"winSize": (win, win), "maxLevel": levels, "criteria": term}
-        p0 = kpts.reshape(-1, 1, 2)
-        p1, st, _ = cv2.calcOpticalFlowPyrLK(gi, gj, p0, None, **lk)
-        p0b, st_b, _ = cv2.calcOpticalFlowPyrLK(gj, gi, p1, None, **lk)
-        p0, p1, p0b = p0.reshape(-1, 2), p1.reshape(-1, 2), p0b.reshape(-1, 2)
-        H, W = gj.shape
-        good = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(p0b - p0, axis=1) < 1.0)
-        good &= (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1)
-        return good, p1.astype(np.float64)
-
-    @classmethod
-    def _klt(cls, gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
-        """Forward-backward checked tracks of (N, 2) float32 points from gi to gj: pixels (M, 2) in gi and gj."""
-        good, p1 = cls._klt_mask(gi, gj, kpts, levels)
-        return kpts.reshape(-1, 2)[good].astype(np.float64), p1[good]
 
     def _normalised(self, p: np.ndarray) -> np.ndarray:
         return (np.c_[p, np.ones(len(p))] @ self.K_inv.T)[:, :2]
@@ -374,7 +330,7 @@ class MonoGroundFrontEnd(FrontEnd):
         if plane is not None and diag["scale_source"] == 1.0:
             R, t = plane.R, plane.t
             cov6 = plane.cov.copy()
-            cov6[5, 5] += (self.scale_floor * s) ** 2
+            cov6[5, 5] += (self.cov_scale_floor * s) ** 2
         else:
             cov6 = np.zeros((6, 6))
             cov6[:5, :5], _ = motion_covariance(R, t, x_i, x_j, self.f, self.sigma_floor_px)
@@ -422,7 +378,7 @@ class MonoGroundFrontEnd(FrontEnd):
         gi, gj = code_i.data.gray, code_j.data.gray
         H = self.K @ (plane.R + np.outer(plane.t, plane.normal * plane.scale / self.h)) @ self.K_inv  # i -> j
         warped = cv2.warpPerspective(gj, H, (gj.shape[1], gj.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        q_i, q_w = self._klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
+        q_i, q_w = klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
         if len(q_i) < self.min_road_inliers:
             return plane
         hw = np.c_[q_w, np.ones(len(q_w))] @ H.T
@@ -450,7 +406,7 @@ class MonoGroundFrontEnd(FrontEnd):
             if abs(road[0] - pred[0]) > self.gate_sigma * np.sqrt(road[1] + pred[1] ** 2):
                 use = None  # a jump: the road fit of this pair is not believed
         if use is None and pred is not None:
-            use = (pred[0], pred[1] ** 2 + (self.scale_floor * pred[0]) ** 2)
+            use = (pred[0], pred[1] ** 2 + (self.cov_scale_floor * pred[0]) ** 2)
             diag["scale_source"] = 2.0
         elif use is not None:
             diag["scale_source"] = 1.0

@@ -6,11 +6,10 @@ Per ok edge: e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF
 printed for consecutive edges and for all, with the share of edges inside the chi²(3) 95 % bound,
 and the consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
 
-``--scale-floor F`` recomputes the NEES as if mono-ground's ``scale_floor`` (relative sigma of the
-scale, added in quadrature) were F instead of the run's ``--run-floor`` (default: the front end's
-default ``scale_floor``): the floor
-adds ``(F² - F0²) |t|² u uᵀ`` along the edge's translation direction u. The trajectories do not
-depend on it (the raw chain ignores covariances).
+``--scale-floor F`` recomputes the NEES as if mono-ground's ``cov_scale_floor`` (relative sigma of
+the scale, added in quadrature to the edges' covariance) were F instead of the run's ``--run-floor``
+(default: the front end's default ``cov_scale_floor``): the floor adds ``(F² - F0²) |t|² u uᵀ``
+along the edge's translation direction u. The raw chain does not depend on it.
 """
 
 from __future__ import annotations
@@ -56,7 +55,7 @@ def main(argv: list[str]) -> None:
         i = argv.index("--scale-floor")
         floor = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
-    run_floor = inspect.signature(MonoGroundFrontEnd).parameters["scale_floor"].default
+    run_floor = inspect.signature(MonoGroundFrontEnd).parameters["cov_scale_floor"].default
     if "--run-floor" in argv:
         i = argv.index("--run-floor")
         run_floor = float(argv[i + 1])

@@ -186,7 +186,7 @@ def test_skip_edge_from_shared_tracks(tex, camera, monkeypatch):
     def no_fresh(*a, **k):
         raise AssertionError("the skip edge tracked afresh")
 
-    monkeypatch.setattr(MonoGroundFrontEnd, "_klt", no_fresh)
+    monkeypatch.setattr("bevfg.frontends.mono_ground.klt", no_fresh)
     p0, p2 = fe.correspondences(c[0], c[2])
     monkeypatch.undo()  # the road's re-tracking in match does track
     assert len(p0) > 200
@@ -201,6 +201,15 @@ def test_skip_edge_from_shared_tracks(tex, camera, monkeypatch):
     est, true = se2_xyt(skip.T_ij), se2_xyt(T2)
     assert np.hypot(*(est[:2] - true[:2])) < 0.05 * np.hypot(*true[:2])
     assert abs(np.degrees(est[2] - true[2])) < 0.3
+
+
+def test_near_marks_pixels_close_to_tracks():
+    # Corners within ~radius of a track are not added again; those well away are.
+    from bevfg.frontends.tracks import near
+
+    q = np.array([[100.0, 50.0], [300.5, 120.2]])
+    p = np.array([[101.0, 51.0], [103.0, 50.0], [300.0, 117.0], [120.0, 50.0], [300.0, 140.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(near(p, q, (192, 512), 8), [True, True, True, False, False, False])
 
 
 def test_bad_input(camera):
