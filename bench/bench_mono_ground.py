@@ -1,7 +1,7 @@
 """Front-end throughput at KITTI resolution: mono-ground side by side with other front ends or its older code.
 
     .venv/bin/python bench/bench_mono_ground.py --sequence ../shared/data/kitti06_snippet [--frames 30]
-        [--compare ipm classic] [--baseline SRC_DIR] [--k 3] [--threads 2]
+        [--compare ipm classic] [--baseline SRC_DIR] [--stages] [--k 3] [--threads 2]
 
 Each front end encodes every frame once and matches it with its K previous frames (the
 default graph's k-1, k-2, k-3), most recent first, as ``bevfg run`` does; the graph and file
@@ -10,6 +10,10 @@ writing are left out. Images are read into memory first. The front ends run alte
 and CPU milliseconds per frame (the process's CPU time, all threads) of its faster round, and
 the frames/s ratio to mono-ground. ``--threads`` sets OpenCV's thread count (the cores the front
 end may use).
+
+``--stages`` prints instead the CPU milliseconds per frame of mono-ground's stages (one round:
+the per-frame tracking, the road fits, the re-tracking, the essential matrix, encode, the
+covariance propagation), timing them by wrapping the functions.
 
 ``--baseline SRC_DIR`` adds mono-ground as the source tree SRC_DIR has it (an older commit, e.g.
 ``git worktree add /tmp/mono_old COMMIT``), run in a subprocess with SRC_DIR first on the path,
@@ -44,6 +48,45 @@ def frames_per_s(name: str, camera, images: list, stamps, k: int) -> tuple[float
     return len(images) / wall, 1000.0 * cpu / len(images)
 
 
+def stages(camera, images: list, stamps, k: int) -> None:
+    """Print mono-ground's CPU ms per frame by stage (wrapped functions; a stage's time includes those it calls)."""
+    import collections
+
+    import bevfg.frontends.mono_ground as mg
+
+    spent: collections.Counter = collections.Counter()
+
+    def timed(owner, name: str, label: str) -> None:
+        f = getattr(owner, name)
+
+        def wrapper(*a, **kw):
+            c = time.process_time()
+            try:
+                return f(*a, **kw)
+            finally:
+                spent[label] += time.process_time() - c
+
+        setattr(owner, name, wrapper)
+
+    F = mg.MonoGroundFrontEnd
+    for owner, name, label in (
+        (F, "encode", "encode (GFTT)"),
+        (F, "_track_on", "per-frame KLT pass"),
+        (F, "_road_fit", "road fits"),
+        (F, "_retracked_fit", "road re-tracking + its fit"),
+        (mg, "essential_motion", "essential matrix"),
+        (mg, "body_covariance", "SE(2) covariance"),
+        (F, "match", "match (all but encode)"),
+    ):
+        timed(owner, name, label)
+    c0 = time.process_time()
+    frames_per_s("mono-ground", camera, images, stamps, k)
+    total = time.process_time() - c0
+    print(f"mono-ground stages, CPU ms per frame over {len(images)} frames (total {1000 * total / len(images):.0f}):")
+    for label, v in spent.most_common():
+        print(f"  {label} | {1000 * v / len(images):.0f}")
+
+
 def _load(sequence: str, frames: int):
     from bevfg.data import open_sequence
 
@@ -70,10 +113,14 @@ def main() -> None:
     ap.add_argument("--baseline", default=None, help="source tree of an older mono-ground (see the module doc)")
     ap.add_argument("--k", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--stages", action="store_true", help="mono-ground's CPU time by stage instead")
     ap.add_argument("--one-round", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     cv2.setNumThreads(args.threads)
     seq, n, images = _load(args.sequence, args.frames)
+    if args.stages:
+        stages(seq.camera, images, seq.stamps[:n], args.k)
+        return
     if args.one_round:  # the baseline's subprocess: one round of mono-ground, as JSON
         fps, cpu = frames_per_s("mono-ground", seq.camera, images, seq.stamps[:n], args.k)
         print(json.dumps({"fps": fps, "cpu_ms": cpu}))
