@@ -236,7 +236,9 @@ class MonoGroundFrontEnd(FrontEnd):
         points into it: off the road corridor the tracks that reached frame i, topped up with frame
         i's own corners where no track is near, up to ``max_features``; in it frame i's own road
         corners (``road_features``; the road fit and its re-tracking start from corners, as a
-        pair of fresh tracks does). One KLT pass per frame. Frame j keeps them with their
+        pair of fresh tracks does), and up to ``road_features / 2`` of the road tracks that reached
+        frame i are carried on for the skip edges only (they fit the road before there is a speed
+        to predict from). One KLT pass per frame. Frame j keeps them with their
         positions in the ``track_depth`` frames before it (:class:`bevfg.frontends.tracks.Tracks`), and a later pair
         (i', j) with i' among those frames takes its correspondences from that table instead of
         tracking again. Any other pair tracks frame i's corners afresh.
@@ -253,29 +255,30 @@ class MonoGroundFrontEnd(FrontEnd):
         return klt(fi.gray, fj.gray, fi.corners)
 
     def _track_on(self, fi: _Frame, fj: _Frame) -> Tracks:
-        """Frame i's tracks off the road, topped up by its corners, and its road corners, tracked into
+        """Frame i's tracks, topped up by its corners off the road, and its road corners, tracked into
         frame j: the table of frame j."""
         prev = fi.tracks
         old = prev.pts if prev is not None else np.zeros((0, self.track_depth + 1, 2))
-        old = old[~self._on_road(old[:, 0])]  # the corridor takes the frame's own road corners
+        old_road = self._on_road(old[:, 0])
+        drop = np.flatnonzero(old_road)[self.road_features // 2 :]  # carried road tracks: at most half as many
+        old, old_road = np.delete(old, drop, axis=0), np.delete(old_road, drop)
         fresh = fi.corners.astype(np.float64)
-        if len(old) and len(fresh):
-            fresh = fresh[~near(fresh, old[:, 0], fi.gray.shape, 8)]
-        keep = []
-        for region, cap in ((False, self.max_features), (True, self.road_features)):
-            n_old = int(np.sum(self._on_road(old[:, 0]) == region))
-            idx = np.flatnonzero(self._on_road(fresh) == region)  # GFTT's order: strongest first
-            keep.append(idx[: max(cap - n_old, 0)])
-        fresh = fresh[np.sort(np.concatenate(keep))]
-        hist = np.full((len(fresh), old.shape[1], 2), np.nan)
-        hist[:, 0] = fresh
+        fresh_road = self._on_road(fresh)
+        if len(old) and len(fresh):  # off the road a corner near a track is that track
+            crowded = ~fresh_road & near(fresh, old[~old_road, 0], fi.gray.shape, 8)
+            fresh, fresh_road = fresh[~crowded], fresh_road[~crowded]
+        off = np.flatnonzero(~fresh_road)[: max(self.max_features - int(np.sum(~old_road)), 0)]  # strongest first
+        keep = np.sort(np.concatenate([off, np.flatnonzero(fresh_road)[: self.road_features]]))
+        hist = np.full((len(keep), old.shape[1], 2), np.nan)
+        hist[:, 0] = fresh[keep]
         pts = np.concatenate([old, hist])
+        chain_only = np.r_[old_road, np.zeros(len(keep), bool)]  # road tracks carried on: skip edges only
         if len(pts) < 2:
-            return Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,))
+            return Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,), np.zeros(0, bool))
         ok, p_j = klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32), win=self.track_win_px)
         table = np.concatenate([p_j[ok][:, None], pts[ok, :-1]], axis=1)
         grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
-        return Tracks(table, grays)
+        return Tracks(table, grays, chain_only[ok])
 
     def _on_road(self, p: np.ndarray) -> np.ndarray:
         """(N,) bool: pixels (N, 2) inside the road corridor."""

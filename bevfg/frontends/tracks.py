@@ -19,18 +19,23 @@ __all__ = ["Tracks", "klt", "klt_mask", "near"]
 @dataclass(frozen=True)
 class Tracks:
     """The tracks that reached a frame j: ``pts`` (N, D + 1, 2) their pixels in frames j, j-1, ..., j-D
-    (NaN before a track began) and ``grays`` the images of frames j-1, j-2, ... they were tracked from."""
+    (NaN before a track began), ``grays`` the images of frames j-1, j-2, ... they were tracked from,
+    and ``chain_only`` (N,) bool the tracks left out of the pair (j-1, j) (they serve longer pairs)."""
 
     pts: np.ndarray
     grays: tuple[np.ndarray, ...]
+    chain_only: np.ndarray
 
     def column(self, gray: np.ndarray) -> int | None:
         """The column d ≥ 1 of ``pts`` that holds the frame whose image is ``gray`` (by identity); None if none."""
         return next((d + 1 for d, g in enumerate(self.grays) if g is gray), None)
 
     def pairs(self, d: int) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (M, 2) in frame j-d and in frame j of the tracks that go back d frames."""
+        """Pixels (M, 2) in frame j-d and in frame j of the tracks that go back d frames (for d = 1 less
+        ``chain_only``)."""
         ok = ~np.isnan(self.pts[:, d, 0])
+        if d == 1:
+            ok &= ~self.chain_only
         return self.pts[ok, d].copy(), self.pts[ok, 0].copy()
 
 
