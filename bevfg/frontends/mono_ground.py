@@ -26,8 +26,8 @@ For a frame pair (i, j):
    ``max_accel`` over the time since — is replaced by that prediction, as is a scale the road
    could not give (too few road inliers); the edge then carries the prediction's wider
    covariance (``diagnostics["scale_source"]``: 1 road, 2 predicted). The speed is updated only
-   from road scales of consecutive edges; skip edges take the prediction without a road fit once
-   there is a speed (``road_on_skips``).
+   from road scales of consecutive edges; a skip edge takes the prediction without a road fit
+   when the consecutive pair of its frame j has just measured the speed (``road_on_skips``).
 5. **SE(2).** ``X_j = R X_i + s t`` is conjugated into the body frame and projected onto the
    ground (:func:`bevfg.frontends.two_view.body_motion`). The covariance propagates the
    Gauss-Newton covariance of the epipolar fit (rotation and direction, from the Sampson
@@ -123,9 +123,11 @@ class MonoGroundFrontEnd(FrontEnd):
         track_depth: how many frames back a frame's track table reaches: pairs (j - d, j) with
             d ≤ track_depth take their correspondences from it (the graph's skip edges).
         road_on_skips: fit the road on skip edges too. By default a skip edge (a pair whose frame j
-            was matched before) takes the scale predicted from the speed, as soon as there is one,
-            without a road fit: on the KITTI 06 snippet its road scales were further from the
-            truth than the prediction (mean |ratio - 1| 4.7 % against 4.2 % at k-2).
+            was matched before) takes the scale predicted from the speed without a road fit when
+            the consecutive pair of frame j has just measured that speed from the road: on the
+            KITTI 06 snippet its road scales were further from the truth than the prediction (mean
+            |ratio - 1| 4.7 % against 4.2 % at k-2). Otherwise (no speed yet, or a consecutive pair
+            without a road scale, as when the vehicle stops) it fits the road.
         track_win_px: KLT window of the per-frame tracking, pixels (the road's re-tracking keeps 21 × 21).
     """
 
@@ -318,7 +320,8 @@ class MonoGroundFrontEnd(FrontEnd):
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
         epi = (x_i[inl & ~on_road], x_j[inl & ~on_road])
         plane = None
-        if code_j.k > self._last_j or self.road_on_skips or self._speed is None:
+        fresh_speed = self._speed is not None and self._speed[2] >= code_j.t  # measured by (j-1, j)
+        if code_j.k > self._last_j or self.road_on_skips or not fresh_speed:
             plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
         if plane is not None:  # track the road again through the fitted homography, and refit
             plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
