@@ -116,8 +116,8 @@ class MonoGroundFrontEnd(FrontEnd):
         scale_floor: relative sigma of the scale added in quadrature in the scale gate and the speed filter
             (the road is not a perfect plane).
         cov_scale_floor: relative sigma of the scale added in quadrature to the edges' covariance,
-            calibrated for a NEES of 3 on the simulator's demo world (docs/mono_ground.md). It leaves
-            the poses alone.
+            calibrated on the simulator's demo world (the consecutive edges' NEES, docs/mono_ground.md).
+            The raw chain does not depend on it.
         cov_floor: sigmas (m, m, rad) added in quadrature to every covariance.
         seed: RANSAC seed (mixed with the frame indices).
         track_depth: how many frames back a frame's track table reaches: pairs (j - d, j) with
@@ -158,7 +158,7 @@ class MonoGroundFrontEnd(FrontEnd):
         gate_sigma: float = 4.0,
         sigma_floor_px: float = 0.3,
         scale_floor: float = 0.02,
-        cov_scale_floor: float = 0.02,
+        cov_scale_floor: float = 0.04,
         cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.0005),
         seed: int = 0,
         track_depth: int = 3,
