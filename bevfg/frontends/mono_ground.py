@@ -4,7 +4,9 @@ For a frame pair (i, j):
 
 1. **Tracks.** GFTT corners of frame i (a share of them detected inside the road corridor, where
    texture is weak, with a lower quality level) are tracked into frame j by pyramidal
-   Lucas-Kanade with a forward-backward check (≤ 1 px).
+   Lucas-Kanade with a forward-backward check (≤ 1 px), once per frame: the consecutive pair
+   carries the earlier tracks on, and the skip edges read their correspondences from frame j's
+   track table (:meth:`MonoGroundFrontEnd.correspondences`).
 2. **Rotation and translation direction** from the five-point essential matrix in MAGSAC++ and
    ``cv2.recoverPose``'s cheirality test (:func:`bevfg.frontends.two_view.essential_motion`).
 3. **Metric scale from the road.** The tracks whose frame-i pixel lies in the road corridor (the
@@ -24,7 +26,8 @@ For a frame pair (i, j):
    ``max_accel`` over the time since — is replaced by that prediction, as is a scale the road
    could not give (too few road inliers); the edge then carries the prediction's wider
    covariance (``diagnostics["scale_source"]``: 1 road, 2 predicted). The speed is updated only
-   from road scales of consecutive edges.
+   from road scales of consecutive edges; a skip edge takes the prediction without a road fit
+   when the consecutive pair of its frame j has just measured the speed (``road_on_skips``).
 5. **SE(2).** ``X_j = R X_i + s t`` is conjugated into the body frame and projected onto the
    ground (:func:`bevfg.frontends.two_view.body_motion`). The covariance propagates the
    Gauss-Newton covariance of the epipolar fit (rotation and direction, from the Sampson
@@ -38,6 +41,8 @@ given a made-up pose.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -46,6 +51,7 @@ from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.frontends.images import gray_uint8
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
 from bevfg.frontends.procrustes import UNINFORMATIVE_COV
+from bevfg.frontends.tracks import Tracks, klt, klt_mask, near
 from bevfg.frontends.two_view import body_covariance, body_motion, essential_motion, motion_covariance
 from bevfg.geometry import se2_xyt
 from bevfg.types import Camera, MatchFailure, RelativePose
@@ -64,6 +70,16 @@ def road_mask(camera: Camera, x_range: tuple[float, float], corridor_m: float) -
     xb = X @ T[:3, :3].T + T[:3, 3]
     ok = (down > 1e-9) & (xb[:, 0] >= x_range[0]) & (xb[:, 0] <= x_range[1]) & (np.abs(xb[:, 1]) <= corridor_m)
     return ok.reshape(camera.height, camera.width).astype(np.uint8) * 255
+
+
+@dataclass
+class _Frame:
+    """A frame's payload: the (H, W) grey image, its GFTT corners (N, 2) float32 and, once the frame
+    has been matched with the one before it, the tracks that reached it."""
+
+    gray: np.ndarray
+    corners: np.ndarray
+    tracks: Tracks | None = None
 
 
 def _tilt(n: np.ndarray, n0: np.ndarray) -> float:
@@ -97,9 +113,22 @@ class MonoGroundFrontEnd(FrontEnd):
         max_accel: the vehicle's largest plausible acceleration, m/s² (scale gate's prediction).
         gate_sigma: a road scale further than this many sigmas from the prediction is replaced by it.
         sigma_floor_px: lower bound of the residual sigmas used for the covariances.
-        scale_floor: relative sigma of the scale added in quadrature (the road is not a perfect plane).
+        scale_floor: relative sigma of the scale added in quadrature in the scale gate and the speed filter
+            (the road is not a perfect plane).
+        cov_scale_floor: relative sigma of the scale added in quadrature to the edges' covariance,
+            calibrated on the simulator's demo world (the consecutive edges' NEES, docs/mono_ground.md).
+            The raw chain does not depend on it.
         cov_floor: sigmas (m, m, rad) added in quadrature to every covariance.
         seed: RANSAC seed (mixed with the frame indices).
+        track_depth: how many frames back a frame's track table reaches: pairs (j - d, j) with
+            d ≤ track_depth take their correspondences from it (the graph's skip edges).
+        road_on_skips: fit the road on skip edges too. By default a skip edge (a pair whose frame j
+            was matched before) takes the scale predicted from the speed without a road fit when
+            the consecutive pair of frame j has just measured that speed from the road: on the
+            KITTI 06 snippet its road scales were further from the truth than the prediction (mean
+            |ratio - 1| 4.7 % against 4.2 % at k-2). Otherwise (no speed yet, or a consecutive pair
+            without a road scale, as when the vehicle stops) it fits the road.
+        track_win_px: KLT window of the per-frame tracking, pixels (the road's re-tracking keeps 21 × 21).
     """
 
     name = "mono-ground"
@@ -129,8 +158,12 @@ class MonoGroundFrontEnd(FrontEnd):
         gate_sigma: float = 4.0,
         sigma_floor_px: float = 0.3,
         scale_floor: float = 0.02,
+        cov_scale_floor: float = 0.04,
         cov_floor: tuple[float, float, float] = (0.01, 0.01, 0.0005),
         seed: int = 0,
+        track_depth: int = 3,
+        road_on_skips: bool = False,
+        track_win_px: int = 15,
     ):
         n0, h = ground_normal(camera.T_body_cam)
         if not h > 0:
@@ -154,8 +187,12 @@ class MonoGroundFrontEnd(FrontEnd):
         self.min_parallax_px = float(min_parallax_px)
         self.max_accel, self.gate_sigma = float(max_accel), float(gate_sigma)
         self.sigma_floor_px, self.scale_floor = float(sigma_floor_px), float(scale_floor)
+        self.cov_scale_floor = float(cov_scale_floor)
         self.cov_floor = np.diag(np.square(np.asarray(cov_floor, dtype=np.float64)))
         self.seed = int(seed)
+        self.track_depth = int(track_depth)
+        self.road_on_skips = bool(road_on_skips)
+        self.track_win_px = int(track_win_px)
         self._speed: tuple[float, float, float] | None = None  # (speed m/s, its sigma, time it was measured)
         self._last_j = -1
         self._normal = n0.copy()  # the road normal tracked over accepted fits (prior of the next fit)
@@ -190,30 +227,65 @@ class MonoGroundFrontEnd(FrontEnd):
             if c is not None:
                 pts.append(c.reshape(-1, 2))
         kpts = np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 2), np.float32)
-        return FrameCode(int(k), float(t), (gray, kpts))
+        return FrameCode(int(k), float(t), _Frame(gray, kpts))
 
     # ------------------------------------------------------------------ match
 
     def correspondences(self, code_i: FrameCode, code_j: FrameCode) -> tuple[np.ndarray, np.ndarray]:
-        """Tracked pixels (M, 2) in frame i and frame j (forward-backward checked)."""
-        (gi, kpts), (gj, _) = code_i.data, code_j.data
-        if len(kpts) < 2:
-            return np.zeros((0, 2)), np.zeros((0, 2))
-        return self._klt(gi, gj, kpts)
+        """Tracked pixels (M, 2) in frame i and frame j (forward-backward checked).
 
-    @staticmethod
-    def _klt(gi: np.ndarray, gj: np.ndarray, kpts: np.ndarray, levels: int = 3) -> tuple[np.ndarray, np.ndarray]:
-        """Pyramidal Lucas-Kanade of (N, 2) float32 points from image gi to gj, forward-backward checked."""
-        term = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        lk = {"winSize": (21, 21), "maxLevel": levels, "criteria": term}
-        p0 = kpts.reshape(-1, 1, 2)
-        p1, st, _ = cv2.calcOpticalFlowPyrLK(gi, gj, p0, None, **lk)
-        p0b, st_b, _ = cv2.calcOpticalFlowPyrLK(gj, gi, p1, None, **lk)
-        p0, p1, p0b = p0.reshape(-1, 2), p1.reshape(-1, 2), p0b.reshape(-1, 2)
-        H, W = gj.shape
-        good = (st.ravel() == 1) & (st_b.ravel() == 1) & (np.linalg.norm(p0b - p0, axis=1) < 1.0)
-        good &= (p1[:, 0] >= 0) & (p1[:, 0] <= W - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= H - 1)
-        return p0[good].astype(np.float64), p1[good].astype(np.float64)
+        The first pair a frame j is matched in (the pipeline's consecutive pair) tracks frame i's
+        points into it: off the road corridor the tracks that reached frame i, topped up with frame
+        i's own corners where no track is near, up to ``max_features``; in it frame i's own road
+        corners (``road_features``; the road fit and its re-tracking start from corners, as a
+        pair of fresh tracks does), and up to ``road_features / 2`` of the road tracks that reached
+        frame i are carried on for the skip edges only (they fit the road before there is a speed
+        to predict from). One KLT pass per frame. Frame j keeps them with their
+        positions in the ``track_depth`` frames before it (:class:`bevfg.frontends.tracks.Tracks`), and a later pair
+        (i', j) with i' among those frames takes its correspondences from that table instead of
+        tracking again. Any other pair tracks frame i's corners afresh.
+        """
+        fi, fj = code_i.data, code_j.data
+        if fj.tracks is None:
+            fj.tracks = self._track_on(fi, fj)
+            return fj.tracks.pairs(1)
+        d = fj.tracks.column(fi.gray)
+        if d is not None:
+            return fj.tracks.pairs(d)
+        if len(fi.corners) < 2:
+            return np.zeros((0, 2)), np.zeros((0, 2))
+        return klt(fi.gray, fj.gray, fi.corners)
+
+    def _track_on(self, fi: _Frame, fj: _Frame) -> Tracks:
+        """Frame i's tracks, topped up by its corners off the road, and its road corners, tracked into
+        frame j: the table of frame j."""
+        prev = fi.tracks
+        old = prev.pts if prev is not None else np.zeros((0, self.track_depth + 1, 2))
+        old_road = self._on_road(old[:, 0])
+        drop = np.flatnonzero(old_road)[self.road_features // 2 :]  # carried road tracks: at most half as many
+        old, old_road = np.delete(old, drop, axis=0), np.delete(old_road, drop)
+        fresh = fi.corners.astype(np.float64)
+        fresh_road = self._on_road(fresh)
+        if len(old) and len(fresh):  # off the road a corner near a track is that track
+            crowded = ~fresh_road & near(fresh, old[~old_road, 0], fi.gray.shape, 8)
+            fresh, fresh_road = fresh[~crowded], fresh_road[~crowded]
+        off = np.flatnonzero(~fresh_road)[: max(self.max_features - int(np.sum(~old_road)), 0)]  # strongest first
+        keep = np.sort(np.concatenate([off, np.flatnonzero(fresh_road)[: self.road_features]]))
+        hist = np.full((len(keep), old.shape[1], 2), np.nan)
+        hist[:, 0] = fresh[keep]
+        pts = np.concatenate([old, hist])
+        chain_only = np.r_[old_road, np.zeros(len(keep), bool)]  # road tracks carried on: skip edges only
+        if len(pts) < 2:
+            return Tracks(np.zeros((0, self.track_depth + 1, 2)), (fi.gray,), np.zeros(0, bool))
+        ok, p_j = klt_mask(fi.gray, fj.gray, pts[:, 0].astype(np.float32), win=self.track_win_px)
+        table = np.concatenate([p_j[ok][:, None], pts[ok, :-1]], axis=1)
+        grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
+        return Tracks(table, grays, chain_only[ok])
+
+    def _on_road(self, p: np.ndarray) -> np.ndarray:
+        """(N,) bool: pixels (N, 2) inside the road corridor."""
+        px = np.round(p).astype(int)
+        return self.road[px[:, 1], px[:, 0]] > 0
 
     def _normalised(self, p: np.ndarray) -> np.ndarray:
         return (np.c_[p, np.ones(len(p))] @ self.K_inv.T)[:, :2]
@@ -247,7 +319,10 @@ class MonoGroundFrontEnd(FrontEnd):
         on_road = self.road[px[:, 1], px[:, 0]] > 0  # every track in the corridor: the road fit has its own RANSAC
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
         epi = (x_i[inl & ~on_road], x_j[inl & ~on_road])
-        plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
+        plane = None
+        fresh_speed = self._speed is not None and self._speed[2] >= code_j.t  # measured by (j-1, j)
+        if code_j.k > self._last_j or self.road_on_skips or not fresh_speed:
+            plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
         if plane is not None:  # track the road again through the fitted homography, and refit
             plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
         if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
@@ -261,7 +336,7 @@ class MonoGroundFrontEnd(FrontEnd):
         if plane is not None and diag["scale_source"] == 1.0:
             R, t = plane.R, plane.t
             cov6 = plane.cov.copy()
-            cov6[5, 5] += (self.scale_floor * s) ** 2
+            cov6[5, 5] += (self.cov_scale_floor * s) ** 2
         else:
             cov6 = np.zeros((6, 6))
             cov6[:5, :5], _ = motion_covariance(R, t, x_i, x_j, self.f, self.sigma_floor_px)
@@ -306,10 +381,10 @@ class MonoGroundFrontEnd(FrontEnd):
         homography the road does not move, so the residual tracks are unbiased; the pair is refitted
         on them (same R, t start). Returns the first fit when the second one fails.
         """
-        (gi, _), (gj, _) = code_i.data, code_j.data
+        gi, gj = code_i.data.gray, code_j.data.gray
         H = self.K @ (plane.R + np.outer(plane.t, plane.normal * plane.scale / self.h)) @ self.K_inv  # i -> j
         warped = cv2.warpPerspective(gj, H, (gj.shape[1], gj.shape[0]), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        q_i, q_w = self._klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
+        q_i, q_w = klt(gi, warped, p_road.astype(np.float32), levels=1)  # residual motion: small
         if len(q_i) < self.min_road_inliers:
             return plane
         hw = np.c_[q_w, np.ones(len(q_w))] @ H.T
@@ -337,7 +412,7 @@ class MonoGroundFrontEnd(FrontEnd):
             if abs(road[0] - pred[0]) > self.gate_sigma * np.sqrt(road[1] + pred[1] ** 2):
                 use = None  # a jump: the road fit of this pair is not believed
         if use is None and pred is not None:
-            use = (pred[0], pred[1] ** 2 + (self.scale_floor * pred[0]) ** 2)
+            use = (pred[0], pred[1] ** 2 + (self.cov_scale_floor * pred[0]) ** 2)
             diag["scale_source"] = 2.0
         elif use is not None:
             diag["scale_source"] = 1.0
