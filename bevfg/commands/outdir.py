@@ -2,7 +2,7 @@
 
 A command writes into OUT when it does not exist or is empty. A non-empty OUT that holds the
 command's own results is continued by the commands that resume (`batch`, `sim`, `train`:
-finished work is skipped) and refused by the others (`run`, `export`); one that holds
+finished work is skipped) and refused by the others (`run`, `fuse`, `export`); one that holds
 anything else is refused by all. ``--force`` writes into it anyway (files of the same name are
 replaced). The refusal names OUT, what it found there and the way out, before any work starts.
 """
@@ -16,6 +16,7 @@ from bevfg.errors import BevfgError
 #: command -> names (glob patterns) in OUT that mark its results (any one is enough).
 OWN_RESULTS: dict[str, tuple[str, ...]] = {
     "run": ("metrics.json", "edges.csv", "report.md"),
+    "fuse": ("metrics.json", "edges.csv", "report.md"),  # the layout of run's
     "batch": ("summary.json", "*/*/metrics.json", "*/.*.tmp-*"),  # a summary, finished or unfinished jobs
     "sim": ("sequences", "poses", "splits", ".partial"),
     "train": ("last.ckpt", "final.ckpt", "log.csv", "network.yaml"),
@@ -44,9 +45,9 @@ def check_out_dir(out: str | Path, command: str, force: bool = False) -> None:
     if command in owners and command in RESUMES:
         return
     if command in owners:
+        alike = " or ".join(f"`bevfg {c}`" for c in owners if OWN_RESULTS[c] == OWN_RESULTS[command])
         raise BevfgError(
-            f"{out}: holds the results of an earlier `bevfg {command}`; give --force to replace them, "
-            "or another output directory"
+            f"{out}: holds the results of an earlier {alike}; give --force to replace them, or another output directory"
         )
     what = f"the results of `bevfg {owners[0]}`" if owners else f"other files ({', '.join(entries[:3])}"
     what += "" if owners else (", ...)" if len(entries) > 3 else ")")

@@ -167,3 +167,27 @@ def test_the_same_run_twice_gives_the_same_bytes(tiny_sim_root, tiny_model, tmp_
     files = ["raw.txt", "online.txt", "smoothed.txt", "batch.txt", "visual_batch.txt", "edges.csv"]
     for f in files:
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+def test_fuse_refuses_a_used_out_unless_forced(tmp_path, monkeypatch, capsys):
+    from bevfg.pipeline import fuse as fuse_mod
+
+    calls = []
+
+    def fake(out, opts):
+        calls.append(out)
+        raise KeyboardInterrupt  # stop here: the check passed and the fuse would start
+
+    monkeypatch.setattr(fuse_mod, "fuse", fake)
+    run_dir, other = tmp_path / "r", tmp_path / "o"
+    run_dir.mkdir()
+    (run_dir / "edges.csv").write_text("i,j\n")  # an earlier run's (or fuse's) results
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    argv = ["fuse", "--run", str(run_dir), "--out"]
+    assert cli.main([*argv, str(run_dir)]) == 2
+    assert "earlier `bevfg run` or `bevfg fuse`; give --force" in capsys.readouterr().err
+    assert cli.main([*argv, str(other)]) == 2
+    assert "other files (notes.txt)" in capsys.readouterr().err and calls == []
+    assert cli.main([*argv, str(other), "--force"]) == 130 and calls == [str(other)]
+    assert cli.main([*argv, str(tmp_path / "new")]) == 130 and len(calls) == 2

@@ -86,3 +86,43 @@ def test_train_takes_the_config_as_argument_or_flag(capsys):
     assert "unknown key 'nosuch'" in capsys.readouterr().err
     assert cli.main(["train", "bevdwpvo-cpu_stage1", "--config", "bevdwpvo-cpu_stage1"]) == 2
     assert "once" in capsys.readouterr().err
+
+
+def _fuse_opts(monkeypatch, argv):
+    """The FuseOptions and OUT that `bevfg fuse ARGV` would fuse with (the fuse itself not run)."""
+    from bevfg.pipeline import fuse as fuse_mod
+
+    seen = {}
+
+    def fake(out, opts):
+        seen.update(out=out, opts=opts)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(fuse_mod, "fuse", fake)
+    with pytest.raises(SystemExit):
+        cli.main(["fuse", *argv])
+    return seen["opts"]
+
+
+def test_fuse_takes_trailing_overrides_config_and_set(tmp_path, monkeypatch):
+    out = str(tmp_path / "o")
+    argv = ["--run", "r", "window=30", "--out", out, "rate=20", "wheel=auto", "graph.sensors.visual=false"]
+    opts = _fuse_opts(monkeypatch, [*argv, "--config", "wheel_gyro", "--set", "max_visual_edges=1"])
+    assert (opts.run_dir, opts.rate, opts.wheel, opts.graph) == ("r", 20.0, "auto", "wheel_gyro")
+    assert set(opts.graph_overrides) == {"window=30", "sensors.visual=false", "max_visual_edges=1"}
+    opts = _fuse_opts(monkeypatch, ["--out", out, "--graph", "wheel", "graph=wheel_gyro", "lengths=[5, 10]"])
+    assert (opts.graph, opts.lengths, opts.graph_overrides) == ("wheel_gyro", (5.0, 10.0), ())
+
+
+@pytest.mark.parametrize("form", [["nosuchkey=1"], ["--set", "nosuchkey=1"], ["sequence.x=1"]])
+def test_fuse_refuses_an_unknown_key_before_any_work(tmp_path, monkeypatch, capsys, form):
+    from bevfg.pipeline import fuse as fuse_mod
+
+    calls = []
+    monkeypatch.setattr(fuse_mod, "fuse", lambda *a, **k: calls.append(a))
+    out = tmp_path / "out"
+    assert cli.main(["fuse", "--run", str(tmp_path), "--out", str(out), *form]) == 2
+    err = capsys.readouterr().err
+    key = form[-1].split("=")[0]
+    assert f"'{key}'" in err and "a fuse option" in err and "rate" in err and "Traceback" not in err, err
+    assert calls == [] and not out.exists()
