@@ -41,8 +41,37 @@ class OnnxPose(NamedTuple):
     score: np.ndarray
 
 
+#: The shared CPU arena's first region (address space; only the pages used become resident).
+ARENA_INITIAL_BYTES = 256 << 20
+_shared_arena = False  # whether this process has registered the shared arena
+
+
+def _register_shared_arena(ort) -> bool:
+    """Register one CPU arena for the sessions of this process that ask for it (once; idempotent).
+
+    By default each session has an arena of its own that starts at 1 MiB and grows by regions of
+    doubling size: the encoder's activation sizes follow the points its lift keeps, so a later
+    frame may fit none of the freed blocks, and the arena adds another region (~60 MiB at a
+    time over a run), never returned. One region large enough for the encoder's and matcher's
+    activations together, growing by what is asked beyond it, is reused instead (freed blocks
+    coalesce within a region, not across regions). Returns False where onnxruntime cannot
+    register one (the sessions then keep their own arenas; results are the same either way).
+    """
+    global _shared_arena
+    if not _shared_arena:
+        try:
+            info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+            same_as_requested = 1  # the arena's extend strategy (0: next power of two)
+            ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, same_as_requested, ARENA_INITIAL_BYTES, -1))
+        except Exception:  # onnxruntime raises its own types (e.g. an arena already registered by other code)
+            return False
+        _shared_arena = True
+    return True
+
+
 def _session_options(ort, threads: int, spin: bool):
-    """onnxruntime session options: ``threads`` intra-op threads (0 = its default), spinning or not."""
+    """onnxruntime session options: ``threads`` intra-op threads (0 = its default), spinning or not,
+    the process's shared CPU arena (:func:`_register_shared_arena`)."""
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL  # (the default, stated)
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL  # one node at a time, each on the intra-op threads
@@ -52,6 +81,8 @@ def _session_options(ort, threads: int, spin: bool):
     # No memory pattern: with it the arena keeps a planned block per run shape beside its
     # chunks (+130 MB resident for the shipped encoder, no measured speed gain; docs/pipeline.md).
     opts.enable_mem_pattern = False
+    if _register_shared_arena(ort):
+        opts.add_session_config_entry("session.use_env_allocators", "1")
     opts.log_severity_level = 3
     return opts
 
