@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import torch
 
-from bevfg.errors import BevfgError, ConfigError
+from bevfg.errors import ConfigError
 from bevfg.geometry import euler_zyx, zyx_angles
 from bevfg.types import Camera
 from network.inference import crop_rows, input_camera, input_size, preprocess
@@ -142,16 +142,24 @@ ATTITUDE_SOURCES = {"true": frame_attitude, "gyro": gyro_attitude, "imu": imu_at
 
 
 class FrameStore:
-    """Resized frames of a list of sequences sharing one camera model.
+    """Resized frames of a list of sequences, each as the model's camera sees it.
 
     Args:
         seqs: bevfg.data.Sequence objects.
         net_cfg: the NetworkConfig (gives the input size).
         augment: apply :func:`photometric_jitter` in :meth:`batch` when a seed is given.
         camera: the camera the model is built for (default: the first sequence's, resized).
+
+    A sequence whose camera (at the network input) is the model's within rounding is resized
+    as it is; one whose camera differs only by its intrinsics and rotation (the same camera
+    centre, :data:`network.warp.CENTRE_TOL_M`) is warped into the model's camera by the exact
+    homography ``K_model R K_seq^-1`` (:func:`network.warp.warp_to_camera`); any other camera
+    is refused. Pair targets are body-frame motions, which no camera change touches.
     """
 
     def __init__(self, seqs, net_cfg, augment: bool = False, seed: int = 0, camera: Camera | None = None):
+        from network.warp import camera_homography
+
         if not seqs:
             raise ConfigError("no sequences to train on")
         self.seqs = seqs
@@ -161,27 +169,41 @@ class FrameStore:
         self.crop_top = float(net_cfg.crop_top)
         cams = [input_camera(s.camera, net_cfg) for s in seqs]
         self.camera = camera or cams[0]
+        #: per sequence: None (resized as it is) or its native camera, warped into the model's
+        self.warped: list[Camera | None] = []
         for s, c in zip(seqs, cams, strict=True):
-            if not same_camera(c, self.camera):
-                raise BevfgError(
-                    f"{s.root}: camera differs from the model's camera (K {np.round(c.K, 2).tolist()} vs "
-                    f"{np.round(self.camera.K, 2).tolist()}); train one camera model per run"
-                )
+            if same_camera(c, self.camera):
+                self.warped.append(None)
+                continue
+            camera_homography(c, self.camera, where=str(s.root))  # refuses another camera centre
+            self.warped.append(s.camera)
         self._cache: dict[tuple[int, int], np.ndarray] = {}
         self._depth_cache: dict[tuple[int, int], np.ndarray] = {}
         self.net_cfg = net_cfg
 
     def frame(self, seq: int, k: int) -> np.ndarray:
+        """Frame ``k`` of sequence ``seq`` as the model's camera sees it: (H, W, 3) uint8 at the input size."""
+        from network.warp import warp_to_camera
+
         key = (int(seq), int(k))
         img = self._cache.get(key)
         if img is None:
-            img = preprocess(self.seqs[seq].image(k), self.size, self.crop_top)
+            native = self.warped[key[0]]
+            if native is None:
+                img = preprocess(self.seqs[seq].image(k), self.size, self.crop_top)
+            else:
+                img = warp_to_camera(self.seqs[seq].image(k), native, self.camera, f"{self.seqs[seq].root} frame {k}")
             self._cache[key] = img
         return img
 
     def require_depth(self) -> None:
         """Raise a ConfigError naming the first sequence without depth maps (depth supervision needs them)."""
-        for s in self.seqs:
+        for s, warped in zip(self.seqs, self.warped, strict=True):
+            if warped is not None:
+                raise ConfigError(
+                    f"optim.depth_weight > 0: {s.root} is warped into the model's camera, and its depth maps are "
+                    "not; train depth supervision on sequences of the model's own camera"
+                )
             if getattr(s, "depth_paths", None) is None:
                 raise ConfigError(
                     f"optim.depth_weight > 0 needs depth maps, and {s.root} has none (depth_2/); render the "

@@ -71,13 +71,17 @@ def build_pools(gt_se2: np.ndarray, cfg: PairConfig) -> PairPools:
     return PairPools(cat(trans), cat(rot), cat(static))
 
 
-def sample_epoch(pools: list[PairPools], n: int, cfg: PairConfig, seed: int, epoch: int) -> np.ndarray:
+def sample_epoch(pools: list[PairPools], n: int, cfg: PairConfig, seed: int, epoch: int, weights=None) -> np.ndarray:
     """The pairs of one epoch: (n, 3) int64 rows (sequence index, i, j).
 
-    A pure function of ``(pools, n, cfg, seed, epoch)``. Sequences are drawn in proportion
-    to the size of their pools.
+    A pure function of ``(pools, n, cfg, seed, epoch, weights)``. Without ``weights`` the
+    sequences are drawn in proportion to the size of their pools; with ``weights`` (one
+    per sequence, >= 0) each pair's sequence is drawn in proportion to them
+    (:func:`_sample_weighted`).
     """
     rng = np.random.default_rng([seed, epoch])
+    if weights is not None:
+        return _sample_weighted(pools, n, cfg, rng, np.asarray(weights, dtype=np.float64))
     sizes = {kind: np.array([len(getattr(p, kind)) for p in pools]) for kind in ("translation", "rotation", "static")}
     if sizes["translation"].sum() == 0 and sizes["rotation"].sum() == 0:
         raise ValueError("no training pairs: every sequence is too short or never moves far enough")
@@ -95,6 +99,39 @@ def sample_epoch(pools: list[PairPools], n: int, cfg: PairConfig, seed: int, epo
         seq = int(np.searchsorted(np.cumsum(s), flat, side="right"))
         local = flat - (np.cumsum(s)[seq] - s[seq])
         i, j = getattr(pools[seq], kind)[local]
+        if rng.random() < cfg.reverse_prob:
+            i, j = j, i
+        out[k] = (seq, i, j)
+    return out
+
+
+def _sample_weighted(pools: list[PairPools], n: int, cfg: PairConfig, rng, weights: np.ndarray) -> np.ndarray:
+    """Pairs whose sequences are drawn in proportion to ``weights`` (S,), then a pool of that sequence.
+
+    The pool is chosen as in :func:`sample_epoch` among the sequence's own pools: a sequence without
+    rotation pairs gives translation pairs where the others would give rotation pairs.
+    """
+    if len(weights) != len(pools) or (weights < 0).any() or not np.isfinite(weights).all():
+        raise ValueError(f"weights must be {len(pools)} finite values >= 0, got {weights.tolist()}")
+    usable = np.array([len(p.translation) + len(p.rotation) > 0 for p in pools])
+    w = weights * usable
+    if w.sum() <= 0:
+        raise ValueError("no training pairs: every sequence with a weight > 0 is too short or never moves far enough")
+    cum = np.cumsum(w / w.sum())
+    out = np.empty((n, 3), dtype=np.int64)
+    for k in range(n):
+        seq = min(int(np.searchsorted(cum, rng.random(), side="right")), len(pools) - 1)
+        while w[seq] == 0:  # rounding at the end of cum
+            seq -= 1
+        p, u = pools[seq], rng.random()
+        if len(p.static) and u < cfg.static_prob:
+            kind = "static"
+        elif len(p.rotation) and (u < cfg.static_prob + cfg.rot_prob or len(p.translation) == 0):
+            kind = "rotation"
+        else:
+            kind = "translation"
+        arr = getattr(p, kind)
+        i, j = arr[rng.integers(len(arr))]
         if rng.random() < cfg.reverse_prob:
             i, j = j, i
         out[k] = (seq, i, j)

@@ -30,11 +30,12 @@ from bevfg.config import save_config
 from bevfg.progress import progress_bar
 from network.checkpoint import TrainState, build_model, init_from_checkpoint, resume_from_checkpoint, save_checkpoint
 from network.config import NetworkConfig, load_network_config
-from network.dataset import FrameStore, open_training_sequences
+from network.dataset import FrameStore, input_camera, open_training_sequences
 from network.distributed import PhaseDDP, Process, check_batch_fits, mean_over_ranks, shard, start_process
 from network.losses import attitude_loss, depth_ce, match_ce, match_loss, pose_loss
 from network.mirror import check_mirror_symmetric, mirror_batch, mirror_flags
 from network.pairs import PairPools, build_pools, pair_targets, sample_epoch
+from network.realval import format_rows, open_real_clips, validate_real
 from network.regress import regress_nll
 from network.se2 import se2_xyt
 from network.train_config import TrainConfig, check_network_fits, check_train_config
@@ -60,6 +61,8 @@ class TrainingData:
     val_store: FrameStore | None
     val_pairs: np.ndarray | None
     val_targets: np.ndarray | None
+    weights: np.ndarray | None = None  # (S,) sampling weight per training sequence (data.weights), or None
+    real_clips: list = ()  # network.realval.RealClip per data.real_val clip
 
     def targets(self, rows: np.ndarray) -> np.ndarray:
         """True ``T_ij`` (B, 3, 3) of training pairs ``rows`` (B, 3) (sequence, i, j)."""
@@ -72,21 +75,43 @@ class TrainingData:
 
 def open_training_data(cfg: TrainConfig, net_cfg: NetworkConfig) -> TrainingData:
     """Open the sequences of ``cfg.data``, build the pair pools and draw the validation pairs."""
-    train_seqs = open_training_sequences(cfg.data.train, "data.train")
+    from bevfg.data import open_sequence
+
+    train_seqs, weights = _open_weighted(cfg)
     val_seqs = open_training_sequences(cfg.data.val, "data.val") if cfg.data.val else []
-    store = FrameStore(train_seqs, net_cfg, augment=cfg.data.augment, seed=cfg.seed)
+    camera = input_camera(open_sequence(cfg.data.camera).camera, net_cfg) if cfg.data.camera else None
+    store = FrameStore(train_seqs, net_cfg, augment=cfg.data.augment, seed=cfg.seed, camera=camera)
     if cfg.optim.depth_weight > 0:
         store.require_depth()
     if cfg.data.mirror_prob > 0:
         check_mirror_symmetric(store.camera, f"data.mirror_prob {cfg.data.mirror_prob} ({train_seqs[0].root})")
     pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in train_seqs]
+    if weights is not None:  # an entry's weight over its sequences in proportion to their pairs
+        n = np.array([len(p.translation) + len(p.rotation) for p in pools], dtype=np.float64)
+        weights = np.concatenate([w * n[e] / max(n[e].sum(), 1.0) for w, e in weights])
     val_store = FrameStore(val_seqs, net_cfg, augment=False, seed=cfg.seed, camera=store.camera) if val_seqs else None
     val_pairs = val_targets = None
     if val_store is not None:
         val_pools = [build_pools(s.gt_se2, cfg.data.pairs) for s in val_seqs]
         val_pairs = sample_epoch(val_pools, cfg.data.val_pairs, cfg.data.pairs, cfg.seed + 7919, 0)
         val_targets = np.concatenate([pair_targets(val_seqs[s].gt_se2, np.array([[i, j]])) for s, i, j in val_pairs])
-    return TrainingData(train_seqs, val_seqs, store, pools, val_store, val_pairs, val_targets)
+    real = []
+    if cfg.data.real_val:
+        real = open_real_clips(cfg.data.real_val, net_cfg, cfg.data.real_val_gaps, cfg.data.real_val_frames,
+                               cfg.use_valid)  # fmt: skip
+    return TrainingData(train_seqs, val_seqs, store, pools, val_store, val_pairs, val_targets, weights, real)
+
+
+def _open_weighted(cfg: TrainConfig) -> tuple[list, list | None]:
+    """The training sequences and, with ``data.weights``, (weight, index array) per entry (else None)."""
+    if not cfg.data.weights:
+        return open_training_sequences(cfg.data.train, "data.train"), None
+    seqs, entries = [], []
+    for spec, w in zip(cfg.data.train, cfg.data.weights, strict=True):
+        part = open_training_sequences([spec], "data.train")
+        entries.append((float(w), np.arange(len(seqs), len(seqs) + len(part))))
+        seqs += part
+    return seqs, entries
 
 
 def _save_run_files(out: Path, cfg: TrainConfig, net_cfg: NetworkConfig, pools: list[PairPools]) -> None:
@@ -166,6 +191,7 @@ class _Trainer:
         self.use_amp = cfg.amp and proc.device.type == "cuda"
         self.log = _CsvLog(self.out / "log.csv", proc.main)
         self.val_log = _CsvLog(self.out / "val.csv", proc.main)
+        self.real_log = _CsvLog(self.out / "real_val.csv", proc.main)
         self.batch = cfg.optim.batch_size
         self.n_epoch = cfg.data.pairs_per_epoch - cfg.data.pairs_per_epoch % self.batch  # pairs per epoch
         self.total = cfg.optim.epochs * (self.n_epoch // self.batch)  # optimiser steps of the run
@@ -198,14 +224,29 @@ class _Trainer:
                             metrics=self.metrics, data=self.data.roots())  # fmt: skip
 
     def validate(self) -> dict:
-        """Score the validation pairs and log the row (rank 0; {} on the others and without validation data)."""
+        """Score the validation pairs and the real clips, log their rows (rank 0; {} on the others and without
+        validation data)."""
         d = self.data
-        if d.val_store is None or not self.proc.main:
+        if not self.proc.main:
             return {}
-        m = validate(self.model, d.val_store, d.val_pairs, d.val_targets, self.proc.device)
-        m.update(step=self.state.step, epoch=self.state.epoch, train_seconds=round(self.state.train_seconds, 1))
-        self.val_log.write(m)
-        return m
+        m = {}
+        if d.val_store is not None:
+            m = validate(self.model, d.val_store, d.val_pairs, d.val_targets, self.proc.device)
+            m.update(step=self.state.step, epoch=self.state.epoch, train_seconds=round(self.state.train_seconds, 1))
+            self.val_log.write(m)
+        return {**m, **self.validate_real()}
+
+    def validate_real(self) -> dict:
+        """Score the real clips (``data.real_val``), log their rows to real_val.csv; their figures by name."""
+        d, state = self.data, self.state
+        if not d.real_clips or not self.proc.main:
+            return {}
+        rows = validate_real(self.model, d.real_clips, self.cfg.data.real_val_gaps, self.proc.device)
+        when = {"step": state.step, "epoch": state.epoch, "train_seconds": round(state.train_seconds, 1)}
+        for r in rows:
+            self.real_log.write({**when, **r})
+        print(f"real clips at step {state.step}:\n{format_rows(rows)}", flush=True)
+        return {f"real_{r['clip']}_g{r['gap']}_{k}": r[k] for r in rows for k in ("scale_ratio", "step_err_pct")}
 
     def _inputs(self, batch: np.ndarray, b: int) -> tuple:
         """This rank's share of the batch ``batch`` (B, 3) at ``b``: images (b, 3, H, W) x 2, true steps
@@ -284,7 +325,7 @@ class _Trainer:
     def run_epoch(self, bar) -> bool:
         """The rest of the current epoch's batches; True when the run stopped inside it."""
         cfg, state, B = self.cfg, self.state, self.batch
-        pairs = sample_epoch(self.data.pools, self.n_epoch, cfg.data.pairs, cfg.seed, state.epoch)
+        pairs = sample_epoch(self.data.pools, self.n_epoch, cfg.data.pairs, cfg.seed, state.epoch, self.data.weights)
         for b in range(state.pos, self.n_epoch, B):
             row, dt = self.step(pairs[b : b + B], b)
             if state.step % cfg.log_every == 0 or state.step == 1:

@@ -32,6 +32,18 @@ class DataConfig:
     # Share of training pairs shown mirrored left-right (network.mirror: both images flipped,
     # the motion (x, -y, -θ), the roll negated); needs a camera that is its own mirror image.
     mirror_prob: float = 0.0
+    # The camera the model is built for: a sequence directory ("": the first training sequence's).
+    # Sequences of another camera at the same centre are warped into it (network.warp).
+    camera: str = ""
+    # Share of the training pairs drawn from each data.train entry (one weight per entry,
+    # normalised; within an entry in proportion to its sequences' candidate pairs). Empty: every
+    # sequence in proportion to its candidate pairs.
+    weights: tuple[float, ...] = ()
+    # Labelled clips of any camera scored at every validation (network.realval): per clip and
+    # gap the forward-scale ratio, step translation error and yaw error -> real_val.csv.
+    real_val: tuple[str, ...] = ()
+    real_val_gaps: tuple[int, ...] = (3, 6, 9)  # frame gaps of the scored pairs
+    real_val_frames: int = 24  # frames encoded per clip at each validation (0: every frame of the gaps' grid)
 
 
 @dataclass(frozen=True)
@@ -97,6 +109,14 @@ def check_train_config(cfg: TrainConfig) -> None:
         raise ConfigError(f"optim.depth_weight must be >= 0, got {cfg.optim.depth_weight}")
     if cfg.optim.attitude_weight < 0:
         raise ConfigError(f"optim.attitude_weight must be >= 0, got {cfg.optim.attitude_weight}")
+    d = cfg.data
+    if d.weights and (len(d.weights) != len(d.train) or min(d.weights) < 0 or sum(d.weights) <= 0):
+        raise ConfigError(
+            f"data.weights {list(d.weights)} must give one weight >= 0 per data.train entry ({len(d.train)}), "
+            "not all zero"
+        )
+    if d.real_val and (not d.real_val_gaps or min(d.real_val_gaps) < 1):
+        raise ConfigError(f"data.real_val_gaps must be frame gaps >= 1, got {list(d.real_val_gaps)}")
 
 
 def check_network_fits(cfg: TrainConfig, net_cfg: NetworkConfig) -> None:
