@@ -8,7 +8,9 @@ frames apart for each gap of ``data.real_val_gaps``:
   figure a network that "learned the renderer" gets wrong on real footage (< 1: it
   under-estimates the motion);
 - ``step_err_pct``: Σ |translation error| / Σ |true translation| (%), over pairs that move;
-- ``yaw_err_deg``: mean |yaw error| (degrees).
+- ``yaw_err_deg``: mean |yaw error| (degrees);
+- ``true_fwd_m``: the mean true forward motion of the pairs (metres): beyond the network's
+  match window (``window_m``) and its training pairs' ``max_m`` no weights can find the motion.
 
 Frames are encoded once per validation, and only frames on the grid of the gaps'
 greatest common divisor; a clip with more grid frames than ``real_val_frames`` is scored
@@ -91,7 +93,8 @@ def open_real_clips(specs, net_cfg, gaps, max_frames: int, use_valid: bool = Tru
 
 
 def score_pairs(est: np.ndarray, gt: np.ndarray) -> dict:
-    """Scale ratio, step error % and yaw error of estimated steps (P, 3, 3) against the true ones (P, 3, 3)."""
+    """Scale ratio, step error %, yaw error and mean true forward motion of estimated steps (P, 3, 3) against
+    the true ones (P, 3, 3)."""
     t_err = np.linalg.norm(est[:, :2, 2] - gt[:, :2, 2], axis=1)
     t_len = np.linalg.norm(gt[:, :2, 2], axis=1)
     moving = t_len > 0.1
@@ -99,6 +102,7 @@ def score_pairs(est: np.ndarray, gt: np.ndarray) -> dict:
     fwd = float(np.sum(gt[:, 0, 2]))
     return {
         "pairs": len(gt),
+        "true_fwd_m": fwd / max(len(gt), 1),
         "scale_ratio": float(np.sum(est[:, 0, 2]) / fwd) if abs(fwd) > 1e-6 else math.nan,
         "step_err_pct": float(100 * t_err[moving].sum() / t_len[moving].sum()) if moving.any() else math.nan,
         "yaw_err_deg": float(np.rad2deg(np.abs(np.angle(np.exp(1j * d_yaw))).mean())),

@@ -18,7 +18,7 @@ from tests.network.test_train import _cfg
 def test_clip_frames_grid_and_evenly_spread_runs():
     np.testing.assert_array_equal(clip_frames(20, (3, 6, 9), 0), np.arange(0, 20, 3))
     np.testing.assert_array_equal(clip_frames(20, (4, 6), 100), np.arange(0, 20, 2))  # gcd 2
-    f = clip_frames(160, (3, 6, 9), 8)  # runs of 4 grid frames (0, 3, 6, 9 apart), the first and the last (159 is on the grid)
+    f = clip_frames(160, (3, 6, 9), 8)  # two runs of 4 grid frames: the first and the last (159 is on the grid)
     np.testing.assert_array_equal(f, [0, 3, 6, 9, 150, 153, 156, 159])
     pairs = {g: gap_pairs(f, g) for g in (3, 6, 9)}
     assert [len(pairs[g]) for g in (3, 6, 9)] == [6, 4, 2]  # no pair across the two runs
@@ -29,7 +29,7 @@ def test_score_pairs_hand_case():
     gt = np.stack([se2(1.0, 0.0, 0.0), se2(2.0, 0.0, 0.1), se2(0.0, 0.0, 0.2)])  # the last one turns in place
     est = np.stack([se2(0.5, 0.0, 0.0), se2(1.0, 0.0, 0.1), se2(0.0, 0.3, 0.0)])
     s = score_pairs(est, gt)
-    assert s["pairs"] == 3
+    assert s["pairs"] == 3 and s["true_fwd_m"] == pytest.approx(1.0)
     assert s["scale_ratio"] == pytest.approx(1.5 / 3.0)
     assert s["step_err_pct"] == pytest.approx(100 * 1.5 / 3.0)  # the turn in place does not count
     assert s["yaw_err_deg"] == pytest.approx(np.rad2deg(0.2) / 3)

@@ -1,0 +1,31 @@
+# Real clips only (KITTI 07 frames 0-159 and the raw drive 0001, half the pairs each), from the shipped
+# image-only model at KITTI's camera; the raw drive's frames warped into it. Validation: KITTI 06
+# frames 0-50 (held out) and real_val on all three. 45 min of step time at one thread.
+#   bevfg train experiments/realval/configs/real_only.yaml
+init_from: models/bevdwpvo-cpu/model.pt
+network: cpu
+network_overrides: [bev_norm=mass, desc_center=true, input_highpass=true]
+data:
+  train: [data/kitti07_snippet, data/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync]
+  weights: [0.5, 0.5]
+  camera: data/kitti07_snippet
+  val: [data/kitti06_snippet]
+  real_val: [data/kitti06_snippet, data/kitti07_snippet, data/kitti_raw/2011_09_26/2011_09_26_drive_0001_sync]
+  pairs: {min_m: 0.5, max_m: 6.0, max_gap: 16, rot_min_deg: 6.0, rot_max_m: 6.0, rot_prob: 0.4}
+  pairs_per_epoch: 400
+  val_pairs: 64
+  augment: true
+optim:
+  batch_size: 4
+  lr: 0.0002
+  lr_decay: 0.95
+  epochs: 1000
+  time_budget_min: 45
+  gkp_steps: 0
+  gct_steps: 0
+  match_ce_weight: 0.5
+seed: 0
+out: runs/real_only
+checkpoint_every: 50
+val_every: 100
+threads: 1
