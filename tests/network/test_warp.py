@@ -39,7 +39,7 @@ def test_another_camera_centre_is_refused():
     from network.warp import camera_homography, warp_to_camera
 
     a, b = _pitched(0.0, 184.0, 159.5, 47.5), _pitched(0.0, 184.0, 159.5, 47.5, shift=(0.0, 0.3, 0.0))
-    with pytest.raises(BevfgError, match="0.300 m from the model camera"):
+    with pytest.raises(BevfgError, match=r"0\.300 m from the model camera"):
         camera_homography(a, b, where="seq/07")
     with pytest.raises(BevfgError, match="seq/07"):
         warp_to_camera(np.zeros((96, 320, 3), np.uint8), a, b, where="seq/07")
@@ -74,7 +74,7 @@ def test_frame_store_warps_a_rotated_camera_and_refuses_a_moved_one():
     want = 47.5 + 184.0 * np.tan(np.arctan((149.5 - 180.0) / 700.0) - np.deg2rad(3.0))
     assert abs(edge - want) <= 1.0
     moved = _pitched(0.0, 700.0, 610.0, 180.0, 1226, 370, shift=(0.5, 0.0, 0.0))
-    with pytest.raises(BevfgError, match="c: its camera centre is 0.500 m"):
+    with pytest.raises(BevfgError, match=r"c: its camera centre is 0\.500 m"):
         FrameStore([_Seq(model_cam, [], "a"), _Seq(moved, [], "c")], net)
 
 
