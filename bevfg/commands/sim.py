@@ -13,7 +13,9 @@ or one sequence from a config file:
 Trailing ``key=value`` arguments override config values (dotted keys for sections,
 e.g. ``world.slope=0.05 depth=true``; for presets ``preset.count=2`` changes the
 preset itself). Presets: train (seeds 1000+, sequences 00-19), val (2000+, 20-23),
-test (3000+, 30-33), demo (9000, 90). See docs/sim.md.
+test (3000+, 30-33), demo (9000, 90); with KITTI's grey camera and the new look train_kitti
+(4000+, 40-51), val_kitti (4100+, 60-61) and the ablation sets abl_kitti_* (4200-4202,
+70-84). See docs/sim.md.
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--preset", choices=["train", "val", "test", "demo"], help="render a named set of sequences")
+    from bevfg.sim.sequence import PRESETS
+
+    src.add_argument("--preset", choices=PRESETS, help="render a named set of sequences (configs/sim/presets/)")
     src.add_argument("--config", type=Path, help="SimConfig YAML file for a single sequence")
     parser.add_argument("--out", type=Path, required=True, help="output root (gets sequences/ and poses/)")
     parser.add_argument("--seed", type=int, default=0, help="seed of a single sequence (with --config)")

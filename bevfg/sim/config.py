@@ -7,12 +7,36 @@ many different worlds; the drawn values are recorded in ``meta.yaml``.
 
 from __future__ import annotations
 
+import copy
 import enum
+import math
 from dataclasses import dataclass, field
 
 #: Bumped whenever the bytes written for a given seed and config change
-#: (1.2: imu.csv gains gyro_x, gyro_y; every other file as in 1.1).
-SIM_VERSION = "1.2"
+#: (1.2: imu.csv gains gyro_x, gyro_y; every other file as in 1.1. 1.3: sun cast shadows, camera
+#: effects, grey output and camera presets; with ``render.shadows: false``, ``effects.enabled: false``
+#: and a colour camera the images are those of 1.2).
+SIM_VERSION = "1.3"
+
+
+@dataclass(frozen=True)
+class CameraPreset:
+    """A real camera: its native image size and intrinsics (pixels), mount and output."""
+
+    width: int  # native image width, pixels
+    height: int  # native image height, pixels
+    fx: float  # focal lengths and principal point at the native size, pixels
+    fy: float
+    cx: float
+    cy: float
+    pitch_deg: float  # downward pitch of the optical axis, degrees
+    height_m: float  # height above the ground, metres
+    grey: bool  # one grey channel
+
+
+#: ``camera.preset`` names. kitti_gray: KITTI odometry's left grey camera (sequences 04-10, 1226x370),
+#: level, 1.65 m above the ground.
+CAMERA_PRESETS = {"kitti_gray": CameraPreset(1226, 370, 707.0912, 707.0912, 601.8873, 183.1104, 0.0, 1.65, True)}
 
 
 class Facing(enum.Enum):
@@ -30,8 +54,19 @@ class CameraConfig:
     height_m: float = 1.65  # camera height above the ground (body origin), metres
     pitch_deg: float = 3.0  # downward pitch of the optical axis, degrees
     facing: Facing = Facing.FORWARD  # forward- or rear-facing
+    grey: bool = False  # write one grey channel (luminance of a mono sensor) instead of RGB
+    # "none", or a CAMERA_PRESETS name: K is the preset's native K scaled to width x height (hfov_deg
+    # unused); the preset also gives the defaults of width (640), height (aspect kept), hfov_deg,
+    # pitch_deg, height_m and grey (keys set explicitly win; see resolve_camera_preset)
+    preset: str = "none"
+    random: bool = False  # draw pitch, height (and hfov, without a preset) per sequence from the ranges below
+    pitch_range_deg: tuple[float, float] = (-1.5, 4.0)  # random camera: downward pitch range, degrees
+    height_range_m: tuple[float, float] = (1.3, 1.9)  # random camera: height range, metres
+    hfov_range_deg: tuple[float, float] = (65.0, 95.0)  # random camera without a preset: horizontal FOV, degrees
 
     def __post_init__(self):
+        if self.preset != "none" and self.preset not in CAMERA_PRESETS:
+            raise ValueError(f"camera preset {self.preset!r} unknown (choose from none, {', '.join(CAMERA_PRESETS)})")
         if self.width < 8 or self.height < 8:
             raise ValueError(f"camera size {self.width}x{self.height} is too small (>= 8x8)")
         if not 10.0 <= self.hfov_deg <= 150.0:
@@ -106,6 +141,35 @@ class RenderConfig:
     sensor_noise: float = 0.012  # image noise std (fraction of full scale)
     vignetting: float = 0.25  # brightness loss at the image corners (fraction)
     max_depth_m: float = 65.0  # depth PNG saturates here (uint16 millimetres)
+    shadows: bool = True  # sun cast shadows (one shadow ray towards the sun per lit hit point)
+
+
+@dataclass(frozen=True)
+class EffectsConfig:
+    """Camera effects, drawn per sequence from the seed. Each switch false: that effect as without
+    effects (the fixed ``render.vignetting`` / ``render.sensor_noise``, no blur, no JPEG ...)."""
+
+    enabled: bool = True  # master switch; false: none of the effects below (the look of SIM_VERSION 1.2)
+    exposure: bool = True  # draw an exposure offset and a gamma
+    exposure_ev: tuple[float, float] = (-0.3, 0.7)  # exposure offset range, stops (EV; +1 = twice the light)
+    gamma: tuple[float, float] = (0.85, 1.2)  # factor on the display exponent 1/2.2 (> 1: darker mid-tones)
+    white_balance: bool = True  # draw red and blue channel gains
+    wb_gain: tuple[float, float] = (0.9, 1.1)  # red and blue gain range, each relative to green (factor)
+    vignetting: bool = True  # draw the vignetting strength
+    vignetting_range: tuple[float, float] = (0.1, 0.45)  # brightness loss at the image corners (fraction)
+    motion_blur: bool = True  # blur along the image motion of the camera over the shutter time
+    shutter_ms: tuple[float, float] = (1.0, 8.0)  # shutter (exposure) time range, milliseconds
+    blur_max_px: float = 24.0  # longest blur streak, pixels
+    noise: bool = True  # draw the sensor noise level
+    noise_range: tuple[float, float] = (0.006, 0.02)  # sensor noise std range (fraction of full scale)
+    jpeg: bool = True  # JPEG-compress each frame (written as PNG of the decoded JPEG)
+    jpeg_quality: tuple[int, int] = (75, 95)  # JPEG quality range (OpenCV's 0..100)
+
+    def __post_init__(self):
+        if not 1 <= self.jpeg_quality[0] <= self.jpeg_quality[1] <= 100:
+            raise ValueError(f"jpeg_quality {self.jpeg_quality} must be a range within [1, 100]")
+        if not 0.0 <= self.shutter_ms[0] <= self.shutter_ms[1]:
+            raise ValueError(f"shutter_ms {self.shutter_ms} must be a range of times >= 0")
 
 
 @dataclass(frozen=True)
@@ -118,6 +182,7 @@ class SimConfig:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
+    effects: EffectsConfig = field(default_factory=EffectsConfig)
 
     def __post_init__(self):
         if self.frames < 1:
@@ -138,3 +203,26 @@ class PresetConfig:
     seed0: int = 0  # seed of the first sequence (presets use disjoint seed ranges)
     name0: int = 0  # number of the first sequence directory (sequences/NN)
     sim: SimConfig = field(default_factory=SimConfig)
+
+
+def resolve_camera_preset(data: dict) -> dict:
+    """A copy of a SimConfig mapping with its ``camera.preset``'s values filled in where not set.
+
+    The preset gives width 640, height = its native height scaled by width / native width
+    (rounded), hfov_deg (of its K), pitch_deg, height_m and grey; keys given in ``data`` win.
+    """
+    camera = (data or {}).get("camera")
+    if not isinstance(camera, dict) or camera.get("preset", "none") in ("none", None):
+        return data
+    p = CAMERA_PRESETS.get(camera["preset"])
+    if p is None:
+        return data  # CameraConfig rejects the name
+    data = copy.deepcopy(data)
+    camera = data["camera"]
+    width = int(camera.setdefault("width", 640))
+    camera.setdefault("height", round(p.height * width / p.width))
+    camera.setdefault("hfov_deg", math.degrees(2 * math.atan2(p.width / 2, p.fx)))
+    camera.setdefault("pitch_deg", p.pitch_deg)
+    camera.setdefault("height_m", p.height_m)
+    camera.setdefault("grey", p.grey)
+    return data

@@ -5,8 +5,10 @@ world, so the hit distance ``t`` is the depth along the camera z axis), cast the
 against the static mesh (Open3D ``RaycastingScene``), intersect the moving cars
 analytically (oriented boxes, only over their image bounding boxes), then shade every
 hit from its material: albedo from procedural textures evaluated at the hit point with
-footprint-based anti-aliasing, Lambert sun + ambient light, haze, sky, tone curve,
-vignetting and sensor noise. There are no cast shadows (one ray per pixel).
+footprint-based anti-aliasing, Lambert sun (times its visibility: a shadow ray towards the sun
+per lit hit, against the mesh and the cars, when ``render.shadows``) + ambient light, haze, sky;
+then the camera (:mod:`bevfg.sim.effects`): motion blur over the shutter time, white balance,
+exposure, tone curve and gamma, vignetting, grey or colour, sensor noise, JPEG compression.
 
 The textures live in :mod:`bevfg.sim.materials`. Speed: the cast runs in one thread per
 core; the hit pixels are grouped by material, and their albedo is shared between the calling
@@ -28,12 +30,13 @@ import open3d as o3d
 import open3d.core as o3c
 
 from bevfg.sim.config import RenderConfig
+from bevfg.sim.effects import GREY_WEIGHTS, Effects, blur_flow, jpeg_roundtrip, motion_blur
 from bevfg.sim.look import Look
 from bevfg.sim.materials import Materials
 from bevfg.sim.mesh import Mat
 from bevfg.sim.noise import smoothstep
 from bevfg.sim.rows import put_rows, tune_malloc
-from bevfg.sim.traffic import cast_cars
+from bevfg.sim.traffic import cast_cars, shadow_cars
 from bevfg.sim.workers import AlbedoWorkers
 from bevfg.sim.world import World
 from bevfg.types import Camera
@@ -81,6 +84,8 @@ class Renderer:
             does not depend on it.
         helpers: helper processes started earlier by :func:`start_helpers` (they get this
             world); None: started at the first frame that needs them.
+        effects: camera effects of this sequence; None: none (``cfg.vignetting``, ``cfg.sensor_noise``).
+        grey: render one grey channel (luminance) instead of RGB.
     """
 
     def __init__(
@@ -91,9 +96,19 @@ class Renderer:
         look: Look,
         nthreads: int = 0,
         helpers: AlbedoWorkers | None = None,
+        effects: Effects | None = None,
+        grey: bool = False,
     ):
         tune_malloc()
         self.world, self.camera, self.cfg, self.look = world, camera, cfg, look
+        if effects is None:
+            effects = Effects(1.0, 1.0, (1.0, 1.0, 1.0), cfg.vignetting, cfg.sensor_noise, 0.0, 0.0, 0)
+        self.effects, self.grey = effects, bool(grey)
+        E = effects
+        gain = np.array(E.wb_gain, dtype=np.float32)
+        # linear colour -> tone-table index: white balance (and the grey weights) times the table scale
+        self._wb = None if (gain == 1).all() else (gain * np.float32(_LUT_SCALE)).astype(np.float32)
+        self._grey_w = (GREY_WEIGHTS * gain * np.float32(_LUT_SCALE)).astype(np.float32)
         self.nthreads = nthreads
         self._pool: ThreadPoolExecutor | None = None
         self._workers: AlbedoWorkers | None = None
@@ -117,11 +132,11 @@ class Renderer:
         self._haze = (L.horizon_rgb * 0.9).astype(np.float32)[None]
         # tone curve 1 - exp(-k x), gamma 1/2.2, contrast about mid grey, in 0..255
         x = np.arange(int(_LUT_MAX * _LUT_SCALE) + 1, dtype=np.float64) / _LUT_SCALE
-        c = np.power(1.0 - np.exp(-x * 1.35 * L.exposure), 1 / 2.2)
+        c = np.power(1.0 - np.exp(-x * 1.35 * L.exposure * E.exposure), 1 / 2.2 * E.gamma)
         self._lut = (np.clip(0.5 + (c - 0.5) * L.contrast, 0, 1) * 255).astype(np.float32)
         self.fx = float(camera.K[0, 0])
         r = np.hypot((u - (W - 1) / 2) / (W / 2), (v - (H - 1) / 2) / (H / 2)).ravel() / np.sqrt(2)
-        self.vignette = (1.0 - cfg.vignetting * r**2).astype(np.float32)[:, None]  # (H*W, 1)
+        self.vignette = (1.0 - E.vignetting * r**2).astype(np.float32)[:, None]  # (H*W, 1)
         self._vignette3 = np.repeat(self.vignette, 3, axis=1)  # (H*W, 3), for unbroadcast products
         if helpers is not None:
             if helpers.capacity == len(self.dirs_cam):
@@ -168,11 +183,13 @@ class Renderer:
         obj = self._tri_obj.take(prim)
         full = len(d) == len(self.dirs_cam)  # every pixel: only each car's image box needs testing
         cast_cars(self.world.moving, self.world.terrain, self.camera, T_Wc, d, t, (th, mat, obj, normal), full)
-        return {"t": th, "mat": mat, "obj": obj, "normal": normal, "origin": o, "dirs": d}
+        return {"t": th, "mat": mat, "obj": obj, "normal": normal, "origin": o, "dirs": d, "time": t}
 
     # ------------------------------------------------------------------ shading
 
-    def render(self, T_Wc: np.ndarray, t: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def render(
+        self, T_Wc: np.ndarray, t: float, rng: np.random.Generator, T_Wc_open: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Render one frame.
 
         With ``nthreads`` cores (0 = all): the ray cast runs in that many threads; the albedo,
@@ -186,8 +203,11 @@ class Renderer:
             T_Wc: (4, 4) camera pose in the world.
             t: time, seconds (moving cars).
             rng: generator of this frame's sensor noise.
+            T_Wc_open: (4, 4) camera pose when the shutter opened (motion blur along the image motion
+                from it to T_Wc, where the effects have a shutter time); None: no blur.
         Returns:
-            rgb (H, W, 3) uint8 and depth (H, W) float32 metres along the camera z axis (0 = sky).
+            image (H, W, 3) uint8 RGB, or (H, W) uint8 grey, and depth (H, W) float32 metres along
+            the camera z axis (0 = sky).
         """
         H, W = self.camera.height, self.camera.width
         hit = self.cast(T_Wc, self.dirs_cam, t)
@@ -195,13 +215,20 @@ class Renderer:
         # this frame's sensor noise, drawn in one call (the same draws for any thread count); with
         # several cores a worker thread draws it (numpy's generator releases the GIL) beside the shading
         bands = 2 if self._ncores() > 1 else 1
-        draw = partial(rng.standard_normal, (len(th), 3), dtype=np.float32)
+        draw = partial(rng.standard_normal, (len(th), 1 if self.grey else 3), dtype=np.float32)
         noise_fut = self._executor().submit(draw) if bands > 1 else None
         valid = np.isfinite(th)
         col = self._shade(hit, valid)
+        if self.effects.shutter_s > 0 and T_Wc_open is not None:
+            T_open_cur = np.linalg.solve(T_Wc_open, T_Wc)  # current camera in the opening's camera frame
+            flow = blur_flow(th, self.dirs_cam, self.camera.K, T_open_cur, self.effects.blur_max_px)
+            col = motion_blur(col.reshape(H, W, 3), flow).reshape(H * W, 3)
         noise = draw() if noise_fut is None else noise_fut.result()
-        rgb, depth = self._tone(col, noise, th, valid, bands)
-        return rgb.reshape(H, W, 3), depth.reshape(H, W)
+        img, depth = self._tone(col, noise, th, valid, bands)
+        img = img.reshape((H, W) if self.grey else (H, W, 3))
+        if self.effects.jpeg_quality:
+            img = jpeg_roundtrip(img, self.effects.jpeg_quality)
+        return img, depth.reshape(H, W)
 
     def _shade(self, hit: dict[str, np.ndarray], valid: np.ndarray) -> np.ndarray:
         """Linear colour (H*W, 3) float32, before tone mapping, of every pixel: its hit, or the sky
@@ -237,21 +264,30 @@ class Renderer:
     def _tone(
         self, col: np.ndarray, noise: np.ndarray, th: np.ndarray, valid: np.ndarray, bands: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """rgb (H*W, 3) uint8 and depth (H*W,) float32 (0 = sky) of a frame's linear colour col (H*W, 3),
-        sensor noise (H*W, 3) and hit depths th (H*W,), over ``bands`` row bands (the first here,
-        the others in the worker thread)."""
+        """image (H*W, 3) uint8, or (H*W,) grey, and depth (H*W,) float32 (0 = sky) of a frame's linear
+        colour col (H*W, 3), sensor noise (H*W, 3) or (H*W, 1) and hit depths th (H*W,), over ``bands``
+        row bands (the first here, the others in the worker thread)."""
         H, W = self.camera.height, self.camera.width
-        # tone curve and contrast through a lookup table, then vignetting and noise, over row bands
-        # (a few long numpy calls each: two threads do not get in each other's way here)
-        rgb = np.empty((H * W, 3), dtype=np.uint8)
+        # white balance, tone curve and contrast through a lookup table, then vignetting and noise, over
+        # row bands (a few long numpy calls each: two threads do not get in each other's way here)
+        rgb = np.empty((H * W,) if self.grey else (H * W, 3), dtype=np.uint8)
         depth = np.empty(H * W, dtype=np.float32)
         rows = np.linspace(0, H, bands + 1).round().astype(int) * W
+        top = np.float32(len(self._lut) - 1)
+        sigma = np.float32(self.effects.noise * 255)
 
         def tone(j: int) -> None:
             sl = slice(rows[j], rows[j + 1])
-            q = np.minimum(col[sl] * np.float32(_LUT_SCALE), np.float32(len(self._lut) - 1)).astype(np.int32)
-            out = self._lut[q] * self._vignette3[sl]
-            out += noise[sl] * np.float32(self.cfg.sensor_noise * 255)
+            c = col[sl]
+            if self.grey:
+                w = self._grey_w
+                q = np.minimum(c[:, 0] * w[0] + c[:, 1] * w[1] + c[:, 2] * w[2], top).astype(np.int32)
+                out = self._lut[q] * self.vignette[sl, 0]
+                out += noise[sl, 0] * sigma
+            else:
+                q = np.minimum(c * (np.float32(_LUT_SCALE) if self._wb is None else self._wb), top).astype(np.int32)
+                out = self._lut[q] * self._vignette3[sl]
+                out += noise[sl] * sigma
             rgb[sl] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
             depth[sl] = np.where(valid[sl], th[sl], 0.0)
 
@@ -284,6 +320,8 @@ class Renderer:
         x, y, z = (o[a] + d[:, a] * t_v for a in range(3))  # hit points, world frame
         # pixel footprint on the surface, metres (geometric mean of the two axes)
         fp = dist / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))
+        if self.cfg.shadows:
+            lam = self._sunlit(lam, x, y, z, n, dist, hit)
         albedo = self._albedo(x, y, z, n, fp, mat, hit["obj"][vi])
         sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2]
         fog = np.exp(-dist / np.float32(self.look.haze_m))
@@ -293,6 +331,29 @@ class Renderer:
             light = amb * sky_up + sun * lam
             out[:, c] = (albedo[:, c] * light - haze) * fog + haze
         put_rows(col, vi, out)
+
+    def _sunlit(self, lam, x, y, z, n, dist, hit) -> np.ndarray:
+        """The Lambert factors lam (M,) of hit points x, y, z (M,) with camera-facing normals n (M, 3)
+        at dist (M,) metres, set to 0 where a shadow ray towards the sun meets the mesh or a car.
+
+        The rays start a little off the surface (2 cm + 1 mm per 10 m along the normal), so a surface
+        does not shadow itself.
+        """
+        lit = np.nonzero(lam > 0)[0]
+        if not len(lit):
+            return lam
+        sun = self.look.sun_dir.astype(np.float32)
+        eps = np.float32(0.02) + np.float32(1e-4) * dist[lit]
+        rays = np.empty((len(lit), 6), dtype=np.float32)
+        for a, c in enumerate((x, y, z)):
+            rays[:, a] = c[lit] + n[lit, a] * eps
+            rays[:, 3 + a] = sun[a]
+        blocked = self.scene.test_occlusions(o3c.Tensor.from_numpy(rays), nthreads=self.nthreads).numpy()
+        blocked = blocked.astype(bool, copy=False)
+        shadow_cars(self.world.moving, self.world.terrain, hit["time"], hit["origin"], rays[:, :3], sun, blocked)
+        lam = lam.copy()
+        lam[lit[blocked]] = 0.0
+        return lam
 
     def _albedo(self, x, y, z, n, fp, mat, obj) -> np.ndarray:
         """Materials.albedo of the frame's hit points, with helper processes where there are cores for them."""

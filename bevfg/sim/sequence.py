@@ -2,7 +2,7 @@
 
 Layout written under ``out_root`` (see ``docs/sim.md``)::
 
-    sequences/NN/image_2/000000.png ...  RGB
+    sequences/NN/image_2/000000.png ...  RGB, or one grey channel (camera.grey)
     sequences/NN/depth_2/000000.png ...  uint16 mm along camera z (when cfg.depth)
     sequences/NN/calib.txt  times.txt  wheel.csv  imu.csv  gt_motion.csv  meta.yaml
     poses/NN.txt                         T_w_cam(k), world = camera frame 0
@@ -25,7 +25,7 @@ import numpy as np
 import yaml
 
 from bevfg.attitude import body_rates
-from bevfg.config import from_dict, load_config, load_yaml, to_dict
+from bevfg.config import apply_overrides, from_dict, load_yaml, to_dict
 from bevfg.errors import ConfigError, InputFileError
 from bevfg.geometry import R_BODY_CAM, se3_inverse, zyx_angles
 from bevfg.io import (
@@ -39,7 +39,16 @@ from bevfg.io import (
 )
 from bevfg.io.atomic import atomic_write_bytes
 from bevfg.progress import progress_bar
-from bevfg.sim.config import SIM_VERSION, Facing, PresetConfig, RenderConfig, SimConfig
+from bevfg.sim.config import (
+    CAMERA_PRESETS,
+    SIM_VERSION,
+    Facing,
+    PresetConfig,
+    RenderConfig,
+    SimConfig,
+    resolve_camera_preset,
+)
+from bevfg.sim.effects import interpolate_pose, make_effects
 from bevfg.sim.look import make_look
 from bevfg.sim.render import Renderer, start_helpers
 from bevfg.sim.roads import make_roads
@@ -52,27 +61,51 @@ from bevfg.sim.world import World, build_world
 from bevfg.types import Camera, ImuLog
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "sim"
-PRESETS = ("train", "val", "test", "demo")
+PRESETS = (
+    "train",
+    "val",
+    "test",
+    "demo",
+    "train_kitti",
+    "val_kitti",
+    "abl_kitti_full",
+    "abl_kitti_noshadow",
+    "abl_kitti_noeffects",
+    "abl_kitti_colour",
+    "abl_kitti_plain",
+)
 GT_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v", "omega")
 
 
-def make_camera(cfg: SimConfig) -> Camera:
-    """Pinhole camera of the config: square pixels, principal point at the image centre.
+def make_camera(cfg: SimConfig, rng: np.random.Generator | None = None) -> Camera:
+    """Pinhole camera of the config: square pixels, principal point at the image centre; with a
+    ``camera.preset``, the preset's native K scaled to the image size (:meth:`Camera.resized`).
 
     ``T_body_cam = [Rz(pi if rear) @ Ry(pitch) @ R_BODY_CAM, (0, 0, height)]``: a positive
-    pitch about the body y (left) axis tips the optical axis down.
+    pitch about the body y (left) axis tips the optical axis down. ``camera.random``: pitch,
+    height and (without a preset) hfov drawn from ``rng`` (required then).
     """
     c = cfg.camera
-    fx = (c.width / 2) / np.tan(np.radians(c.hfov_deg) / 2)
-    K = np.array([[fx, 0.0, (c.width - 1) / 2], [0.0, fx, (c.height - 1) / 2], [0.0, 0.0, 1.0]])
-    p = np.radians(c.pitch_deg)
+    pitch, height, hfov = c.pitch_deg, c.height_m, c.hfov_deg
+    if c.random:
+        if rng is None:
+            raise ValueError("make_camera: camera.random needs a random generator")
+        pitch, height, hfov = (float(rng.uniform(*r)) for r in (c.pitch_range_deg, c.height_range_m, c.hfov_range_deg))
+    if c.preset != "none":
+        pr = CAMERA_PRESETS[c.preset]
+        K0 = np.array([[pr.fx, 0.0, pr.cx], [0.0, pr.fy, pr.cy], [0.0, 0.0, 1.0]])
+        K = Camera(K0, np.eye(4), pr.width, pr.height).resized(c.width, c.height).K
+    else:
+        fx = (c.width / 2) / np.tan(np.radians(hfov) / 2)
+        K = np.array([[fx, 0.0, (c.width - 1) / 2], [0.0, fx, (c.height - 1) / 2], [0.0, 0.0, 1.0]])
+    p = np.radians(pitch)
     Ry = np.array([[np.cos(p), 0.0, np.sin(p)], [0.0, 1.0, 0.0], [-np.sin(p), 0.0, np.cos(p)]])
     R = Ry @ R_BODY_CAM
     if c.facing is Facing.REAR:
         R = np.diag([-1.0, -1.0, 1.0]) @ R
     T = np.eye(4)
     T[:3, :3] = R
-    T[2, 3] = c.height_m
+    T[2, 3] = height
     return Camera(K, T, c.width, c.height)
 
 
@@ -126,10 +159,13 @@ def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers) -> SimResult:
     world = build_world(cfg.world, roads, terrain, np.c_[motion.x, motion.y], _rng(seed, 5), seed)
     frame_idx = np.arange(cfg.frames) * ratio
     world.moving = _drop_colliding(world.moving, motion, frame_idx, 1.0 / cfg.camera_rate_hz)
-    camera = make_camera(cfg)
+    camera = make_camera(cfg, _rng(seed, 12))
     T_Wc = body.T_Wb[frame_idx] @ camera.T_body_cam
     look = make_look(cfg.render, _rng(seed, 6))
-    renderer = Renderer(world, camera, cfg.render, look, nthreads=nthreads, helpers=helpers)
+    effects = make_effects(cfg.effects, cfg.render, _rng(seed, 11))
+    renderer = Renderer(
+        world, camera, cfg.render, look, nthreads=nthreads, helpers=helpers, effects=effects, grey=cfg.camera.grey
+    )
     return SimResult(
         world,
         camera,
@@ -173,6 +209,15 @@ def _drop_colliding(cars: MovingCars, motion, frame_idx: np.ndarray, dt_frame: f
 _WRITE_AHEAD = 3  # rendered frames that may wait for the writer thread
 
 
+def shutter_pose(sim: SimResult, f: int, shutter_s: float, rate_hz: float) -> np.ndarray:
+    """Camera pose (4, 4) ``shutter_s`` seconds before frame f, interpolated in the ``rate_hz`` log
+    (extrapolated before its first sample)."""
+    tq = sim.frame_log_idx[f] - shutter_s * rate_hz
+    k0 = int(np.clip(np.floor(tq), 0, len(sim.T_Wb) - 2))
+    T_bc = sim.camera.T_body_cam
+    return interpolate_pose(sim.T_Wb[k0] @ T_bc, sim.T_Wb[k0 + 1] @ T_bc, float(tq - k0))
+
+
 def write_frames(
     sim: SimResult,
     cfg: SimConfig,
@@ -194,7 +239,9 @@ def write_frames(
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="bevfg-sim-write") as writer:
         pending: deque[Future] = deque()
         for f in progress_bar(frames, desc=desc, unit="frame", disable=not progress, leave=False):
-            rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f))
+            shutter = sim.renderer.effects.shutter_s
+            T_open = shutter_pose(sim, f, shutter, cfg.sensors.rate_hz) if shutter > 0 else None
+            rgb, depth = sim.renderer.render(sim.T_Wc[f], f / cfg.camera_rate_hz, _rng(seed, 7, f), T_open)
             pending.append(writer.submit(_write_frame, seq_dir, f, rgb, depth if cfg.depth else None, cfg.render))
             while len(pending) > _WRITE_AHEAD or (pending and pending[0].done()):
                 pending.popleft().result()
@@ -203,8 +250,10 @@ def write_frames(
 
 
 def _write_frame(seq_dir: Path, f: int, rgb: np.ndarray, depth: np.ndarray | None, cfg: RenderConfig) -> None:
-    """Write frame f: image_2/ RGB PNG and, when depth (H, W) metres is given, depth_2/ uint16 mm PNG."""
-    atomic_write_bytes(seq_dir / "image_2" / f"{f:06d}.png", _png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)))
+    """Write frame f: image_2/ PNG of rgb (H, W, 3) RGB or (H, W) grey and, when depth (H, W) metres is
+    given, depth_2/ uint16 mm PNG."""
+    img = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    atomic_write_bytes(seq_dir / "image_2" / f"{f:06d}.png", _png(img))
     if depth is not None:
         mm = np.where(depth <= cfg.max_depth_m, np.round(depth * 1000.0), 0.0).astype(np.uint16)
         atomic_write_bytes(seq_dir / "depth_2" / f"{f:06d}.png", _png(mm))
@@ -242,6 +291,8 @@ def _meta(cfg: SimConfig, seed: int, name: str, sim: SimResult, draw) -> dict:
         "sensor_noise": {**to_dict(cfg.sensors), "drawn": draw.to_dict()},
         "gt_motion_columns": list(GT_COLUMNS),
         "look": sim.renderer.look.to_dict(),
+        "effects": sim.renderer.effects.to_dict(),
+        "grey": bool(sim.renderer.grey),
         "stats": {
             "path_length_m": dist,
             "mean_speed_mps": float(np.mean(sim.v)),
@@ -327,7 +378,14 @@ def simulate(
 
 def load_sim_config(path: str | Path | None = None, overrides=()) -> SimConfig:
     """SimConfig from a YAML file (default ``configs/sim/default.yaml``) plus ``key=value`` overrides."""
-    return load_config(SimConfig, path if path is not None else CONFIG_DIR / "default.yaml", overrides)
+    path = Path(path) if path is not None else CONFIG_DIR / "default.yaml"
+    data = resolve_camera_preset(apply_overrides(load_yaml(path), overrides))
+    try:
+        return from_dict(SimConfig, data, str(path))
+    except ConfigError as e:
+        if str(e).startswith(str(path)):
+            raise
+        raise ConfigError(f"{path}: {e}") from None
 
 
 def load_preset(name: str, overrides=()) -> PresetConfig:
@@ -336,13 +394,11 @@ def load_preset(name: str, overrides=()) -> PresetConfig:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r} (choose from {', '.join(PRESETS)})")
     path = CONFIG_DIR / "presets" / f"{name}.yaml"
-    from bevfg.config import apply_overrides
-
     data = load_yaml(path)
     top = [o[len("preset.") :] for o in overrides if o.startswith("preset.")]
     sim = [o for o in overrides if not o.startswith("preset.")]
     data = apply_overrides(data, top)
-    data["sim"] = apply_overrides(data.get("sim") or {}, sim)
+    data["sim"] = resolve_camera_preset(apply_overrides(data.get("sim") or {}, sim))
     try:
         return from_dict(PresetConfig, data, str(path))
     except ConfigError as e:

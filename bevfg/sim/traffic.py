@@ -185,3 +185,39 @@ def cast_cars(
         idx = _box_pixels(camera, T_cW, car.corners()) if full else np.arange(len(d))
         if idx is not None:
             _hit_car(car, cars.obj[k], o, d, idx, *hit)
+
+
+def shadow_cars(
+    cars: MovingCars, terrain: Terrain, t: float, origin: np.ndarray, p: np.ndarray, sun: np.ndarray, blocked
+) -> None:
+    """Mark the points whose ray towards the sun passes through a car at time t (s).
+
+    origin: (3,) camera position (only cars within ``_NEAR_M`` of it cast shadows); p: (M, 3) float
+    shadow-ray origins, world; sun: (3,) unit direction towards the sun; blocked: (M,) bool, set True
+    in place where a car part is in the way.
+    """
+    if len(cars) == 0 or len(p) == 0:
+        return
+    cx, cy, yaw = cars.pose(t)
+    reach = 1.5 * float(np.hypot(sun[0], sun[1])) / max(float(sun[2]), 0.05)  # a 1.5 m high shadow's length
+    near = np.nonzero(np.hypot(cx - origin[0], cy - origin[1]) < _NEAR_M)[0]
+    for k in near:
+        r = float(np.hypot(cars.half_len[k], cars.half_wid[k])) + reach + 0.1
+        sel = np.nonzero((np.abs(p[:, 0] - cx[k]) < r) & (np.abs(p[:, 1] - cy[k]) < r))[0]
+        if not len(sel):
+            continue
+        z0 = float(terrain.height(cx[k], cy[k]))
+        car = _CarFrame(cx[k], cy[k], z0, np.cos(yaw[k]), np.sin(yaw[k]), cars.half_len[k], cars.half_wid[k])
+        q = p[sel].astype(np.float64)
+        dx, dy = q[:, 0] - car.cx, q[:, 1] - car.cy
+        ol = np.stack([car.c * dx + car.s * dy, -car.s * dx + car.c * dy, q[:, 2] - car.z0], -1)
+        D = car.dirs_to_car(np.asarray(sun, dtype=np.float64)[None])[0]
+        hit = np.zeros(len(sel), dtype=bool)
+        for fa, fb, za, zb, _ in _DYN_PARTS:
+            lo = np.array([-car.hl * fa, -car.hw * fb, za])
+            hi = np.array([car.hl * fa, car.hw * fb, zb])
+            t1, t2 = (lo - ol) / D, (hi - ol) / D
+            tmin = np.minimum(t1, t2).max(1)
+            tmax = np.maximum(t1, t2).min(1)
+            hit |= tmax >= np.maximum(tmin, 0.0)
+        blocked[sel[hit]] = True
