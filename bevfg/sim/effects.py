@@ -95,7 +95,8 @@ def motion_blur(img: np.ndarray, flow: np.ndarray) -> np.ndarray:
     acc = img.copy()
     for k in range(1, taps):
         a = np.float32(k / (taps - 1))
-        acc += cv2.remap(img, u + a * fu, v + a * fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        tap = cv2.remap(img, u + a * fu, v + a * fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        acc += tap.reshape(img.shape)
     acc *= np.float32(1.0 / taps)
     return acc
 
