@@ -13,7 +13,11 @@ renderer's albedo helper processes, so roughly independent of other load on a sh
 and the 1-minute load average before and after. Compare the rows with each other rather than
 with runs made at other times. The target is 20 frames/s at 640x192 for the full frame.
 
-Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T]
+The default config renders with sun cast shadows and every camera effect (motion blur from the
+shutter pose of each frame included); trailing ``key=value`` overrides change it, e.g.
+``render.shadows=false effects.enabled=false`` for the plain look.
+
+Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T] [key=value ...]
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import cv2
 import numpy as np
 
 from bevfg.sim import load_sim_config, prepare
-from bevfg.sim.sequence import write_frames
+from bevfg.sim.sequence import shutter_pose, write_frames
 
 TARGET_FPS = 20.0
 
@@ -53,28 +57,32 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--seed", type=int, default=9100)
     ap.add_argument("--threads", type=int, default=0, help="threads of the 'all threads' rows (0 = one per core)")
+    ap.add_argument("overrides", nargs="*", metavar="key=value", help="SimConfig overrides")
     args = ap.parse_args()
     n = args.frames
-    cfg = load_sim_config(None, [f"frames={n + 5}", f"camera.width={args.width}", f"camera.height={args.height}"])
+    size = [f"camera.width={args.width}", f"camera.height={args.height}"]
+    cfg = load_sim_config(None, [f"frames={n + 5}", *size, *args.overrides])
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     sim = prepare(cfg, args.seed, nthreads=args.threads)
     t_prep = time.perf_counter() - t0
     r = sim.renderer
     rng = np.random.default_rng(0)
+    shutter = r.effects.shutter_s
+    T_open = [shutter_pose(sim, f, shutter, cfg.sensors.rate_hz) if shutter > 0 else None for f in range(n + 5)]
     for f in range(3):  # warm-up (also starts the renderer's helper processes)
-        r.render(sim.T_Wc[f], f / 10, rng)
+        r.render(sim.T_Wc[f], f / 10, rng, T_open[f])
     frames = range(3, 3 + n)
 
     def cast(f):
         r.cast(sim.T_Wc[f], r.dirs_cam, f / 10)
 
     def full(f):
-        r.render(sim.T_Wc[f], f / 10, rng)
+        r.render(sim.T_Wc[f], f / 10, rng, T_open[f])
 
     def full_png(f):
-        rgb, _ = r.render(sim.T_Wc[f], f / 10, rng)
-        cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        img, _ = r.render(sim.T_Wc[f], f / 10, rng, T_open[f])
+        cv2.imencode(".png", img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
     def sim_loop(tmp: Path) -> tuple[float, float]:
         (tmp / "image_2").mkdir()
@@ -91,7 +99,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rows.append(("bevfg sim loop (PNG writer)", sim_loop(Path(tmp))))
     load1 = os.getloadavg()[0]
+    look = " ".join(args.overrides) or "default config (shadows, effects)"
     print(f"bench_sim: {args.width}x{args.height}, seed {args.seed}, {n} frames, {len(sim.world.triangles)} triangles")
+    print(f"config: {look}")
     print(f"world + route + scene build: {t_prep:.2f} s; cores: {os.cpu_count()}; load avg {load0:.1f} -> {load1:.1f}")
     print("  (CPU ms = CPU time per frame incl. helper processes: what the frame costs regardless of other load)")
     for name, (fps, cpu_ms) in rows:

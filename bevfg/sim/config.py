@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 #: Bumped whenever the bytes written for a given seed and config change
 #: (1.2: imu.csv gains gyro_x, gyro_y; every other file as in 1.1. 1.3: sun cast shadows, camera
 #: effects, grey output and camera presets; with ``render.shadows: false``, ``effects.enabled: false``
-#: and a colour camera the images are those of 1.2).
-SIM_VERSION = "1.3"
+#: and a colour camera the images are those of 1.2. 1.4: tree crowns with lobes and mottled foliage).
+SIM_VERSION = "1.4"
 
 
 @dataclass(frozen=True)

@@ -89,12 +89,12 @@ class MeshBuilder:
             F += [[k, k1, n + k1], [k, n + k1, n + k], [n + k, n + k1, 2 * n]]
         self.add(V, np.array(F), mat, obj)
 
-    def blob(self, cx, cy, cz, rx, ry, rz, mat, obj, rng: np.random.Generator, nlat=5, nlon=9) -> None:
-        """A lumpy ellipsoid (tree crown)."""
+    def blob(self, cx, cy, cz, rx, ry, rz, mat, obj, rng: np.random.Generator, nlat=5, nlon=9, jitter=0.18) -> None:
+        """A lumpy ellipsoid (tree crown): radii jittered by up to +-``jitter`` (fraction) per vertex."""
         lat = np.linspace(0, np.pi, nlat + 1)
         lon = np.arange(nlon) * (2 * np.pi / nlon)
         LA, LO = np.meshgrid(lat, lon, indexing="ij")
-        jit = 1.0 + rng.uniform(-0.18, 0.18, LA.shape)
+        jit = 1.0 + rng.uniform(-jitter, jitter, LA.shape)
         jit[0, :] = jit[0, 0]
         jit[-1, :] = jit[-1, 0]
         V = np.stack(

@@ -36,7 +36,8 @@ from bevfg.sim.materials import Materials
 from bevfg.sim.mesh import Mat
 from bevfg.sim.noise import smoothstep
 from bevfg.sim.rows import put_rows, tune_malloc
-from bevfg.sim.traffic import cast_cars, shadow_cars
+from bevfg.sim.shadows import sunlit
+from bevfg.sim.traffic import cast_cars
 from bevfg.sim.workers import AlbedoWorkers
 from bevfg.sim.world import World
 from bevfg.types import Camera
@@ -321,7 +322,7 @@ class Renderer:
         # pixel footprint on the surface, metres (geometric mean of the two axes)
         fp = dist / self.fx / np.sqrt(np.maximum(np.abs(cosv), 0.05))
         if self.cfg.shadows:
-            lam = self._sunlit(lam, x, y, z, n, dist, hit)
+            lam = sunlit(self.scene, self.world, self.look.sun_dir, lam, x, y, z, n, dist, hit, self.nthreads)
         albedo = self._albedo(x, y, z, n, fp, mat, hit["obj"][vi])
         sky_up = np.float32(0.6) + np.float32(0.4) * n[:, 2]
         fog = np.exp(-dist / np.float32(self.look.haze_m))
@@ -331,29 +332,6 @@ class Renderer:
             light = amb * sky_up + sun * lam
             out[:, c] = (albedo[:, c] * light - haze) * fog + haze
         put_rows(col, vi, out)
-
-    def _sunlit(self, lam, x, y, z, n, dist, hit) -> np.ndarray:
-        """The Lambert factors lam (M,) of hit points x, y, z (M,) with camera-facing normals n (M, 3)
-        at dist (M,) metres, set to 0 where a shadow ray towards the sun meets the mesh or a car.
-
-        The rays start a little off the surface (2 cm + 1 mm per 10 m along the normal), so a surface
-        does not shadow itself.
-        """
-        lit = np.nonzero(lam > 0)[0]
-        if not len(lit):
-            return lam
-        sun = self.look.sun_dir.astype(np.float32)
-        eps = np.float32(0.02) + np.float32(1e-4) * dist[lit]
-        rays = np.empty((len(lit), 6), dtype=np.float32)
-        for a, c in enumerate((x, y, z)):
-            rays[:, a] = c[lit] + n[lit, a] * eps
-            rays[:, 3 + a] = sun[a]
-        blocked = self.scene.test_occlusions(o3c.Tensor.from_numpy(rays), nthreads=self.nthreads).numpy()
-        blocked = blocked.astype(bool, copy=False)
-        shadow_cars(self.world.moving, self.world.terrain, hit["time"], hit["origin"], rays[:, :3], sun, blocked)
-        lam = lam.copy()
-        lam[lit[blocked]] = 0.0
-        return lam
 
     def _albedo(self, x, y, z, n, fp, mat, obj) -> np.ndarray:
         """Materials.albedo of the frame's hit points, with helper processes where there are cores for them."""

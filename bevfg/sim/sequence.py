@@ -27,7 +27,7 @@ import yaml
 from bevfg.attitude import body_rates
 from bevfg.config import apply_overrides, from_dict, load_yaml, to_dict
 from bevfg.errors import ConfigError, InputFileError
-from bevfg.geometry import R_BODY_CAM, se3_inverse, zyx_angles
+from bevfg.geometry import se3_inverse, zyx_angles
 from bevfg.io import (
     KittiCalib,
     atomic_write_text,
@@ -39,16 +39,15 @@ from bevfg.io import (
 )
 from bevfg.io.atomic import atomic_write_bytes
 from bevfg.progress import progress_bar
+from bevfg.sim.camera import make_camera, shutter_pose
 from bevfg.sim.config import (
-    CAMERA_PRESETS,
     SIM_VERSION,
-    Facing,
     PresetConfig,
     RenderConfig,
     SimConfig,
     resolve_camera_preset,
 )
-from bevfg.sim.effects import interpolate_pose, make_effects
+from bevfg.sim.effects import make_effects
 from bevfg.sim.look import make_look
 from bevfg.sim.render import Renderer, start_helpers
 from bevfg.sim.roads import make_roads
@@ -75,38 +74,6 @@ PRESETS = (
     "abl_kitti_plain",
 )
 GT_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v", "omega")
-
-
-def make_camera(cfg: SimConfig, rng: np.random.Generator | None = None) -> Camera:
-    """Pinhole camera of the config: square pixels, principal point at the image centre; with a
-    ``camera.preset``, the preset's native K scaled to the image size (:meth:`Camera.resized`).
-
-    ``T_body_cam = [Rz(pi if rear) @ Ry(pitch) @ R_BODY_CAM, (0, 0, height)]``: a positive
-    pitch about the body y (left) axis tips the optical axis down. ``camera.random``: pitch,
-    height and (without a preset) hfov drawn from ``rng`` (required then).
-    """
-    c = cfg.camera
-    pitch, height, hfov = c.pitch_deg, c.height_m, c.hfov_deg
-    if c.random:
-        if rng is None:
-            raise ValueError("make_camera: camera.random needs a random generator")
-        pitch, height, hfov = (float(rng.uniform(*r)) for r in (c.pitch_range_deg, c.height_range_m, c.hfov_range_deg))
-    if c.preset != "none":
-        pr = CAMERA_PRESETS[c.preset]
-        K0 = np.array([[pr.fx, 0.0, pr.cx], [0.0, pr.fy, pr.cy], [0.0, 0.0, 1.0]])
-        K = Camera(K0, np.eye(4), pr.width, pr.height).resized(c.width, c.height).K
-    else:
-        fx = (c.width / 2) / np.tan(np.radians(hfov) / 2)
-        K = np.array([[fx, 0.0, (c.width - 1) / 2], [0.0, fx, (c.height - 1) / 2], [0.0, 0.0, 1.0]])
-    p = np.radians(pitch)
-    Ry = np.array([[np.cos(p), 0.0, np.sin(p)], [0.0, 1.0, 0.0], [-np.sin(p), 0.0, np.cos(p)]])
-    R = Ry @ R_BODY_CAM
-    if c.facing is Facing.REAR:
-        R = np.diag([-1.0, -1.0, 1.0]) @ R
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[2, 3] = height
-    return Camera(K, T, c.width, c.height)
 
 
 @dataclass(frozen=True)
@@ -207,15 +174,6 @@ def _drop_colliding(cars: MovingCars, motion, frame_idx: np.ndarray, dt_frame: f
 
 
 _WRITE_AHEAD = 3  # rendered frames that may wait for the writer thread
-
-
-def shutter_pose(sim: SimResult, f: int, shutter_s: float, rate_hz: float) -> np.ndarray:
-    """Camera pose (4, 4) ``shutter_s`` seconds before frame f, interpolated in the ``rate_hz`` log
-    (extrapolated before its first sample)."""
-    tq = sim.frame_log_idx[f] - shutter_s * rate_hz
-    k0 = int(np.clip(np.floor(tq), 0, len(sim.T_Wb) - 2))
-    T_bc = sim.camera.T_body_cam
-    return interpolate_pose(sim.T_Wb[k0] @ T_bc, sim.T_Wb[k0 + 1] @ T_bc, float(tq - k0))
 
 
 def write_frames(

@@ -18,6 +18,7 @@ from bevfg.sim.config import EffectsConfig, RenderConfig
 from bevfg.sim.effects import blur_flow, interpolate_pose, jpeg_roundtrip, make_effects, motion_blur
 from bevfg.sim.render import Renderer
 from bevfg.sim.sequence import shutter_pose
+from bevfg.sim.shadows import sunlit
 from bevfg.sim.terrain import Terrain
 
 SMALL = ["frames=12", "camera.width=160", "camera.height=48", "world.moving_cars=30"]
@@ -60,19 +61,16 @@ def test_a_point_under_a_roof_is_in_its_shadow(base):
     """Sun overhead: the ground points under a roof (x = 0) lose their sun term, the others (x = 2.9 and
     4.5, beyond its edge at x = 2, and 10) keep it; with the sun 45 deg high in the west (-x) the shadow
     moves 3 m east: x = 2.9 and 4.5 are in it, x = 0 (its ray passes x = -3 at the roof's height) is not."""
-    r0 = base.renderer
     world = dataclasses.replace(base.world, moving=dataclasses.replace(base.world.moving, axis=np.zeros(0)))
-    r = Renderer(world, base.camera, r0.cfg, r0.look, nthreads=1)
-    r.scene = _roof_scene()
+    scene = _roof_scene()
     x = np.array([0.0, 10.0, 2.9, 4.5], np.float32)
     y = np.zeros(4, np.float32)
     z = np.zeros(4, np.float32)
     n = np.tile(np.array([0, 0, 1], np.float32), (4, 1))
     hit = {"time": 0.0, "origin": np.zeros(3)}
     for sun, want in (([0.0, 0.0, 1.0], [0, 1, 1, 1]), ([-0.7071, 0.0, 0.7071], [1, 1, 0, 0])):
-        r.look = dataclasses.replace(r.look, sun_dir=np.array(sun))
         lam = np.full(4, 0.8, np.float32)
-        got = r._sunlit(lam, x, y, z, n, np.full(4, 10.0, np.float32), hit)
+        got = sunlit(scene, world, np.array(sun), lam, x, y, z, n, np.full(4, 10.0, np.float32), hit, 1)
         np.testing.assert_array_equal(got, 0.8 * np.array(want, np.float32), err_msg=f"sun {sun}")
         assert (lam == 0.8).all()  # not changed in place
 
