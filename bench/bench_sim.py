@@ -50,6 +50,39 @@ def _fps(fn, frames: range, renderer) -> tuple[float, float]:
     return len(frames) / (time.perf_counter() - t0), (_cpu_s(renderer) - c0) / len(frames) * 1000
 
 
+def look_costs(sim, frames: range, T_open: list) -> list[tuple[str, float, float]]:
+    """(variant, CPU ms, wall ms) per frame, one thread, of the plain look, + shadows, + shadows and
+    camera effects, and the + effects colour frame grey: renderers of the same world, the variants
+    interleaved frame by frame (so drifting load on a shared machine hits them alike)."""
+    import dataclasses
+
+    from bevfg.sim.render import Renderer
+
+    r0 = sim.renderer
+    variants = {
+        "plain (no shadows, no effects)": (False, None, False),
+        "+ shadows": (True, None, False),
+        "+ shadows + effects": (True, r0.effects, False),
+        "+ shadows + effects, grey": (True, r0.effects, True),
+    }
+    rs = {
+        k: Renderer(sim.world, sim.camera, dataclasses.replace(r0.cfg, shadows=sh), r0.look, 1, effects=fx, grey=g)
+        for k, (sh, fx, g) in variants.items()
+    }
+    cpu = dict.fromkeys(rs, 0.0)
+    wall = dict.fromkeys(rs, 0.0)
+    rng = np.random.default_rng(0)
+    for f in frames:
+        for k, r in rs.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            r.render(sim.T_Wc[f], f / 10, rng, T_open[f])
+            cpu[k] += time.process_time() - c0
+            wall[k] += time.perf_counter() - t0
+    for r in rs.values():
+        r.close()
+    return [(k, cpu[k] / len(frames) * 1000, wall[k] / len(frames) * 1000) for k in rs]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=60)
@@ -57,6 +90,9 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--seed", type=int, default=9100)
     ap.add_argument("--threads", type=int, default=0, help="threads of the 'all threads' rows (0 = one per core)")
+    ap.add_argument(
+        "--look-costs", action="store_true", help="only the cost of shadows and effects (1 thread, interleaved)"
+    )
     ap.add_argument("overrides", nargs="*", metavar="key=value", help="SimConfig overrides")
     args = ap.parse_args()
     n = args.frames
@@ -73,6 +109,15 @@ def main() -> None:
     for f in range(3):  # warm-up (also starts the renderer's helper processes)
         r.render(sim.T_Wc[f], f / 10, rng, T_open[f])
     frames = range(3, 3 + n)
+    if args.look_costs:
+        rows = look_costs(sim, frames, T_open)
+        tris = len(sim.world.triangles)
+        print(f"look costs, {args.width}x{args.height}, seed {args.seed}, {n} frames, {tris} triangles,")
+        print(f"one thread, interleaved; load avg {load0:.1f} -> {os.getloadavg()[0]:.1f}")
+        for name, cpu_ms, wall_ms in rows:
+            print(f"  {name:<32} {cpu_ms:7.1f} CPU ms/frame  {wall_ms:7.1f} ms/frame wall")
+        r.close()
+        return
 
     def cast(f):
         r.cast(sim.T_Wc[f], r.dirs_cam, f / 10)

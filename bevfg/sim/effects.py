@@ -16,6 +16,7 @@ from bevfg.sim.config import EffectsConfig, RenderConfig
 
 #: Luminance weights of a mono sensor's grey value (ITU-R BT.601), R, G, B.
 GREY_WEIGHTS = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+_MAX_TAPS = 6  # samples along a blur streak (longer streaks are sampled sparser)
 
 
 @dataclass(frozen=True)
@@ -68,28 +69,32 @@ def blur_flow(
     in the camera frame at the opening. Streaks are clipped to ``max_px``.
     """
     z = np.where(np.isfinite(depth), depth, np.float32(1e4)).astype(np.float32)
-    X = dirs_cam * z[:, None]
     R, t = T_open_cur[:3, :3].astype(np.float32), T_open_cur[:3, 3].astype(np.float32)
-    Xo = X @ R.T + t
-    zo = np.maximum(Xo[:, 2], np.float32(0.05))
-    P = Xo @ K.astype(np.float32).T
-    uv_open = P[:, :2] / zo[:, None]
-    uv_now = X @ K.astype(np.float32).T
-    flow = uv_open - uv_now[:, :2] / z[:, None]
-    flow[Xo[:, 2] <= 0.05] = 0.0
+    fx, fy, cx, cy, sk = (np.float32(K[i, j]) for i, j in ((0, 0), (1, 1), (0, 2), (1, 2), (0, 1)))
+    X = [dirs_cam[:, a] * z for a in range(3)]  # camera-frame points, channel by channel (no slow matmuls)
+    Xo = [X[0] * R[a, 0] + X[1] * R[a, 1] + X[2] * R[a, 2] + t[a] for a in range(3)]
+    behind = Xo[2] <= 0.05
+    zo = np.maximum(Xo[2], np.float32(0.05))
+    flow = np.empty((len(z), 2), dtype=np.float32)
+    # the rays have z = 1, so the current pixel is K @ dirs_cam
+    flow[:, 0] = (fx * Xo[0] + sk * Xo[1]) / zo + cx - (fx * dirs_cam[:, 0] + sk * dirs_cam[:, 1] + cx)
+    flow[:, 1] = fy * Xo[1] / zo + cy - (fy * dirs_cam[:, 1] + cy)
+    flow[behind] = 0.0
     n = np.hypot(flow[:, 0], flow[:, 1])
-    scale = np.minimum(1.0, np.float32(max_px) / np.maximum(n, np.float32(1e-6)))
-    return flow * scale[:, None]
+    scale = np.minimum(np.float32(1.0), np.float32(max_px) / np.maximum(n, np.float32(1e-6)))
+    flow *= scale[:, None]
+    return flow
 
 
 def motion_blur(img: np.ndarray, flow: np.ndarray) -> np.ndarray:
     """Average of ``img`` (H, W, C) float32 sampled along each pixel's streak ``flow`` (H*W, 2), pixels:
-    one tap per pixel of the longest streak (at least 2), bilinear, borders replicated."""
+    one tap per pixel of the longest streak (at least 2, at most ``_MAX_TAPS``), bilinear, borders
+    replicated."""
     H, W = img.shape[:2]
     longest = float(np.max(np.hypot(flow[:, 0], flow[:, 1]))) if len(flow) else 0.0
     if longest < 0.25:
         return img
-    taps = int(np.clip(np.ceil(longest) + 1, 2, 16))
+    taps = int(np.clip(np.ceil(longest) + 1, 2, _MAX_TAPS))
     u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
     fu, fv = flow[:, 0].reshape(H, W), flow[:, 1].reshape(H, W)
     acc = img.copy()

@@ -1,10 +1,11 @@
 """Pictures of the simulator for the docs: rendered frames and a top view of the route over the map.
 
-    .venv/bin/python -m bevfg.sim.figures --out docs/img
+    .venv/bin/python -m bevfg.sim.figures --out docs/img [--real KITTI_FRAME.png]
 
 writes ``sim_frames.png`` (frames of several seeds, also a sloped world and the rear
-camera) and ``sim_topview.png`` (roads, buildings, trees, parked cars, the driven path
-coloured by speed, and the speed profile).
+camera), ``sim_topview.png`` (roads, buildings, trees, parked cars, the driven path
+coloured by speed, and the speed profile) and, given a real KITTI grey frame, ``sim_vs_real.png``
+(renders of the ``train_kitti`` look beside it).
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bevfg.sim.camera import shutter_pose
 from bevfg.sim.mesh import Mat
-from bevfg.sim.sequence import load_sim_config, prepare
+from bevfg.sim.sequence import load_preset, load_sim_config, prepare
 
 
 def frames_figure(path: Path, tile=(320, 96)) -> Path:
@@ -40,6 +42,47 @@ def frames_figure(path: Path, tile=(320, 96)) -> Path:
         tiles.append(img)
     rows = [np.concatenate(tiles[k : k + 3], 1) for k in range(0, len(tiles), 3)]
     grid = np.concatenate(rows, 0)
+    grid = (grid // 4) * 4 + 2  # fewer levels: a smaller PNG, invisible at this size
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    return path
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    img = np.ascontiguousarray(img)
+    cv2.putText(img, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2, cv2.LINE_AA)
+    cv2.putText(img, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def sim_vs_real_figure(path: Path, real: Path, tile=(320, 97)) -> Path:
+    """One real KITTI grey frame beside renders of the ``train_kitti`` preset (KITTI's grey camera,
+    shadows, camera effects) of several seeds, and the same camera in the plain colour look."""
+    kitti = cv2.imread(str(real), cv2.IMREAD_GRAYSCALE)
+    if kitti is None:
+        raise FileNotFoundError(f"{real}: not a readable image")
+    tiles = [
+        _label(
+            cv2.cvtColor(cv2.resize(kitti, tile, interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2RGB),
+            "real: KITTI (CC BY-NC-SA 3.0)",
+        )
+    ]
+    cases = [
+        (4300, 100, [], "sim, train_kitti look"),
+        (4301, 100, [], "sim, train_kitti look"),
+        (4302, 100, [], "sim, train_kitti look"),
+        (4304, 100, [], "sim, train_kitti look"),
+        (4300, 100, ["render.shadows=false", "effects.enabled=false", "camera.grey=false"], "sim, plain look (before)"),
+    ]
+    for seed, f, ov, label in cases:
+        sim = prepare(load_preset("train_kitti", ["frames=120", *ov]).sim, seed)
+        r = sim.renderer
+        T_open = shutter_pose(sim, f, r.effects.shutter_s, 100.0) if r.effects.shutter_s > 0 else None
+        img, _ = r.render(sim.T_Wc[f], f / 10, np.random.default_rng(f), T_open)
+        r.close()
+        img = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+        tiles.append(_label(cv2.resize(img, tile, interpolation=cv2.INTER_AREA), f"{label}, seed {seed}"))
+    grid = np.concatenate([np.concatenate(tiles[k : k + 2], 1) for k in range(0, len(tiles), 2)], 0)
     grid = (grid // 4) * 4 + 2  # fewer levels: a smaller PNG, invisible at this size
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
@@ -98,8 +141,17 @@ def topview_figure(path: Path, seed: int = 9000, frames: int = 300) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description="write the simulator pictures of docs/")
     ap.add_argument("--out", type=Path, default=Path("docs/img"))
+    ap.add_argument("--real", type=Path, help="a real KITTI grey frame: also write sim_vs_real.png")
+    ap.add_argument("--only-real", action="store_true", help="write sim_vs_real.png only")
     args = ap.parse_args()
-    for p in (frames_figure(args.out / "sim_frames.png"), topview_figure(args.out / "sim_topview.png")):
+    figs = (
+        []
+        if args.only_real
+        else [frames_figure(args.out / "sim_frames.png"), topview_figure(args.out / "sim_topview.png")]
+    )
+    if args.real is not None:
+        figs.append(sim_vs_real_figure(args.out / "sim_vs_real.png", args.real))
+    for p in figs:
         print(f"wrote {p} ({p.stat().st_size / 1024:.0f} KiB)")
 
 

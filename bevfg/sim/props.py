@@ -148,7 +148,7 @@ class Props:
                 rl = r * rng.uniform(0.4, 0.65)
                 d = r * 0.75
                 lx, ly = c[0] + d * np.cos(el) * np.cos(az), c[1] + d * np.cos(el) * np.sin(az)
-                self.mb.blob(lx, ly, zc + d * np.sin(el), rl, rl, rl, Mat.FOLIAGE, obj, rng, 4, 7, jitter=0.28)
+                self.mb.blob(lx, ly, zc + d * np.sin(el), rl, rl, rl, Mat.FOLIAGE, obj, rng, 3, 6, jitter=0.28)
             s += rng.uniform(7.0, 25.0)
 
     def _lamps(self, e: _Edge) -> None:
