@@ -49,9 +49,11 @@ def frames_figure(path: Path, tile=(320, 96)) -> Path:
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
+    """``img`` with ``text`` in white on a black strip at its top left."""
     img = np.ascontiguousarray(img)
-    cv2.putText(img, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 2, cv2.LINE_AA)
-    cv2.putText(img, text, (4, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.33, 1)
+    img[: h + 6, : w + 6] = 0
+    cv2.putText(img, text, (3, h + 2), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255), 1, cv2.LINE_AA)
     return img
 
 
