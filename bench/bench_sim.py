@@ -13,8 +13,8 @@ renderer's albedo helper processes, so roughly independent of other load on a sh
 and the 1-minute load average before and after. Compare the rows with each other rather than
 with runs made at other times. The target is 20 frames/s at 640x192 for the full frame.
 
-The default config renders with sun cast shadows and every camera effect (motion blur from the
-shutter pose of each frame included); trailing ``key=value`` overrides change it, e.g.
+It renders with sun cast shadows and every camera effect (``effects.enabled=true``; motion blur
+from the shutter pose of each frame included); trailing ``key=value`` overrides change it, e.g.
 ``render.shadows=false effects.enabled=false`` for the plain look.
 
 Usage: .venv/bin/python bench/bench_sim.py [--frames N] [--width W --height H] [--seed S] [--threads T] [key=value ...]
@@ -97,7 +97,7 @@ def main() -> None:
     args = ap.parse_args()
     n = args.frames
     size = [f"camera.width={args.width}", f"camera.height={args.height}"]
-    cfg = load_sim_config(None, [f"frames={n + 5}", *size, *args.overrides])
+    cfg = load_sim_config(None, [f"frames={n + 5}", *size, "effects.enabled=true", *args.overrides])
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     sim = prepare(cfg, args.seed, nthreads=args.threads)

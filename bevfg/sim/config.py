@@ -149,7 +149,7 @@ class EffectsConfig:
     """Camera effects, drawn per sequence from the seed. Each switch false: that effect as without
     effects (the fixed ``render.vignetting`` / ``render.sensor_noise``, no blur, no JPEG ...)."""
 
-    enabled: bool = True  # master switch; false: none of the effects below (the look of SIM_VERSION 1.2)
+    enabled: bool = False  # master switch (on in the *_kitti presets); false: none of the effects below
     exposure: bool = True  # draw an exposure offset and a gamma
     exposure_ev: tuple[float, float] = (-0.3, 0.7)  # exposure offset range, stops (EV; +1 = twice the light)
     gamma: tuple[float, float] = (0.85, 1.2)  # factor on the display exponent 1/2.2 (> 1: darker mid-tones)

@@ -21,7 +21,7 @@ from bevfg.sim.sequence import shutter_pose
 from bevfg.sim.shadows import sunlit
 from bevfg.sim.terrain import Terrain
 
-SMALL = ["frames=12", "camera.width=160", "camera.height=48", "world.moving_cars=30"]
+SMALL = ["frames=12", "camera.width=160", "camera.height=48", "world.moving_cars=30", "effects.enabled=true"]
 SEED = 4000  # a sunny world (sun elevation 60 deg), shadows cover part of the frame
 
 
@@ -103,11 +103,11 @@ def test_effects_switches():
     """The master switch gives the plain look; one switch off gives that effect's plain value and leaves
     the others' draws as they were."""
     rc = RenderConfig()
-    on = make_effects(EffectsConfig(), rc, np.random.default_rng(1))
+    on = make_effects(EffectsConfig(enabled=True), rc, np.random.default_rng(1))
     off = make_effects(EffectsConfig(enabled=False), rc, np.random.default_rng(1))
     assert (off.exposure, off.gamma, off.wb_gain, off.shutter_s, off.jpeg_quality) == (1, 1, (1, 1, 1), 0, 0)
     assert (off.vignetting, off.noise) == (rc.vignetting, rc.sensor_noise)
-    no_blur = make_effects(EffectsConfig(motion_blur=False), rc, np.random.default_rng(1))
+    no_blur = make_effects(EffectsConfig(enabled=True, motion_blur=False), rc, np.random.default_rng(1))
     assert no_blur.shutter_s == 0 and no_blur.jpeg_quality == on.jpeg_quality and no_blur.gamma == on.gamma
     assert 0.001 <= on.shutter_s <= 0.008 and 75 <= on.jpeg_quality <= 95 and on.wb_gain[1] == 1.0
 
