@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 #: Bumped whenever the bytes written for a given seed and config change
 #: (1.2: imu.csv gains gyro_x, gyro_y; every other file as in 1.1. 1.3: sun cast shadows, camera
 #: effects, grey output and camera presets; with ``render.shadows: false``, ``effects.enabled: false``
-#: and a colour camera the images are those of 1.2. 1.4: tree crowns with lobes and mottled foliage).
+#: and a colour camera the images are those of 1.2. 1.4: the motion-blur flow computed channel by
+#: channel, which may round differently; shadows and effects off by default, on in the *_kitti presets).
 SIM_VERSION = "1.4"
 
 
@@ -141,7 +142,7 @@ class RenderConfig:
     sensor_noise: float = 0.012  # image noise std (fraction of full scale)
     vignetting: float = 0.25  # brightness loss at the image corners (fraction)
     max_depth_m: float = 65.0  # depth PNG saturates here (uint16 millimetres)
-    shadows: bool = True  # sun cast shadows (one shadow ray towards the sun per lit hit point)
+    shadows: bool = False  # sun cast shadows (one shadow ray per lit hit point; on in the *_kitti presets)
 
 
 @dataclass(frozen=True)

@@ -305,17 +305,11 @@ class Materials:
         return outer(g, np.array([0.3, 0.22, 0.15], np.float32)).astype(np.float32)
 
     def _foliage(self, x, y, z, n, fp, obj):
-        """Leaves: clumps at ~1 m and ~0.3 m with dark gaps between them (the crown's shaded inside),
-        fine leaf noise, the underside darker."""
         P = self._params(obj)
         N = self.noise
         a = x + 0.5 * z
         b = y - 0.6 * z
         leaf = 1.0 + 0.5 * N.fbm(a, b, 0.5, 3, fp, channel=34)
-        clumps = N.fbm(x + 0.7 * z, y + 0.3 * z, 1.1, 2, fp, channel=50)
-        clumps += 0.6 * N.fbm(x - 0.4 * z, y + 0.8 * z, 0.3, 2, fp, channel=51)
-        leaf *= np.float32(0.45) + np.float32(0.9) * smoothstep(-0.35, 0.3, clumps)
-        leaf *= np.float32(0.9) + np.float32(0.25) * n[:, 2]
         return scale_rows(P[:, :3], leaf).clip(0, 1).astype(np.float32)
 
     def _plain(self, x, y, z, n, fp, obj):

@@ -141,14 +141,7 @@ class Props:
             obj = self.objects.new([*leaf, rng.uniform(0.5, 1.0)])
             self.mb.cylinder(c[0], c[1], rng.uniform(0.12, 0.25), z - 0.2, z + trunk_h + 0.5, Mat.TRUNK, obj, n=6)
             r = rng.uniform(1.5, 3.2)
-            zc = z + trunk_h + r * 0.8
-            self.mb.blob(c[0], c[1], zc, r, r, r * rng.uniform(0.8, 1.4), Mat.FOLIAGE, obj, rng, jitter=0.28)
-            for _ in range(rng.integers(2, 5)):  # smaller lobes around the crown: an uneven outline
-                az, el = rng.uniform(0, 2 * np.pi), rng.uniform(-0.3, 0.9)
-                rl = r * rng.uniform(0.4, 0.65)
-                d = r * 0.75
-                lx, ly = c[0] + d * np.cos(el) * np.cos(az), c[1] + d * np.cos(el) * np.sin(az)
-                self.mb.blob(lx, ly, zc + d * np.sin(el), rl, rl, rl, Mat.FOLIAGE, obj, rng, 3, 6, jitter=0.28)
+            self.mb.blob(c[0], c[1], z + trunk_h + r * 0.8, r, r, r * rng.uniform(0.8, 1.4), Mat.FOLIAGE, obj, rng)
             s += rng.uniform(7.0, 25.0)
 
     def _lamps(self, e: _Edge) -> None:
