@@ -1,4 +1,4 @@
-"""Depth supervision (issue 11 lever): depth-bin targets, the cross-entropy, and training with it."""
+"""Depth supervision: depth-bin targets, the cross-entropy, and training with it."""
 
 from __future__ import annotations
 
