@@ -27,7 +27,7 @@ from bevfg.pipeline.fuse import FuseOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bevfg.commands.overrides import FUSE_OPTION_KEYS
+    from bevfg.commands.overrides import add_overrides_argument
 
     d = FuseOptions()
     parser.add_argument("--out", required=True, help="output directory")
@@ -61,14 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="write into a non-empty OUT (files of the same name are replaced)"
     )
-    parser.add_argument(
-        "overrides",
-        nargs="*",
-        metavar="KEY=VALUE",
-        help="overrides: a fuse option (" + ", ".join(FUSE_OPTION_KEYS) + ", as the flags) or a graph config "
-        "value (graph.KEY, or a bare KEY that is no fuse option; dotted for sections, e.g. window=30 "
-        "sensors.visual=false)",
-    )
+    add_overrides_argument(parser, FuseOptions, "sensors.visual=false")
 
 
 def options_from_args(args: argparse.Namespace) -> FuseOptions:

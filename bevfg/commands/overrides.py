@@ -10,6 +10,7 @@ error that names it and the valid keys, raised before any input is opened.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import fields
 from typing import TypeVar
 
@@ -31,6 +32,20 @@ RUN_OPTION_KEYS: tuple[str, ...] = option_keys(RunOptions)
 #: The fuse options a ``key=value`` override can set (as the flags of `bevfg fuse`).
 FUSE_OPTION_KEYS: tuple[str, ...] = option_keys(FuseOptions)
 _WHAT = {RunOptions: "a run option", FuseOptions: "a fuse option"}
+
+
+def add_overrides_argument(
+    parser: argparse.ArgumentParser, cls: type = RunOptions, example: str = "visual.kernel=cauchy"
+) -> None:
+    """The trailing ``key=value`` overrides of a command whose options are ``cls`` (RunOptions, FuseOptions)."""
+    keys = option_keys(cls)
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help=f"overrides: {_WHAT[cls]} (" + ", ".join(keys) + ", as the flags) or a graph config value "
+        f"(graph.KEY, or a bare KEY that is no {_WHAT[cls][2:]}; dotted for sections, e.g. window=30 {example})",
+    )
 
 
 def split_overrides(overrides: list[str], keys: tuple[str, ...] = RUN_OPTION_KEYS) -> tuple[dict, list[str]]:

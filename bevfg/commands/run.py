@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 
-from bevfg.commands.overrides import RUN_OPTION_KEYS, apply_run_overrides
+from bevfg.commands.overrides import RUN_OPTION_KEYS, add_overrides_argument, apply_run_overrides
+
+__all__ = ["RUN_OPTION_KEYS", "add_arguments", "add_overrides", "add_run_options", "options_from_args", "run"]
 from bevfg.pipeline.run import RunOptions
 
 
@@ -80,14 +82,7 @@ def add_run_options(parser: argparse.ArgumentParser, backend_flag: str = "--back
 
 def add_overrides(parser: argparse.ArgumentParser) -> None:
     """The trailing ``key=value`` overrides of `bevfg run` and `bevfg batch`."""
-    parser.add_argument(
-        "overrides",
-        nargs="*",
-        metavar="KEY=VALUE",
-        help="overrides: a run option (" + ", ".join(RUN_OPTION_KEYS) + ", as the flags) or a graph "
-        "config value (graph.KEY, or a bare KEY that is no run option; dotted for sections, e.g. window=30 "
-        "visual.kernel=cauchy)",
-    )
+    add_overrides_argument(parser, RunOptions)
 
 
 def options_from_args(args: argparse.Namespace) -> RunOptions:
