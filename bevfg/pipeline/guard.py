@@ -18,8 +18,9 @@ underestimating (on the simulator's demo world the IPM front end's first forward
 a median 0.6x the learned ones, which are within 10 % of the truth).
 
 :func:`skip_edge_verdict` checks a skip edge against the chain of consecutive edges it spans:
-a forward motion outside ``[1/ratio_max, ratio_max]`` of the chain's is rejected; one whose
-difference exceeds ``gate`` standard deviations has its covariance inflated until it does not.
+a forward motion outside ``[1/ratio_max, ratio_max]`` of the chain's, or a heading change more
+than ``yaw_max`` from the chain's, is rejected; one whose forward or heading difference exceeds
+``gate`` standard deviations has its covariance inflated until neither does.
 """
 
 from __future__ import annotations
@@ -116,29 +117,52 @@ class SkipVerdict:
     """What to do with a skip edge: keep it (``scale`` 1), inflate its covariance, or reject it."""
 
     ratio: float  # edge / chain forward motion
-    z: float  # difference in standard deviations
+    z: float  # the larger of the forward and heading differences, in standard deviations
     scale: float  # covariance factor (>= 1); 0 = rejected
+    yaw_diff: float = 0.0  # edge - chain heading change, rad (0 when not checked)
 
     @property
     def rejected(self) -> bool:
         return self.scale == 0.0
 
 
+YAW_MAX = np.radians(5.0)  # a skip edge's heading change this far from its chain's is rejected
+
+
+def _inflation(diff: float, var: float, var_chain: float, gate: float) -> float:
+    """Factor (>= 1) on ``var`` that brings ``diff`` to ``gate`` standard deviations of ``var + var_chain``."""
+    return max((diff**2 / gate**2 - var_chain) / max(var, 1e-12), 1.0)
+
+
 def skip_edge_verdict(
-    edge: tuple[float, float], chain: tuple[float, float], ratio_max: float = 2.0, gate: float = 3.0
+    edge: tuple[float, float],
+    chain: tuple[float, float],
+    ratio_max: float = 2.0,
+    gate: float = 3.0,
+    yaw: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    yaw_max: float = YAW_MAX,
 ) -> SkipVerdict:
     """Check a skip edge's (distance, variance) against its chain of consecutive edges' (distance, variance).
 
+    ``yaw``: ((heading change, variance) of the edge, (the same) of the chain), rad and rad².
     Rejected (``scale`` 0) when the distances differ by more than ``ratio_max`` either way
-    (chains shorter than 0.2 m are not judged by ratio); otherwise the covariance factor that
-    brings the difference to ``gate`` standard deviations when it is beyond them, else 1.
+    (chains shorter than 0.2 m are not judged by ratio) or the heading changes by more than
+    ``yaw_max``; otherwise the covariance factor that brings each difference to at most
+    ``gate`` standard deviations, else 1.
     """
     (d, var), (dc, varc) = edge, chain
     ratio = d / dc if dc > 1e-6 else float("inf")
     z = abs(d - dc) / np.sqrt(max(var + varc, 1e-12))
-    if dc > 0.2 and not 1.0 / ratio_max <= ratio <= ratio_max:
-        return SkipVerdict(ratio, float(z), 0.0)
-    if z <= gate:
-        return SkipVerdict(ratio, float(z), 1.0)
-    scale = max(((d - dc) ** 2 / gate**2 - varc) / max(var, 1e-12), 1.0)
-    return SkipVerdict(ratio, float(z), float(scale))
+    dyaw, scale = 0.0, 1.0
+    if z > gate:
+        scale = _inflation(d - dc, var, varc, gate)
+    if yaw is not None:
+        (a, var_a), (ac, var_ac) = yaw
+        dyaw = float(np.arctan2(np.sin(a - ac), np.cos(a - ac)))
+        z_yaw = abs(dyaw) / np.sqrt(max(var_a + var_ac, 1e-12))
+        if z_yaw > gate:
+            scale = max(scale, _inflation(dyaw, var_a, var_ac, gate))
+        z = max(z, z_yaw)
+    if (dc > 0.2 and not 1.0 / ratio_max <= ratio <= ratio_max) or abs(dyaw) > yaw_max:
+        return SkipVerdict(ratio, float(z), 0.0, dyaw)
+    return SkipVerdict(ratio, float(z), float(scale), dyaw)

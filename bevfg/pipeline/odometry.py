@@ -13,7 +13,7 @@ import numpy as np
 
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
-from bevfg.geometry import se2_inverse
+from bevfg.geometry import se2_inverse, se2_xyt
 from bevfg.pipeline.guard import ForwardMonitor, forward, skip_edge_verdict
 from bevfg.types import ImuLog, RelativePose, Trajectory, WheelLog
 
@@ -63,12 +63,14 @@ class Odometry:
     ground tracker then starts from the chained consecutive steps rather than from the network's
     own skip-edge guess, which is poor for long edges.
 
-    A learned front end (``takes_model``) is never trusted as is:
+    The skip edges of a front end with covariances are checked against the chain of consecutive
+    edges they span (:func:`~bevfg.pipeline.guard.skip_edge_verdict`): a forward motion beyond
+    2x either way or a heading change more than 5° from the chain's is rejected, a covariance
+    inflated to cover a forward or heading difference beyond 3 sigma (``log.skip_rejected``,
+    ``log.skip_inflated``; ``edges.csv`` columns ``guard``: 0 kept, 1 inflated, 2 rejected,
+    ``chain_ratio``, ``chain_z``, ``chain_dyaw``). A learned front end (``takes_model``) is
+    never trusted as is either:
 
-    - each skip edge's forward motion is checked against the chain of consecutive edges it
-      spans (:func:`~bevfg.pipeline.guard.skip_edge_verdict`): rejected beyond 2x either way,
-      its covariance inflated to cover a difference beyond 3 sigma (``log.skip_rejected``,
-      ``log.skip_inflated``; ``edges.csv`` column ``guard``: 0 kept, 1 inflated, 2 rejected);
     - the motion compared with ``max_baseline_m`` comes from the wheel log when there is one
       (its distance over the interval), else the predicted motion divided by the monitor's
       measured learned / reference ratio, so a model that shrinks motion cannot hide long edges;
@@ -118,7 +120,8 @@ class Odometry:
         self._use_gyro = imu is not None and graph_cfg.sensors.gyro
         self.monitor = monitor
         self.fallback = fallback
-        self._guard_skips = bool(frontend.takes_model)
+        self._guard_skips = bool(frontend.has_covariance)
+        self._learned = bool(frontend.takes_model)
         self._steps: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}  # key -> its consecutive edge (T, cov)
         self._prev: tuple | None = None  # (image, k, t) of the last frame, for the monitor's geometric checks
         self._n = 0  # frames processed
@@ -199,24 +202,28 @@ class Odometry:
                 predicted = self._online[prev_key] @ np.asarray(rel.T_ij, dtype=np.float64)
         return visual
 
-    def _chain(self, i_key: int, j_key: int) -> tuple[np.ndarray, float] | None:
-        """The consecutive edges from key ``i_key`` to ``j_key`` composed, and their summed forward variance."""
-        T, var = np.eye(3), 0.0
+    def _chain(self, i_key: int, j_key: int) -> tuple[np.ndarray, float, float] | None:
+        """The consecutive edges from key ``i_key`` to ``j_key`` composed, and their summed forward
+        and heading variances (None when one is missing or has no covariance)."""
+        T, var, var_yaw = np.eye(3), 0.0, 0.0
         for q in range(i_key + 1, j_key + 1):
-            if q not in self._steps:
+            if q not in self._steps or self._steps[q][1] is None:
                 return None
             Tq, cov = self._steps[q]
             T = T @ Tq
             var += forward(Tq, cov)[1]
-        return T, var
+            var_yaw += float(np.asarray(cov)[2, 2])
+        return T, var, var_yaw
 
     def _guarded(self, i_key: int, j_key: int, rel: RelativePose) -> RelativePose:
-        """A learned skip edge checked against its chain: kept, inflated or rejected (``diagnostics["guard"]``)."""
+        """A skip edge checked against its chain: kept, inflated or rejected (``diagnostics["guard"]``)."""
         chain = self._chain(i_key, j_key)
         if chain is None or not rel.ok or rel.cov is None:
             return rel
-        v = skip_edge_verdict(forward(rel.T_ij, rel.cov), (float(np.hypot(*chain[0][:2, 2])), chain[1]))
-        diag = {**rel.diagnostics, "chain_ratio": v.ratio, "chain_z": v.z}
+        T_chain, var, var_yaw = chain
+        yaw = ((float(se2_xyt(rel.T_ij)[2]), float(np.asarray(rel.cov)[2, 2])), (float(se2_xyt(T_chain)[2]), var_yaw))
+        v = skip_edge_verdict(forward(rel.T_ij, rel.cov), (float(np.hypot(*T_chain[:2, 2])), var), yaw=yaw)
+        diag = {**rel.diagnostics, "chain_ratio": v.ratio, "chain_z": v.z, "chain_dyaw": v.yaw_diff}
         if v.rejected:
             self.log.skip_rejected += 1
             return replace(rel, diagnostics={**diag, "guard": 2})
@@ -236,7 +243,7 @@ class Odometry:
         from graph.measurements import integrate_wheel
 
         d = float(np.hypot(*T_pred[:2, 2]))
-        if not self._guard_skips:
+        if not self._learned:
             return d
         if self.wheel is not None:
             try:
@@ -270,7 +277,8 @@ class Odometry:
         self.log.switched = {"frame": int(k), "to": self.fallback.name, "reason": verdict}
         warnings.warn(f"frame {k}: switching to {self.fallback.name}: {verdict}", stacklevel=3)
         self.log.monitor = self.monitor_state()
-        self.frontend, self.monitor, self._guard_skips = self.fallback, None, False
+        self.frontend, self.monitor = self.fallback, None
+        self._guard_skips, self._learned = bool(self.frontend.has_covariance), bool(self.frontend.takes_model)
         self.max_baseline_m = self.frontend.max_baseline_m
         self._tracks_online = bool(self.max_baseline_m or self.frontend.takes_prior)
         self.window.clear()

@@ -2,7 +2,8 @@
 
     python experiments/mono_ground/nees.py OUT_DIR [OUT_DIR ...] [--scale-floor F --run-floor F0]
 
-Per ok edge: e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF: ideal mean 3, median 2.37);
+Per ok edge that reached the graph (not rejected by the pipeline's skip-edge guard, column
+``guard`` 2; with the covariance the graph got, inflated where the guard inflated it): e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF: ideal mean 3, median 2.37);
 printed for consecutive edges and for all, with the share of edges inside the chi²(3) 95 % bound,
 and the consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
 
@@ -36,6 +37,8 @@ def edge_nees(path: Path, extra_floor2: float = 0.0) -> dict[str, np.ndarray]:
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
             if row["ok"] not in ("1", "True", "true") or not row.get("gt_x"):
+                continue
+            if row.get("guard") == "2":  # rejected against its chain: never reached the graph
                 continue
             v = {k: float(row[k]) for k in ("x", "y", "theta", "gt_x", "gt_y", "gt_theta")}
             C = np.array([[float(row[f"cov_{a}{b}"] if f"cov_{a}{b}" in row else row[f"cov_{b}{a}"]) for b in "xyt"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from bevfg.data import open_sequence
 from bevfg.errors import InputFileError
 from bevfg.frontends import FRONTENDS, FrameCode, FrontEnd
 from bevfg.frontends.ipm import IpmFrontEnd
-from bevfg.geometry import se2_relative
+from bevfg.geometry import se2, se2_relative
 from bevfg.pipeline.autoselect import geometric_frontend, make_monitor
 from bevfg.pipeline.domain import ModelDomain, check_domain, image_is_grey, model_domain
 from bevfg.pipeline.guard import ForwardCheck, ForwardMonitor, forward, skip_edge_verdict
@@ -151,6 +152,50 @@ def test_skip_edge_verdict_by_hand():
     assert forward(np.array([[1, 0, 3.0], [0, 1, 4.0], [0, 0, 1]]), np.diag([1.0, 4.0, 1.0]))[1] == pytest.approx(
         (9 * 1 + 16 * 4) / 25
     )
+
+
+def test_skip_edge_heading_verdict_by_hand():
+    # Heading changes of 0.100 and 0.102 rad with variances 1e-6 + 0 (sigma 1 mrad): 2 sigma, kept.
+    kept = skip_edge_verdict((3.0, 0.01), (3.0, 0.01), yaw=((0.102, 1e-6), (0.100, 0.0)))
+    assert kept.scale == 1.0 and kept.z == pytest.approx(2.0) and kept.yaw_diff == pytest.approx(0.002)
+    # 5 mrad apart: 5 sigma, the covariance scaled to put it at 3 sigma: 0.005² / 9 / 1e-6.
+    inflated = skip_edge_verdict((3.0, 0.01), (3.0, 0.01), yaw=((0.105, 1e-6), (0.100, 0.0)))
+    assert inflated.scale == pytest.approx(0.005**2 / 9 / 1e-6)
+    # The larger of the forward and heading factors.
+    both = skip_edge_verdict((2.5, 0.01), (3.0, 0.0), yaw=((0.105, 1e-6), (0.100, 0.0)))
+    assert both.scale == pytest.approx(max(0.25 / 9 / 0.01, 0.005**2 / 9 / 1e-6))
+    # 6 degrees off its chain, however wide its sigma: rejected; across the ±pi cut, 2 degrees apart: kept.
+    assert skip_edge_verdict((3.0, 0.01), (3.0, 0.01), yaw=((np.radians(16), 1.0), (np.radians(10), 1.0))).rejected
+    wrap = skip_edge_verdict((3.0, 0.01), (3.0, 0.01), yaw=((np.radians(179), 1.0), (np.radians(-179), 1.0)))
+    assert not wrap.rejected and wrap.yaw_diff == pytest.approx(np.radians(-2))
+
+
+class TurnedFrontEnd(TruthFrontEnd):
+    """A training-free front end (no model) whose skip edges' heading is off by ``dyaw`` rad."""
+
+    takes_model = False
+
+    def __init__(self, seq, dyaw):
+        super().__init__(seq)
+        self.dyaw = dyaw
+
+    def match(self, ci, cj, prior=None):
+        rel = super().match(ci, cj)
+        if cj.k - ci.k == 1:
+            return rel
+        return replace(rel, T_ij=rel.T_ij @ se2(0.0, 0.0, self.dyaw))
+
+
+def test_a_geometric_skip_edge_turned_off_its_chain_is_rejected_or_inflated(tiny):
+    cfg = load_graph_config("default")
+    for dyaw, guard in ((np.radians(10.0), 2), (0.03, 1)):  # 10 degrees: rejected; 7-9 sigma: inflated
+        odo = Odometry(TurnedFrontEnd(tiny, dyaw), cfg)
+        for k in range(len(tiny)):
+            odo.step(tiny.image(k), tiny.stamps[k], k)
+        skips = [e for e in odo.log.edges if e.j - e.i > 1]
+        assert skips and all(e.diagnostics["guard"] == guard for e in skips), dyaw
+        assert all(e.diagnostics["chain_dyaw"] == pytest.approx(dyaw, abs=1e-9) for e in skips)
+    assert odo.log.skip_inflated == len(skips) and all(e.cov[2, 2] > SIGMA[2] ** 2 for e in skips)
 
 
 def test_a_skip_edge_a_fifth_of_its_chain_is_rejected_and_a_biased_one_inflated(tiny):
