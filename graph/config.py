@@ -23,6 +23,7 @@ __all__ = [
     "BiasModel",
     "GraphConfig",
     "GyroNoiseConfig",
+    "OutputModel",
     "RobustKernel",
     "ScaleModel",
     "SensorsConfig",
@@ -66,6 +67,16 @@ class BiasModel(str, enum.Enum):
     NONE = "none"  # no bias: dtheta variance from the noise density only
     ALLOWANCE = "allowance"  # bounded bias: variance += (bias_sigma * dt)^2 per interval
     STATE = "state"  # a bias state B(k) (random walk) estimated in the window
+
+
+class OutputModel(str, enum.Enum):
+    """How the online and fixed-lag outputs are built from the fixed-lag smoother's solves."""
+
+    # Each pose = the previous output pose moved by the step into it of the solve that
+    # outputs it, with that solve's heading (docs/graph.md, "The online output").
+    CHAINED = "chained"
+    # Each pose = its own estimate in that solve: moves with every revision of the past.
+    ESTIMATE = "estimate"
 
 
 def _check_sigmas(name: str, sig: Iterable[float], allow_zero: bool = False) -> None:
@@ -177,6 +188,7 @@ class GraphConfig:
     # with a constant-velocity guess and these sigmas (m, m, rad) per frame bridged.
     bridge_sigma: Sigmas3 = (2.0, 1.0, 0.2)
     record_covariance: bool = False  # store marginal covariances (online and leaving the window)
+    outputs: OutputModel = OutputModel.CHAINED  # how the online and fixed-lag outputs are built
     visual: VisualNoiseConfig = field(default_factory=VisualNoiseConfig)
     wheel: WheelNoiseConfig = field(default_factory=WheelNoiseConfig)
     gyro: GyroNoiseConfig = field(default_factory=GyroNoiseConfig)

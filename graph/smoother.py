@@ -30,9 +30,11 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import RelativePose, Trajectory
 from graph import checks, factors, noise
-from graph.config import BiasModel, GraphConfig
+from graph.chain import chain_step
+from graph.config import BiasModel, GraphConfig, OutputModel
 from graph.errors import GraphInputError
 from graph.factors import FrameFactors, from_pose2, to_pose2
 from graph.initial import consensus, velocity_step
@@ -192,7 +194,7 @@ class SlidingWindowSmoother:
             wheel: wheel increment from the previous frame's stamp to ``t``.
             gyro: gyro yaw increment over the same interval.
         Returns:
-            (3, 3) SE(2) ``T_wk`` estimated with the measurements up to frame k.
+            (3, 3) SE(2) online ``T_wk`` (:meth:`online`), from the measurements up to frame k.
         Raises:
             GraphInputError: ``k`` not larger than the previous id, or ``t`` not finite.
         """
@@ -214,9 +216,13 @@ class SlidingWindowSmoother:
         self._ledger.stats.frames += 1
         est = self._window.estimate(k)
         self._online[k] = est
+        if n and self.cfg.outputs is OutputModel.CHAINED:
+            kp = self._ids[-2]
+            step = se2_relative(self._window.estimate(kp), est)
+            self._online[k] = chain_step(self._online[kp], step, float(se2_xyt(est)[2]))
         if self.cfg.record_covariance:
             self._cov_online[k] = self._window.marginal(k)
-        return est
+        return self._online[k]
 
     def _add_first(
         self,
@@ -332,11 +338,13 @@ class SlidingWindowSmoother:
         return self._window.trajectory(self._raw[k] for k in self._ids)
 
     def online(self) -> Trajectory:
-        """Each frame's estimate at the moment it was added (causal)."""
+        """Causal output: each frame's estimate when it was added (``outputs: estimate``), or
+        chained from the step into it of that solve, with its heading (``chained``, :mod:`graph.chain`)."""
         return self._window.trajectory(self._online[k] for k in self._ids)
 
     def smoothed(self) -> Trajectory:
-        """Fixed-lag output: each frame's estimate when it left the window, the window's at the end."""
+        """Fixed-lag output: each frame's estimate when it left the window, the window's at the end
+        (``outputs: chained``: chained as :meth:`online`'s, :meth:`FixedLagWindow.smoothed_poses`)."""
         return self._window.trajectory(self._window.smoothed_poses())
 
     def batch(self) -> Trajectory:

@@ -6,7 +6,10 @@ frames had when they left it, and every factor of the sequence for the full-batc
 Levenberg-Marquardt solve. The clock is the number of frames added so far (not the
 frame id nor the timestamp): the window always holds the last ``window`` frames,
 whatever gaps there are in the frame ids or the stamps. The one wheel scale state is
-re-stamped every frame so that it never leaves the window.
+re-stamped every frame so that it never leaves the window. The fixed-lag output is each
+frame's estimate when it left the window, chained (:mod:`graph.chain`) with
+``outputs: chained``: the step into a frame is taken from the solve in which its
+predecessor left, the heading from the solve in which it left.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ from collections.abc import Iterable
 import gtsam
 import numpy as np
 
+from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import Trajectory
-from graph.config import GraphConfig, SmootherKind
+from graph.chain import chain_step
+from graph.config import GraphConfig, OutputModel, SmootherKind
 from graph.errors import GraphInputError
 from graph.factors import BiasLink, FrameFactors, from_pose2, to_pose2
 from graph.keys import SCALE_KEY, bias_key, pose_key
@@ -35,6 +40,8 @@ class FixedLagWindow:
         poses, biases: frame ids whose X(k), B(k) are in the smoother (oldest first).
         final, final_bias: estimates of the frames (bias states) that left the window.
         cov_final: their marginal covariances (``record_covariance``).
+        step_final: frame id -> (3, 3) step into it from its predecessor, in the solve in
+            which the predecessor left the window.
         has_scale: whether the wheel scale state exists.
     """
 
@@ -56,6 +63,7 @@ class FixedLagWindow:
         self.final: dict[int, np.ndarray] = {}
         self.final_bias: dict[int, float] = {}
         self.cov_final: dict[int, np.ndarray] = {}
+        self.step_final: dict[int, np.ndarray] = {}
         self.has_scale = False
         self._all = gtsam.NonlinearFactorGraph()  # every factor, for the batch solve
         self._batch: tuple[int, gtsam.Values] | None = None
@@ -82,6 +90,8 @@ class FixedLagWindow:
             self.final[f] = self.estimate(f)
             if self.cfg.record_covariance:
                 self.cov_final[f] = self.marginal(f)
+            if self.poses:
+                self.step_final[self.poses[0]] = se2_relative(self.final[f], self.estimate(self.poses[0]))
         while self.biases and self.seq[self.biases[0]] < n - self.lag:
             f = self.biases.popleft()
             self.final_bias[f] = self._fls.calculateEstimateDouble(bias_key(f))
@@ -129,9 +139,21 @@ class FixedLagWindow:
         return Trajectory(np.asarray(self.stamps), P, np.asarray(self.ids, dtype=np.int64))
 
     def smoothed_poses(self) -> list[np.ndarray]:
-        """(3, 3) per frame: its estimate when it left the window, the window's for the others."""
+        """(3, 3) per frame: its estimate when it left the window, the window's for the others.
+
+        With ``outputs: chained`` the positions are chained from the steps of the solves in
+        which each predecessor left (:attr:`step_final`; the window's own for the frames
+        after the window's oldest), with the headings of those estimates.
+        """
         window = set(self.poses)
-        return [self.estimate(k) if k in window else self.final[k] for k in self.ids]
+        est = [self.estimate(k) if k in window else self.final[k] for k in self.ids]
+        if self.cfg.outputs is OutputModel.ESTIMATE or not est:
+            return est
+        out = [est[0]]
+        for i, k in enumerate(self.ids[1:], start=1):
+            step = self.step_final[k] if k in self.step_final else se2_relative(est[i - 1], est[i])
+            out.append(chain_step(out[-1], step, float(se2_xyt(est[i])[2])))
+        return out
 
     def smoothed_bias(self) -> dict[int, float]:
         """Bias (rad/s) per frame with a bias state: when it left the window, the window's for the others."""

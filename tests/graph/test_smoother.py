@@ -10,7 +10,15 @@ import pytest
 from bevfg.errors import BevfgError
 from bevfg.geometry import se2, se2_inverse, se2_log, se2_relative
 from bevfg.types import RelativePose, WheelLog
-from graph.config import BiasModel, GraphConfig, RobustKernel, SensorsConfig, SmootherKind, load_graph_config
+from graph.config import (
+    BiasModel,
+    GraphConfig,
+    OutputModel,
+    RobustKernel,
+    SensorsConfig,
+    SmootherKind,
+    load_graph_config,
+)
 from graph.errors import GraphInputError
 from graph.measurements import integrate_gyro, integrate_wheel
 from graph.simulate import VisualSimConfig, simulate_imu_log, simulate_visual_edges, simulate_wheel_log
@@ -99,7 +107,7 @@ def test_incremental_and_batch_window_agree():
 def test_smoothed_is_the_estimate_when_leaving_the_window():
     gt = loop(50)
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(2))
-    cfg = GraphConfig(window=5)
+    cfg = GraphConfig(window=5, outputs=OutputModel.ESTIMATE)
     s = SlidingWindowSmoother(cfg, T_w0=gt[0])
     leaving = {}
     for k in range(len(gt)):
@@ -110,6 +118,34 @@ def test_smoothed_is_the_estimate_when_leaving_the_window():
     for f, T in leaving.items():
         np.testing.assert_allclose(sm[f], T, atol=1e-12)
     assert not np.allclose(sm[: -cfg.window], on[: -cfg.window], atol=1e-4), "smoothing changed nothing"
+
+
+def test_chained_outputs_take_each_step_and_heading_from_the_solve_that_outputs_it():
+    """Cross-check against the estimates of a second smoother over the same factors (``outputs: estimate``)."""
+    gt = loop(40)
+    edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(3))
+    cfg = GraphConfig(window=5)
+    assert cfg.outputs is OutputModel.CHAINED
+    chained, est = (
+        SlidingWindowSmoother(cfg),
+        SlidingWindowSmoother(dataclasses.replace(cfg, outputs=OutputModel.ESTIMATE)),
+    )
+    online_steps, leaving_steps = {}, {}
+    for k in range(len(gt)):
+        if k >= cfg.window:  # frame k - window leaves with this update: the step to its successor is this solve's
+            f = k - cfg.window
+            leaving_steps[f + 1] = se2_relative(*est.smoothed().poses[f : f + 2])
+        for s in (chained, est):
+            s.add_frame(k, 0.1 * k, edges[k])
+        if k:
+            online_steps[k] = se2_relative(est.smoothed().poses[k - 1], est.online().poses[k])
+    for name, steps in (("online", online_steps), ("smoothed", leaving_steps)):
+        P, E = getattr(chained, name)().poses, getattr(est, name)().poses
+        np.testing.assert_allclose(se2_log(se2_inverse(P) @ E)[:, 2], 0.0, atol=1e-12)  # the same headings
+        for k, T in steps.items():
+            np.testing.assert_allclose(se2_inverse(P[k - 1])[:2] @ np.r_[P[k][:2, 2], 1.0], T[:2, 2], atol=1e-9)
+        assert not np.allclose(P[:, :2, 2], E[:, :2, 2], atol=1e-6), f"{name}: chaining changed nothing"
+    np.testing.assert_allclose(chained.online().poses[0], est.online().poses[0])
 
 
 def test_k_caps_the_visual_edges_per_frame():
