@@ -1,9 +1,11 @@
-"""Why the online output of a graph with a gyro bias state zigzags on a fast straight drive.
+"""Why each frame's own estimate zigzags on a fast straight drive with a gyro bias state.
 
 A straight drive at ``--speed`` m/s (10 Hz, ``--frames`` frames) with simulated visual edges of
 realistic noise, wheel odometry and an ideal gyro, through ``configs/graph/wheel_gyro.yaml``
-with each ``bias_model`` and with the gyro off. Prints the per-step lateral RMS of the online, fixed-lag and batch
-outputs, the final position error, and how well the online output's lateral steps are
+with each ``bias_model`` and with the gyro off, its outputs built of each frame's own
+estimate (``outputs: estimate``; the shipped ``chained`` outputs do not zigzag:
+``experiments/diagnoses/online_zigzag.py``). Prints the per-step lateral RMS of the online,
+fixed-lag and batch outputs, the final position error, and how well the online output's lateral steps are
 predicted by the change of the bias estimate times its lever arm ``v t^2 / 2`` (the lateral
 shift of a pose ``t`` s after the start when the heading slope changes by ``db``)::
 
@@ -37,7 +39,7 @@ def run(speed: float, frames: int, bias_model: BiasModel | None, window: int, se
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(base=(0.05, 0.02, 0.003), per_metre=(0.02, 0.01, 0.001)), rng)
     wheel = simulate_wheel_log(stamps, gt, rng, 100.0, 0.0, 0.02, 0.002, 0.05)
     imu = simulate_imu_log(stamps, gt, rng, 100.0, 0.0, 0.0)
-    base = load_graph_config("wheel_gyro", [f"window={window}"])
+    base = load_graph_config("wheel_gyro", [f"window={window}", "outputs=estimate"])
     if bias_model is None:
         cfg = dataclasses.replace(base, sensors=dataclasses.replace(base.sensors, gyro=False))
     else:
