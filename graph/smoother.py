@@ -30,11 +30,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import RelativePose, Trajectory
 from graph import checks, factors, noise
-from graph.chain import chain_step
-from graph.config import BiasModel, GraphConfig, OutputModel
+from graph.config import BiasModel, GraphConfig
 from graph.errors import GraphInputError
 from graph.factors import FrameFactors, from_pose2, to_pose2
 from graph.initial import consensus, velocity_step
@@ -214,12 +212,7 @@ class SlidingWindowSmoother:
         new.values.insert(pose_key(k), to_pose2(init))
         self._window.update(new, k, t)
         self._ledger.stats.frames += 1
-        est = self._window.estimate(k)
-        self._online[k] = est
-        if n and self.cfg.outputs is OutputModel.CHAINED:
-            kp = self._ids[-2]
-            step = se2_relative(self._window.estimate(kp), est)
-            self._online[k] = chain_step(self._online[kp], step, float(se2_xyt(est)[2]))
+        self._online[k] = self._window.online_pose(k, self._online[self._ids[-2]] if n else None)
         if self.cfg.record_covariance:
             self._cov_online[k] = self._window.marginal(k)
         return self._online[k]
@@ -339,7 +332,7 @@ class SlidingWindowSmoother:
 
     def online(self) -> Trajectory:
         """Causal output: each frame's estimate when it was added (``outputs: estimate``), or
-        chained from the step into it of that solve, with its heading (``chained``, :mod:`graph.chain`)."""
+        chained from the solve that added it (``chained``, :meth:`FixedLagWindow.online_pose`)."""
         return self._window.trajectory(self._online[k] for k in self._ids)
 
     def smoothed(self) -> Trajectory:

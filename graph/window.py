@@ -22,7 +22,7 @@ import numpy as np
 
 from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import Trajectory
-from graph.chain import chain_step
+from graph.chain import chain_step, window_shift
 from graph.config import GraphConfig, OutputModel, SmootherKind
 from graph.errors import GraphInputError
 from graph.factors import BiasLink, FrameFactors, from_pose2, to_pose2
@@ -65,6 +65,7 @@ class FixedLagWindow:
         self.cov_final: dict[int, np.ndarray] = {}
         self.step_final: dict[int, np.ndarray] = {}
         self.has_scale = False
+        self._solved: dict[int, np.ndarray] = {}  # the last solve's oldest two and newest poses
         self._all = gtsam.NonlinearFactorGraph()  # every factor, for the batch solve
         self._batch: tuple[int, gtsam.Values] | None = None
         self._batch_marginals: tuple[int, gtsam.Marginals] | None = None
@@ -117,6 +118,27 @@ class FixedLagWindow:
         self.stamps.append(t)
         self.seq[k] = n
         self.poses.append(k)
+
+    def online_pose(self, k: int, T_prev: np.ndarray | None) -> np.ndarray:
+        """(3, 3) online output of the newest frame k, after its update.
+
+        Its estimate with ``outputs: estimate`` or for the first frame (``T_prev`` None);
+        chained (:mod:`graph.chain`) from ``T_prev``, the previous frame's online output,
+        with ``chained``: moved by the step into k of this solve and by this solve's move of
+        the previous frame relative to the window's oldest frame, with k's heading.
+        """
+        est = self.estimate(k)
+        if self.cfg.outputs is OutputModel.ESTIMATE:
+            return est
+        out = est
+        if T_prev is not None:
+            kp, o = self.ids[-2], self.poses[0]
+            T_kp, T_o = self.estimate(kp), self.estimate(o)
+            shift = window_shift(self._solved[o], self._solved[kp], T_o, T_kp)
+            out = chain_step(T_prev, se2_relative(T_kp, est), float(se2_xyt(est)[2]), shift)
+        self._solved = {f: self.estimate(f) for f in list(self.poses)[:2]}
+        self._solved[k] = est
+        return out
 
     def marginal(self, k: int) -> np.ndarray:
         """(3, 3) marginal covariance of X(k) in the window."""

@@ -68,7 +68,7 @@ def test_gyro_bias_models_on_a_fast_straight_drive():
     no_gyro = dataclasses.replace(cfg, sensors=dataclasses.replace(cfg.sensors, gyro=False))
     without = _fuse(no_gyro, stamps, edges, wheel, imu)
     # The shipped bias state: the gyro makes no final position worse than leaving it out
-    # (online 41 m, fixed-lag 39 m, batch 25 m against 45 m), and no output swings sideways.
+    # (online 41.5 m, fixed-lag 39.5 m, batch 24.8 m against 45.5, 45.5, 45.4 m), and no output swings sideways.
     s = _fuse(cfg, stamps, edges, wheel, imu)
     for name in ("online", "smoothed", "batch"):
         assert _final_error(s, name, gt) < _final_error(without, name, gt), name

@@ -126,26 +126,33 @@ def test_chained_outputs_take_each_step_and_heading_from_the_solve_that_outputs_
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(3))
     cfg = GraphConfig(window=5)
     assert cfg.outputs is OutputModel.CHAINED
-    chained, est = (
-        SlidingWindowSmoother(cfg),
-        SlidingWindowSmoother(dataclasses.replace(cfg, outputs=OutputModel.ESTIMATE)),
-    )
-    online_steps, leaving_steps = {}, {}
+    chained = SlidingWindowSmoother(cfg)
+    est = SlidingWindowSmoother(dataclasses.replace(cfg, outputs=OutputModel.ESTIMATE))
+    online_moves, leaving_steps = {}, {}
     for k in range(len(gt)):
+        before = est.smoothed().poses if k else None  # the window's estimates before frame k
         if k >= cfg.window:  # frame k - window leaves with this update: the step to its successor is this solve's
             f = k - cfg.window
-            leaving_steps[f + 1] = se2_relative(*est.smoothed().poses[f : f + 2])
+            leaving_steps[f + 1] = se2_relative(before[f], before[f + 1])[:2, 2]
         for s in (chained, est):
             s.add_frame(k, 0.1 * k, edges[k])
         if k:
-            online_steps[k] = se2_relative(est.smoothed().poses[k - 1], est.online().poses[k])
-    for name, steps in (("online", online_steps), ("smoothed", leaving_steps)):
-        P, E = getattr(chained, name)().poses, getattr(est, name)().poses
-        np.testing.assert_allclose(se2_log(se2_inverse(P) @ E)[:, 2], 0.0, atol=1e-12)  # the same headings
-        for k, T in steps.items():
-            np.testing.assert_allclose(se2_inverse(P[k - 1])[:2] @ np.r_[P[k][:2, 2], 1.0], T[:2, 2], atol=1e-9)
-        assert not np.allclose(P[:, :2, 2], E[:, :2, 2], atol=1e-6), f"{name}: chaining changed nothing"
-    np.testing.assert_allclose(chained.online().poses[0], est.online().poses[0])
+            now, o = est.smoothed().poses, est.window_ids()[0]
+            # This solve's step into k, plus its move of frame k - 1 seen from the window's oldest frame o.
+            step = se2_relative(now[k - 1], now[k])[:2, 2]
+            within = se2_relative(now[o], now[k - 1])[:2, 2] - se2_relative(before[o], before[k - 1])[:2, 2]
+            online_moves[k] = (step, now[o][:2, :2] @ within)
+    P, E = chained.online().poses, est.online().poses
+    for k, (step, shift) in online_moves.items():
+        np.testing.assert_allclose(P[k][:2, 2], P[k - 1][:2, 2] + P[k - 1][:2, :2] @ step + shift, atol=1e-9)
+    S = chained.smoothed().poses
+    for k, step in leaving_steps.items():
+        np.testing.assert_allclose(se2_relative(S[k - 1], S[k])[:2, 2], step, atol=1e-9)
+    for name, C in (("online", P), ("smoothed", S)):
+        E = getattr(est, name)().poses
+        np.testing.assert_allclose(se2_log(se2_inverse(C) @ E)[:, 2], 0.0, atol=1e-12)  # the same headings
+        assert not np.allclose(C[:, :2, 2], E[:, :2, 2], atol=1e-6), f"{name}: chaining changed nothing"
+    np.testing.assert_allclose(P[0], est.online().poses[0])
 
 
 def test_k_caps_the_visual_edges_per_frame():
