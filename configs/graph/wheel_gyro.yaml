@@ -1,11 +1,11 @@
 # Visual edges + wheel odometry + gyro yaw increments with an estimated gyro bias state.
 # The bias state keeps an uncalibrated gyro (the simulator's: bias std 0.003 rad/s) from
-# turning the heading; bias_model: allowance treats the bias as white noise per interval,
-# smooths the online output of a fast drive better, but suits only a calibrated gyro (bias
-# well under bias_sigma; docs/graph.md, "The gyro bias").
+# turning the heading; bias_model: allowance treats the bias as white noise per interval
+# and suits only a calibrated gyro (bias well under bias_sigma; docs/graph.md, "The gyro bias").
 window: 20
 max_visual_edges: 3
 smoother: incremental
+outputs: chained        # the bias state bends the past each solve: the outputs chain the steps (docs/graph.md)
 visual:
   kernel: huber
   kernel_param: 3.0
