@@ -174,7 +174,8 @@ class GraphConfig:
     The defaults are those of the shipped configs: ``GraphConfig()`` is
     ``configs/graph/default.yaml`` (visual edges only); ``wheel.yaml`` differs from it only
     in the sensors it switches on, ``wheel_gyro.yaml`` also in ``wheel.sigma_yaw_per_m``
-    (0.1: with a gyro the yaw is the gyro's), ``no_kernel.yaml`` in ``visual.kernel``
+    (0.1: with a gyro the yaw is the gyro's) and ``outputs`` (chained: its bias state bends
+    the past at every solve), ``no_kernel.yaml`` in ``visual.kernel``
     (``tests/graph/test_config.py`` holds them to that).
     """
 
@@ -188,7 +189,7 @@ class GraphConfig:
     # with a constant-velocity guess and these sigmas (m, m, rad) per frame bridged.
     bridge_sigma: Sigmas3 = (2.0, 1.0, 0.2)
     record_covariance: bool = False  # store marginal covariances (online and leaving the window)
-    outputs: OutputModel = OutputModel.CHAINED  # how the online and fixed-lag outputs are built
+    outputs: OutputModel = OutputModel.ESTIMATE  # how the online and fixed-lag outputs are built
     visual: VisualNoiseConfig = field(default_factory=VisualNoiseConfig)
     wheel: WheelNoiseConfig = field(default_factory=WheelNoiseConfig)
     gyro: GyroNoiseConfig = field(default_factory=GyroNoiseConfig)

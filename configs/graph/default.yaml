@@ -7,7 +7,7 @@ batch_max_iterations: 100
 prior_sigma: [0.001, 0.001, 0.0001]
 bridge_sigma: [2.0, 1.0, 0.2]
 record_covariance: false
-outputs: chained        # online/fixed-lag outputs: chained (the solves' steps) | estimate (docs/graph.md)
+outputs: estimate       # online/fixed-lag outputs: estimate (each frame's own) | chained (the solves' steps; docs/graph.md)
 visual:
   kernel: huber         # none | huber | cauchy
   kernel_param: 3.0     # threshold on the whitened residual norm, sigmas

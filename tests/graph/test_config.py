@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from bevfg.errors import ConfigError
-from graph.config import CONFIG_DIR, BiasModel, GraphConfig, RobustKernel, SmootherKind, load_graph_config
+from graph.config import CONFIG_DIR, BiasModel, GraphConfig, OutputModel, RobustKernel, SmootherKind, load_graph_config
 
 
 @pytest.mark.parametrize("name", ["default", "wheel", "wheel_gyro", "no_kernel"])
@@ -34,9 +34,12 @@ def test_dataclass_defaults_are_the_shipped_configs():
     wheel, wheel_gyro = load_graph_config("wheel"), load_graph_config("wheel_gyro")
     assert wheel.wheel == base.wheel and wheel.gyro == base.gyro
     assert dataclasses.replace(wheel, sensors=base.sensors) == base
-    # With the gyro on, the wheel's yaw is left to the gyro (its one difference).
+    # With the gyro on, the wheel's yaw is left to the gyro, and its bias state needs the
+    # chained outputs (its two differences).
     assert wheel_gyro.gyro == base.gyro and wheel_gyro.wheel.sigma_yaw_per_m == 0.1
     assert dataclasses.replace(wheel_gyro.wheel, sigma_yaw_per_m=base.wheel.sigma_yaw_per_m) == base.wheel
+    assert base.outputs is OutputModel.ESTIMATE and wheel_gyro.outputs is OutputModel.CHAINED
+    assert dataclasses.replace(wheel_gyro, wheel=base.wheel, sensors=base.sensors, outputs=base.outputs) == base
     no_kernel = load_graph_config("no_kernel")
     assert dataclasses.replace(no_kernel, visual=base.visual) == base
     assert no_kernel.visual == dataclasses.replace(base.visual, kernel=RobustKernel.NONE)

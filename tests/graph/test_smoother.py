@@ -107,7 +107,8 @@ def test_incremental_and_batch_window_agree():
 def test_smoothed_is_the_estimate_when_leaving_the_window():
     gt = loop(50)
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(2))
-    cfg = GraphConfig(window=5, outputs=OutputModel.ESTIMATE)
+    cfg = GraphConfig(window=5)
+    assert cfg.outputs is OutputModel.ESTIMATE
     s = SlidingWindowSmoother(cfg, T_w0=gt[0])
     leaving = {}
     for k in range(len(gt)):
@@ -124,8 +125,7 @@ def test_chained_outputs_take_each_step_and_heading_from_the_solve_that_outputs_
     """Cross-check against the estimates of a second smoother over the same factors (``outputs: estimate``)."""
     gt = loop(40)
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(3))
-    cfg = GraphConfig(window=5)
-    assert cfg.outputs is OutputModel.CHAINED
+    cfg = GraphConfig(window=5, outputs=OutputModel.CHAINED)
     chained = SlidingWindowSmoother(cfg)
     est = SlidingWindowSmoother(dataclasses.replace(cfg, outputs=OutputModel.ESTIMATE))
     online_moves, leaving_steps = {}, {}
