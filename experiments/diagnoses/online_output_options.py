@@ -14,7 +14,8 @@ after each frame is added), so only the output differs:
 
 Drives: the 25 m/s straight drive of tests/graph/test_online_fusion.py (``wheel_gyro``, its
 lateral RMS per step and final error; gyro off for reference) and the turning drive of
-tests/graph/test_fusion_sim_drive.py (each fused variant's RTE, RRE and final drift)::
+tests/graph/test_fusion_sim_drive.py (each fused variant's RTE, RRE and final drift; also its
+fixed-lag output with each ``outputs`` setting)::
 
     .venv/bin/python -m experiments.diagnoses.online_output_options
 """
@@ -95,21 +96,28 @@ def turning() -> None:
     edges, _ = simulate_visual_edges(d.gt, fse.visual_sim(0.05, 0.3, 0.02), np.random.default_rng(0))
     flat = [e for es in edges for e in es]
     frames = np.arange(len(d.stamps))
-    print("\n| turning drive, online: RTE / RRE / drift | " + " | ".join(OPTIONS) + " |")
-    print("|---" * (len(OPTIONS) + 1) + "|")
+    rows, lag_rows = [], []
     for name, graph_name, log_name, gyro, sets, *_ in fse.VARIANTS:
         if name not in TURNING:
             continue
         log = {"wheel": d.wheel, "speed": d.speed}.get(log_name)
         on = [f"sensors.wheel={str(log is not None).lower()}", f"sensors.gyro={str(gyro).lower()}"]
-        cfg = load_graph_config(graph_name, (*on, *sets))
-        _, s, _ = fse.fuse_frames(cfg, frames, d.stamps, flat, log, d.imu if gyro else None, False)
-        cells = []
+        cells, lag = [], []
+        for outputs in ("estimate", "chained"):
+            cfg = load_graph_config(graph_name, (*on, *sets, f"outputs={outputs}"))
+            _, s, _ = fse.fuse_frames(cfg, frames, d.stamps, flat, log, d.imu if gyro else None, False)
+            lag.append(" / ".join(f"{x:.2f}" for x in fse.score(d, s.smoothed())))
+        tr = s.online()
         for o in OPTIONS:
-            tr = s.online()
-            r = fse.score(d, type(tr)(tr.stamps, s.option(o), tr.frame_ids))
-            cells.append(" / ".join(f"{x:.2f}" for x in r))
-        print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
+            cells.append(" / ".join(f"{x:.2f}" for x in fse.score(d, type(tr)(tr.stamps, s.option(o), tr.frame_ids))))
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+        lag_rows.append(f"| {name} | " + " | ".join(lag) + " |")
+    print("\n| turning drive, online: RTE / RRE / drift | " + " | ".join(OPTIONS) + " |")
+    print("|---" * (len(OPTIONS) + 1) + "|")
+    print("\n".join(rows))
+    print("\n| turning drive, fixed-lag: RTE / RRE / drift | outputs: estimate | outputs: chained |")
+    print("|---|---|---|")
+    print("\n".join(lag_rows))
 
 
 def main() -> None:
