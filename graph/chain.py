@@ -56,7 +56,8 @@ def chained(estimates: np.ndarray, steps: np.ndarray) -> np.ndarray:
     Args:
         estimates: (N, 3, 3) each frame's estimate in the solve that outputs it (its heading
             is the output's heading; the first pose is the output's first pose).
-        steps: (N - 1, 3, 3) step from frame k - 1 to frame k in the solve that outputs k.
+        steps: (N - 1, 3, 3) the step from frame k - 1 to frame k to chain (of the solve that
+            outputs k, or for the fixed-lag output of the one in which k - 1 left the window).
     """
     E = np.asarray(estimates, dtype=np.float64)
     out = [E[0]]

@@ -22,7 +22,7 @@ import numpy as np
 
 from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import Trajectory
-from graph.chain import chain_step, window_shift
+from graph.chain import chain_step, chained, window_shift
 from graph.config import GraphConfig, OutputModel, SmootherKind
 from graph.errors import GraphInputError
 from graph.factors import BiasLink, FrameFactors, from_pose2, to_pose2
@@ -171,11 +171,11 @@ class FixedLagWindow:
         est = [self.estimate(k) if k in window else self.final[k] for k in self.ids]
         if self.cfg.outputs is OutputModel.ESTIMATE or not est:
             return est
-        out = [est[0]]
-        for i, k in enumerate(self.ids[1:], start=1):
-            step = self.step_final[k] if k in self.step_final else se2_relative(est[i - 1], est[i])
-            out.append(chain_step(out[-1], step, float(se2_xyt(est[i])[2])))
-        return out
+        steps = [
+            self.step_final[k] if k in self.step_final else se2_relative(est[i - 1], est[i])
+            for i, k in enumerate(self.ids[1:], start=1)
+        ]
+        return list(chained(np.array(est), np.array(steps).reshape(-1, 3, 3)))
 
     def smoothed_bias(self) -> dict[int, float]:
         """Bias (rad/s) per frame with a bias state: when it left the window, the window's for the others."""
