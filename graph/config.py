@@ -73,7 +73,8 @@ class OutputModel(str, enum.Enum):
     """How the online and fixed-lag outputs are built from the fixed-lag smoother's solves."""
 
     # Each pose = the previous output pose moved by the step into it of the solve that
-    # outputs it, with that solve's heading (docs/graph.md, "The online output").
+    # outputs it (online: and by that solve's reshaping of the window), with that solve's
+    # heading (docs/graph.md, "The online output").
     CHAINED = "chained"
     # Each pose = its own estimate in that solve: moves with every revision of the past.
     ESTIMATE = "estimate"
