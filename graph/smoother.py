@@ -192,7 +192,7 @@ class SlidingWindowSmoother:
             wheel: wheel increment from the previous frame's stamp to ``t``.
             gyro: gyro yaw increment over the same interval.
         Returns:
-            (3, 3) SE(2) ``T_wk`` estimated with the measurements up to frame k.
+            (3, 3) SE(2) online ``T_wk`` (:meth:`online`), from the measurements up to frame k.
         Raises:
             GraphInputError: ``k`` not larger than the previous id, or ``t`` not finite.
         """
@@ -212,11 +212,10 @@ class SlidingWindowSmoother:
         new.values.insert(pose_key(k), to_pose2(init))
         self._window.update(new, k, t)
         self._ledger.stats.frames += 1
-        est = self._window.estimate(k)
-        self._online[k] = est
+        self._online[k] = self._window.online_pose(k, self._online[self._ids[-2]] if n else None)
         if self.cfg.record_covariance:
             self._cov_online[k] = self._window.marginal(k)
-        return est
+        return self._online[k]
 
     def _add_first(
         self,
@@ -332,11 +331,13 @@ class SlidingWindowSmoother:
         return self._window.trajectory(self._raw[k] for k in self._ids)
 
     def online(self) -> Trajectory:
-        """Each frame's estimate at the moment it was added (causal)."""
+        """Causal output: each frame's estimate when it was added (``outputs: estimate``), or
+        chained from the solve that added it (``chained``, :meth:`FixedLagWindow.online_pose`)."""
         return self._window.trajectory(self._online[k] for k in self._ids)
 
     def smoothed(self) -> Trajectory:
-        """Fixed-lag output: each frame's estimate when it left the window, the window's at the end."""
+        """Fixed-lag output: each frame's estimate when it left the window, the window's at the end
+        (``outputs: chained``: chained as :meth:`online`'s, :meth:`FixedLagWindow.smoothed_poses`)."""
         return self._window.trajectory(self._window.smoothed_poses())
 
     def batch(self) -> Trajectory:

@@ -6,7 +6,10 @@ frames had when they left it, and every factor of the sequence for the full-batc
 Levenberg-Marquardt solve. The clock is the number of frames added so far (not the
 frame id nor the timestamp): the window always holds the last ``window`` frames,
 whatever gaps there are in the frame ids or the stamps. The one wheel scale state is
-re-stamped every frame so that it never leaves the window.
+re-stamped every frame so that it never leaves the window. The fixed-lag output is each
+frame's estimate when it left the window, chained (:mod:`graph.chain`) with
+``outputs: chained``: the step into a frame is taken from the solve in which its
+predecessor left, the heading from the solve in which it left.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ from collections.abc import Iterable
 import gtsam
 import numpy as np
 
+from bevfg.geometry import se2_relative, se2_xyt
 from bevfg.types import Trajectory
-from graph.config import GraphConfig, SmootherKind
+from graph.chain import chain_step, chained, window_shift
+from graph.config import GraphConfig, OutputModel, SmootherKind
 from graph.errors import GraphInputError
 from graph.factors import BiasLink, FrameFactors, from_pose2, to_pose2
 from graph.keys import SCALE_KEY, bias_key, pose_key
@@ -35,6 +40,8 @@ class FixedLagWindow:
         poses, biases: frame ids whose X(k), B(k) are in the smoother (oldest first).
         final, final_bias: estimates of the frames (bias states) that left the window.
         cov_final: their marginal covariances (``record_covariance``).
+        step_final: frame id -> (3, 3) step into it from its predecessor, in the solve in
+            which the predecessor left the window.
         has_scale: whether the wheel scale state exists.
     """
 
@@ -56,7 +63,9 @@ class FixedLagWindow:
         self.final: dict[int, np.ndarray] = {}
         self.final_bias: dict[int, float] = {}
         self.cov_final: dict[int, np.ndarray] = {}
+        self.step_final: dict[int, np.ndarray] = {}
         self.has_scale = False
+        self._solved: dict[int, np.ndarray] = {}  # the last solve's oldest two and newest poses
         self._all = gtsam.NonlinearFactorGraph()  # every factor, for the batch solve
         self._batch: tuple[int, gtsam.Values] | None = None
         self._batch_marginals: tuple[int, gtsam.Marginals] | None = None
@@ -82,6 +91,8 @@ class FixedLagWindow:
             self.final[f] = self.estimate(f)
             if self.cfg.record_covariance:
                 self.cov_final[f] = self.marginal(f)
+            if self.poses:
+                self.step_final[self.poses[0]] = se2_relative(self.final[f], self.estimate(self.poses[0]))
         while self.biases and self.seq[self.biases[0]] < n - self.lag:
             f = self.biases.popleft()
             self.final_bias[f] = self._fls.calculateEstimateDouble(bias_key(f))
@@ -108,6 +119,27 @@ class FixedLagWindow:
         self.seq[k] = n
         self.poses.append(k)
 
+    def online_pose(self, k: int, T_prev: np.ndarray | None) -> np.ndarray:
+        """(3, 3) online output of the newest frame k, after its update.
+
+        Its estimate with ``outputs: estimate`` or for the first frame (``T_prev`` None);
+        chained (:mod:`graph.chain`) from ``T_prev``, the previous frame's online output,
+        with ``chained``: moved by the step into k of this solve and by this solve's move of
+        the previous frame relative to the window's oldest frame, with k's heading.
+        """
+        est = self.estimate(k)
+        if self.cfg.outputs is OutputModel.ESTIMATE:
+            return est
+        out = est
+        if T_prev is not None:
+            kp, o = self.ids[-2], self.poses[0]
+            T_kp, T_o = self.estimate(kp), self.estimate(o)
+            shift = window_shift(self._solved[o], self._solved[kp], T_o, T_kp)
+            out = chain_step(T_prev, se2_relative(T_kp, est), float(se2_xyt(est)[2]), shift)
+        self._solved = {f: self.estimate(f) for f in list(self.poses)[:2]}
+        self._solved[k] = est
+        return out
+
     def marginal(self, k: int) -> np.ndarray:
         """(3, 3) marginal covariance of X(k) in the window."""
         if self.cfg.smoother is SmootherKind.INCREMENTAL:
@@ -129,9 +161,21 @@ class FixedLagWindow:
         return Trajectory(np.asarray(self.stamps), P, np.asarray(self.ids, dtype=np.int64))
 
     def smoothed_poses(self) -> list[np.ndarray]:
-        """(3, 3) per frame: its estimate when it left the window, the window's for the others."""
+        """(3, 3) per frame: its estimate when it left the window, the window's for the others.
+
+        With ``outputs: chained`` the positions are chained from the steps of the solves in
+        which each predecessor left (:attr:`step_final`; the window's own for the frames
+        after the window's oldest), with the headings of those estimates.
+        """
         window = set(self.poses)
-        return [self.estimate(k) if k in window else self.final[k] for k in self.ids]
+        est = [self.estimate(k) if k in window else self.final[k] for k in self.ids]
+        if self.cfg.outputs is OutputModel.ESTIMATE or not est:
+            return est
+        steps = [
+            self.step_final[k] if k in self.step_final else se2_relative(est[i - 1], est[i])
+            for i, k in enumerate(self.ids[1:], start=1)
+        ]
+        return list(chained(np.array(est), np.array(steps).reshape(-1, 3, 3)))
 
     def smoothed_bias(self) -> dict[int, float]:
         """Bias (rad/s) per frame with a bias state: when it left the window, the window's for the others."""

@@ -10,7 +10,15 @@ import pytest
 from bevfg.errors import BevfgError
 from bevfg.geometry import se2, se2_inverse, se2_log, se2_relative
 from bevfg.types import RelativePose, WheelLog
-from graph.config import BiasModel, GraphConfig, RobustKernel, SensorsConfig, SmootherKind, load_graph_config
+from graph.config import (
+    BiasModel,
+    GraphConfig,
+    OutputModel,
+    RobustKernel,
+    SensorsConfig,
+    SmootherKind,
+    load_graph_config,
+)
 from graph.errors import GraphInputError
 from graph.measurements import integrate_gyro, integrate_wheel
 from graph.simulate import VisualSimConfig, simulate_imu_log, simulate_visual_edges, simulate_wheel_log
@@ -100,6 +108,7 @@ def test_smoothed_is_the_estimate_when_leaving_the_window():
     gt = loop(50)
     edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(2))
     cfg = GraphConfig(window=5)
+    assert cfg.outputs is OutputModel.ESTIMATE
     s = SlidingWindowSmoother(cfg, T_w0=gt[0])
     leaving = {}
     for k in range(len(gt)):
@@ -110,6 +119,40 @@ def test_smoothed_is_the_estimate_when_leaving_the_window():
     for f, T in leaving.items():
         np.testing.assert_allclose(sm[f], T, atol=1e-12)
     assert not np.allclose(sm[: -cfg.window], on[: -cfg.window], atol=1e-4), "smoothing changed nothing"
+
+
+def test_chained_outputs_take_each_step_and_heading_from_the_solve_that_outputs_it():
+    """Cross-check against the estimates of a second smoother over the same factors (``outputs: estimate``)."""
+    gt = loop(40)
+    edges, _ = simulate_visual_edges(gt, VisualSimConfig(), np.random.default_rng(3))
+    cfg = GraphConfig(window=5, outputs=OutputModel.CHAINED)
+    chained = SlidingWindowSmoother(cfg)
+    est = SlidingWindowSmoother(dataclasses.replace(cfg, outputs=OutputModel.ESTIMATE))
+    online_moves, leaving_steps = {}, {}
+    for k in range(len(gt)):
+        before = est.smoothed().poses if k else None  # the window's estimates before frame k
+        if k >= cfg.window:  # frame k - window leaves with this update: the step to its successor is this solve's
+            f = k - cfg.window
+            leaving_steps[f + 1] = se2_relative(before[f], before[f + 1])[:2, 2]
+        for s in (chained, est):
+            s.add_frame(k, 0.1 * k, edges[k])
+        if k:
+            now, o = est.smoothed().poses, est.window_ids()[0]
+            # This solve's step into k, plus its move of frame k - 1 seen from the window's oldest frame o.
+            step = se2_relative(now[k - 1], now[k])[:2, 2]
+            within = se2_relative(now[o], now[k - 1])[:2, 2] - se2_relative(before[o], before[k - 1])[:2, 2]
+            online_moves[k] = (step, now[o][:2, :2] @ within)
+    P, E = chained.online().poses, est.online().poses
+    for k, (step, shift) in online_moves.items():
+        np.testing.assert_allclose(P[k][:2, 2], P[k - 1][:2, 2] + P[k - 1][:2, :2] @ step + shift, atol=1e-9)
+    S = chained.smoothed().poses
+    for k, step in leaving_steps.items():
+        np.testing.assert_allclose(se2_relative(S[k - 1], S[k])[:2, 2], step, atol=1e-9)
+    for name, C in (("online", P), ("smoothed", S)):
+        E = getattr(est, name)().poses
+        np.testing.assert_allclose(se2_log(se2_inverse(C) @ E)[:, 2], 0.0, atol=1e-12)  # the same headings
+        assert not np.allclose(C[:, :2, 2], E[:, :2, 2], atol=1e-6), f"{name}: chaining changed nothing"
+    np.testing.assert_allclose(P[0], est.online().poses[0])
 
 
 def test_k_caps_the_visual_edges_per_frame():
