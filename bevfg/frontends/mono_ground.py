@@ -9,10 +9,11 @@ For a frame pair (i, j):
    track table (:meth:`MonoGroundFrontEnd.correspondences`).
 2. **Rotation and translation direction** from the five-point essential matrix in MAGSAC++ and
    ``cv2.recoverPose``'s cheirality test (:func:`bevfg.frontends.two_view.essential_motion`).
-3. **Metric scale from the road.** The tracks whose frame-i pixel lies in the road corridor (the
-   calibrated ground plane seen between ``x_range`` ahead — cut where a pixel spans more than
-   ``max_footprint_m`` of road — and ``corridor_m`` either side, from ``T_body_cam``: camera height
-   and pitch) are fitted with the plane-induced homography of the motion
+3. **Metric scale from the road.** The tracks whose frame-i pixel lies in the lane (the calibrated
+   ground plane seen between ``x_range`` ahead along the path — cut where a pixel spans more than
+   ``max_footprint_m`` of road — and ``lane_m`` either side, from ``T_body_cam``: camera height and
+   pitch; the path is bent by the pair's own curvature, its yaw over the distance predicted from the
+   speed, so that in a turn the lane follows the road) are fitted with the plane-induced homography of the motion
    (:func:`bevfg.frontends.plane_scale.fit_road_motion`: RANSAC, then R, t and the plane refined
    together in pixels, the plane's tilt free within ``max_tilt_deg`` of the calibration with a
    Gaussian prior centred on the road normal tracked so far); scale = the camera's height over
@@ -29,7 +30,8 @@ For a frame pair (i, j):
    from road scales of consecutive edges; a skip edge takes the prediction without a road fit
    when the consecutive pair of its frame j has just measured the speed (``road_on_skips``).
 5. **SE(2).** ``X_j = R X_i + s t`` is conjugated into the body frame and projected onto the
-   ground (:func:`bevfg.frontends.two_view.body_motion`). The covariance propagates the
+   ground (:func:`bevfg.frontends.two_view.body_motion`); a road-scaled pair takes R and t from
+   the road fit for the translation and its heading change from the essential matrix. The covariance propagates the
    Gauss-Newton covariance of the epipolar fit (rotation and direction, from the Sampson
    distances) and of the scale (from the homography fit) to (x, y, θ), plus ``cov_floor``.
 
@@ -49,37 +51,33 @@ import numpy as np
 from bevfg.errors import BevfgError
 from bevfg.frontends import FrameCode, FrontEnd
 from bevfg.frontends.images import gray_uint8
+from bevfg.frontends.lane import ground_points, in_lane, road_mask
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
 from bevfg.frontends.procrustes import UNINFORMATIVE_COV
 from bevfg.frontends.tracks import Tracks, klt, klt_mask, near
 from bevfg.frontends.two_view import body_covariance, body_motion, essential_motion, motion_covariance
-from bevfg.geometry import se2_xyt
+from bevfg.geometry import se2, se2_xyt
 from bevfg.types import Camera, MatchFailure, RelativePose
 
-__all__ = ["MonoGroundFrontEnd", "road_mask"]
-
-
-def road_mask(camera: Camera, x_range: tuple[float, float], corridor_m: float) -> np.ndarray:
-    """(H, W) uint8, 255 where a pixel's ray meets the calibrated ground ``x_range`` ahead and within ±corridor_m."""
-    n, h = ground_normal(camera.T_body_cam)
-    u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
-    rays = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1) @ np.linalg.inv(camera.K).T
-    down = rays @ n
-    X = rays * (h / np.where(down > 1e-9, down, np.inf))[:, None]  # on the ground plane, camera frame
-    T = np.asarray(camera.T_body_cam, dtype=np.float64)
-    xb = X @ T[:3, :3].T + T[:3, 3]
-    ok = (down > 1e-9) & (xb[:, 0] >= x_range[0]) & (xb[:, 0] <= x_range[1]) & (np.abs(xb[:, 1]) <= corridor_m)
-    return ok.reshape(camera.height, camera.width).astype(np.uint8) * 255
+__all__ = ["MonoGroundFrontEnd"]
 
 
 @dataclass
 class _Frame:
-    """A frame's payload: the (H, W) grey image, its GFTT corners (N, 2) float32 and, once the frame
-    has been matched with the one before it, the tracks that reached it."""
+    """A frame's payload: the (H, W) grey image, its GFTT corners (N, 2) float32, the (H, W) uint8 road
+    corridor they were detected in and, once the frame has been matched with the one before it, the
+    tracks that reached it."""
 
     gray: np.ndarray
     corners: np.ndarray
+    road: np.ndarray
     tracks: Tracks | None = None
+
+
+def _on_road(road: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(N,) bool: pixels (N, 2) inside the (H, W) road corridor mask."""
+    px = np.round(p).astype(int)
+    return road[px[:, 1], px[:, 0]] > 0
 
 
 def _tilt(n: np.ndarray, n0: np.ndarray) -> float:
@@ -129,6 +127,17 @@ class MonoGroundFrontEnd(FrontEnd):
             |ratio - 1| 4.7 % against 4.2 % at k-2). Otherwise (no speed yet, or a consecutive pair
             without a road scale, as when the vehicle stops) it fits the road.
         track_win_px: KLT window of the per-frame tracking, pixels (the road's re-tracking keeps 21 × 21).
+        retrack_iters: how many times the road is tracked again through the fitted homography and refitted.
+        lane_m: half-width of the lane whose tracks fit the road, metres (the corridor of ``corridor_m``
+            only places the weak road corners): on the KITTI 07 snippet's narrow streets a corridor of
+            ±5 m holds parked cars, kerbs and pavement and its steps came out 3-7 % short on the straights.
+        bend_lane: bend the lane along the pair's curvature (its essential-matrix yaw over the distance
+            predicted from the speed), so that in a turn it follows the road rather than the verge ahead.
+        max_curvature: the largest curvature the lane is bent to, 1/m.
+        yaw_from_essential: a road-scaled pair takes its heading change from the essential matrix (all
+            the epipolar inliers) and its translation from the road fit. The road fit's own heading lagged
+            the simulator's turns (chained consecutive steps +4.0° over test world 30's −90°, +2.8° over
+            the turn-heavy world 77's −154°, against +1.6° and +0.7° from the essential matrix).
     """
 
     name = "mono-ground"
@@ -164,6 +173,11 @@ class MonoGroundFrontEnd(FrontEnd):
         track_depth: int = 3,
         road_on_skips: bool = False,
         track_win_px: int = 15,
+        retrack_iters: int = 1,
+        lane_m: float = 2.0,
+        bend_lane: bool = True,
+        max_curvature: float = 0.1,
+        yaw_from_essential: bool = True,
     ):
         n0, h = ground_normal(camera.T_body_cam)
         if not h > 0:
@@ -179,7 +193,8 @@ class MonoGroundFrontEnd(FrontEnd):
         self.road = road_mask(camera, (float(x_range[0]), self.x_max), float(corridor_m))
         if not self.road.any():
             raise BevfgError("mono-ground: the camera sees no ground in the road corridor (check T_body_cam)")
-        self.off_road = cv2.bitwise_not(self.road)
+        self._corridor_m = float(corridor_m)
+        self._masks: dict[int, np.ndarray] = {0: self.road}  # road corridors by curvature bin
         self.ransac_px, self.plane_px = float(ransac_px), float(plane_px)
         self.max_tilt_deg, self.tilt_sigma_deg = float(max_tilt_deg), float(tilt_sigma_deg)
         self.normal_gain, self.calib_tilt_deg = float(normal_gain), float(calib_tilt_deg)
@@ -193,11 +208,16 @@ class MonoGroundFrontEnd(FrontEnd):
         self.track_depth = int(track_depth)
         self.road_on_skips = bool(road_on_skips)
         self.track_win_px = int(track_win_px)
+        self.retrack_iters = int(retrack_iters)
+        self.x_min = float(x_range[0])
+        self.yaw_from_essential = bool(yaw_from_essential)
+        self.lane_m, self.bend_lane, self.max_curvature = float(lane_m), bool(bend_lane), float(max_curvature)
         self._speed: tuple[float, float, float] | None = None  # (speed m/s, its sigma, time it was measured)
         self._last_j = -1
         self._normal = n0.copy()  # the road normal tracked over accepted fits (prior of the next fit)
         self._n_fits = 0  # accepted consecutive road fits
         self._rejected = 0  # road scales rejected in a row by the gate
+        self._curvature = 0.0  # of the last consecutive pair (the next frame's corners' corridor bends with it)
 
     def describe(self) -> dict:
         return {
@@ -219,15 +239,16 @@ class MonoGroundFrontEnd(FrontEnd):
                 f"the camera is {self.camera.width}x{self.camera.height}"
             )
         pts = []
+        road = self._road_mask(self._curvature)
         for mask, n, q in (
-            (self.off_road, self.max_features, 0.01),
-            (self.road, self.road_features, self.road_quality),
+            (cv2.bitwise_not(road), self.max_features, 0.01),
+            (road, self.road_features, self.road_quality),
         ):
             c = cv2.goodFeaturesToTrack(gray, n, q, 8, mask=mask, blockSize=7)
             if c is not None:
                 pts.append(c.reshape(-1, 2))
         kpts = np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 2), np.float32)
-        return FrameCode(int(k), float(t), _Frame(gray, kpts))
+        return FrameCode(int(k), float(t), _Frame(gray, kpts, road))
 
     # ------------------------------------------------------------------ match
 
@@ -261,11 +282,11 @@ class MonoGroundFrontEnd(FrontEnd):
         frame j: the table of frame j."""
         prev = fi.tracks
         old = prev.pts if prev is not None else np.zeros((0, self.track_depth + 1, 2))
-        old_road = self._on_road(old[:, 0])
+        old_road = _on_road(fi.road, old[:, 0])
         drop = np.flatnonzero(old_road)[self.road_features // 2 :]  # carried road tracks: at most half as many
         old, old_road = np.delete(old, drop, axis=0), np.delete(old_road, drop)
         fresh = fi.corners.astype(np.float64)
-        fresh_road = self._on_road(fresh)
+        fresh_road = _on_road(fi.road, fresh)
         if len(old) and len(fresh):  # off the road a corner near a track is that track
             crowded = ~fresh_road & near(fresh, old[~old_road, 0], fi.gray.shape, 8)
             fresh, fresh_road = fresh[~crowded], fresh_road[~crowded]
@@ -282,10 +303,26 @@ class MonoGroundFrontEnd(FrontEnd):
         grays = (fi.gray,) + (prev.grays[: self.track_depth - 1] if prev is not None else ())
         return Tracks(table, grays, chain_only[ok])
 
-    def _on_road(self, p: np.ndarray) -> np.ndarray:
-        """(N,) bool: pixels (N, 2) inside the road corridor."""
-        px = np.round(p).astype(int)
-        return self.road[px[:, 1], px[:, 0]] > 0
+    CURVATURE_BIN = 0.01  # 1/m: the corners' corridor is bent to the last pair's curvature in these steps
+
+    def _road_mask(self, curvature: float) -> np.ndarray:
+        """(H, W) uint8 road corridor bent to ``curvature`` (rounded to ``CURVATURE_BIN``; cached)."""
+        b = round(curvature / self.CURVATURE_BIN)
+        if b not in self._masks:
+            x_range = (self.x_min, self.x_max)
+            self._masks[b] = road_mask(self.camera, x_range, self._corridor_m, b * self.CURVATURE_BIN)
+        return self._masks[b]
+
+    def _in_lane(self, p_i: np.ndarray, R: np.ndarray, t: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
+        """(N,) bool: frame-i pixels (N, 2) whose ground point lies in the lane ahead, bent by the pair's
+        curvature (its yaw over the distance predicted from the speed; straight without a speed); and
+        that curvature, 1/m."""
+        xy, down = ground_points(self.camera, p_i)
+        curvature = 0.0
+        if self.bend_lane and self._speed is not None and dt > 0 and self._speed[0] * dt > 0.05:
+            yaw = float(se2_xyt(body_motion(R, t, 1.0, self.T_body_cam))[2])
+            curvature = float(np.clip(yaw / (self._speed[0] * dt), -self.max_curvature, self.max_curvature))
+        return down & in_lane(xy, (self.x_min, self.x_max), self.lane_m, curvature), curvature
 
     def _normalised(self, p: np.ndarray) -> np.ndarray:
         return (np.c_[p, np.ones(len(p))] @ self.K_inv.T)[:, :2]
@@ -315,16 +352,17 @@ class MonoGroundFrontEnd(FrontEnd):
         if inl.sum() < self.min_matches:
             return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
         x_i, x_j = self._normalised(p_i), self._normalised(p_j)
-        px = np.round(p_i).astype(int)
-        on_road = self.road[px[:, 1], px[:, 0]] > 0  # every track in the corridor: the road fit has its own RANSAC
+        on_road, curvature = self._in_lane(p_i, R, t, code_j.t - code_i.t)  # the road fit has its own RANSAC
+        if code_j.k > self._last_j:
+            self._curvature = curvature
         tilt = float(np.hypot(self.tilt_sigma_deg, self.calib_tilt_deg / np.sqrt(1 + self._n_fits)))
         epi = (x_i[inl & ~on_road], x_j[inl & ~on_road])
         plane = None
         fresh_speed = self._speed is not None and self._speed[2] >= code_j.t  # measured by (j-1, j)
         if code_j.k > self._last_j or self.road_on_skips or not fresh_speed:
             plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
-        if plane is not None:  # track the road again through the fitted homography, and refit
-            plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
+        for _ in range(self.retrack_iters if plane is not None else 0):  # track the road again through
+            plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)  # the fit's homography
         if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
             plane = None  # beyond the mounting's bound from the calibration, whatever the tracked normal
         x_i, x_j = x_i[inl], x_j[inl]
@@ -333,7 +371,10 @@ class MonoGroundFrontEnd(FrontEnd):
         if scale is None:
             return self._failed(code_i, code_j, MatchFailure.TOO_FEW_INLIERS, diag)
         s, var_s = scale
+        yaw_epipolar = None
         if plane is not None and diag["scale_source"] == 1.0:
+            if self.yaw_from_essential:
+                yaw_epipolar = float(se2_xyt(body_motion(R, t, s, self.T_body_cam))[2])
             R, t = plane.R, plane.t
             cov6 = plane.cov.copy()
             cov6[5, 5] += (self.cov_scale_floor * s) ** 2
@@ -342,6 +383,8 @@ class MonoGroundFrontEnd(FrontEnd):
             cov6[:5, :5], _ = motion_covariance(R, t, x_i, x_j, self.f, self.sigma_floor_px)
             cov6[5, 5] = var_s
         T = body_motion(R, t, s, self.T_body_cam)
+        if yaw_epipolar is not None:  # the road fit's translation, the essential matrix's heading change
+            T = se2(*se2_xyt(T)[:2], yaw_epipolar)
         cov = body_covariance(R, t, s, cov6, self.T_body_cam) + self.cov_floor
         diag.update({"scale": s, "scale_sigma": float(np.sqrt(cov6[5, 5]))})
         diag["yaw_deg"] = float(np.degrees(se2_xyt(T)[2]))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bevfg.frontends import FrameCode, FrontEnd, make_frontend
+from bevfg.frontends.lane import ground_points, in_lane
 from bevfg.frontends.mono_ground import MonoGroundFrontEnd
 from bevfg.frontends.plane_scale import fit_road_motion, ground_normal
 from bevfg.frontends.two_view import body_motion, essential_motion, sampson_px
@@ -95,6 +96,32 @@ def test_road_fit_refuses_without_road():
     x = rng.uniform(-0.5, 0.5, (10, 2))
     n0, h = ground_normal(synth.T_BODY_CAM_FORWARD)
     assert fit_road_motion((x, x), (x, x), np.eye(3), np.array([0, 0, -1.0]), 700.0, n0, h) is None
+
+
+def test_ground_points_invert_the_projection(camera):
+    pts = np.c_[np.random.default_rng(3).uniform(4, 20, (50, 1)), np.random.default_rng(4).uniform(-3, 3, (50, 1))]
+    uv, _ = _project(camera, np.eye(3), np.c_[pts, np.zeros(50)])
+    xy, down = ground_points(camera, uv)
+    assert down.all() and np.allclose(xy, pts, atol=1e-9)
+    _, up = ground_points(camera, np.array([[camera.width / 2, 0.0]]))  # above the horizon
+    assert not up.any()
+
+
+def test_in_lane_follows_the_turn_by_hand():
+    x_range = (3.0, 20.0)
+    # A left turn of radius 10 m: 30 degrees along it lies (10 sin 30, 10 (1 - cos 30)) = (5, 1.34),
+    # 5.24 m of arc ahead; the straight lane (1 m either side) misses it, the bent one holds it.
+    on_arc = np.array([[5.0, 10 * (1 - np.cos(np.radians(30)))]])
+    assert not in_lane(on_arc, x_range, 1.0)[0] and in_lane(on_arc, x_range, 1.0, 0.1)[0]
+    assert not in_lane(on_arc * [1, -1], x_range, 1.0, 0.1)[0]  # the mirror point: off a left turn's lane
+    assert in_lane(on_arc * [1, -1], x_range, 1.0, -0.1)[0]  # on a right turn's
+    # 0.9 m outside the circle, 30 degrees along: in a lane of 1 m, not of 0.8 m.
+    out = np.array([[10.9 * np.sin(np.radians(30)), 10 - 10.9 * np.cos(np.radians(30))]])
+    assert in_lane(out, x_range, 1.0, 0.1)[0] and not in_lane(out, x_range, 0.8, 0.1)[0]
+    # Arc length, not x, bounds it: 120 degrees along (20.9 m of arc) is beyond 20 m.
+    far = np.array([[10 * np.sin(np.radians(120)), 10 * (1 - np.cos(np.radians(120)))]])
+    assert not in_lane(far, x_range, 1.0, 0.1)[0] and in_lane(far, (3.0, 21.0), 1.0, 0.1)[0]
+    assert not in_lane(np.array([[2.0, 0.0]]), x_range, 1.0, 0.1)[0]  # nearer than 3 m
 
 
 def test_registered_and_protocol(camera):
