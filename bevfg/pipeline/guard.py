@@ -95,11 +95,13 @@ class ForwardMonitor:
 
     def verdict(self) -> str | None:
         """None while the learned steps agree with the reference, else why they do not."""
-        from scipy.stats import chi2
-
         r = self.ratio()
         if r is None or self.check.lo <= r <= self.check.hi:
             return None
+        # Here, not at the top: scipy.stats costs ~70 MB of resident memory, and a run that
+        # agrees with its reference (called every frame) never needs the quantile.
+        from scipy.stats import chi2
+
         a = np.asarray(self.pairs)
         x2 = float(np.sum((a[:, 0] - a[:, 2]) ** 2 / np.maximum(a[:, 1] + a[:, 3], 1e-12)))
         limit = float(chi2.ppf(1 - self.check.alpha, len(a)))
