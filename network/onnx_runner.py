@@ -155,7 +155,10 @@ class OnnxOdometry:
             feeds["attitude"] = attitude
         elif attitude is not None:
             raise ValueError("this encoder takes images only (it was exported without an attitude input)")
-        return OnnxMaps(*self.encoder.run(list(_ENC_OUT), feeds))
+        # Copied out of the arena: onnxruntime's outputs are views of its buffers, and a window of
+        # codes held between runs splits the arena's free space, which a later run's activations
+        # then do not fit (+55 MiB at one frame of the demo world; docs/pipeline.md, "Memory").
+        return OnnxMaps(*(np.array(a, copy=True) for a in self.encoder.run(list(_ENC_OUT), feeds)))
 
     def match(self, maps_i: OnnxMaps, maps_j: OnnxMaps) -> OnnxPose:
         """Relative pose T_ij (pose of j seen from i) of two batches of maps."""

@@ -36,3 +36,16 @@ def test_sessions_use_the_shared_arena_and_give_the_bits_of_an_own_arena(runner)
         theirs = plain.run(list(ours._fields), {"images": images, "attitude": attitude})
         for a, b in zip(ours, theirs, strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def test_encoded_maps_own_their_memory(runner):
+    # A window of codes held between runs must not pin blocks of the arena the next run allocates from.
+    w, h = runner.image_size
+    images = np.random.default_rng(1).random((1, 3, h, w), dtype=np.float32)
+    maps = runner.encode(images, np.zeros((1, 2), dtype=np.float32))
+    for name, a in zip(maps._fields, maps, strict=True):
+        assert a.flags.owndata and a.base is None, name
+    raw = runner.encoder.run(list(maps._fields), {"images": images, "attitude": np.zeros((1, 2), np.float32)})
+    assert not raw[2].flags.owndata  # onnxruntime's own outputs are views of its buffers (what the copy is for)
+    for a, b in zip(maps, raw, strict=True):
+        np.testing.assert_array_equal(a, b)
