@@ -167,5 +167,22 @@ class OnnxOdometry:
         feeds = {k: np.ascontiguousarray(feeds[k], dtype=np.float32) for k in self._match_inputs}
         return OnnxPose(*self.matcher.run(list(OnnxPose._fields), feeds))
 
+    def release_memory(self) -> None:
+        """Give the free part of the shared CPU arena back to the system; encode and match go on working.
+
+        ONNX Runtime shrinks an arena only at the end of a run that asks for it (the run option
+        ``memory.enable_memory_arena_shrinkage``), freeing each region no tensor occupies: here one
+        matcher run, the smaller graph, on zero maps (its result unused). After the last frame of a
+        run this returns the encoder's activations (~130 MiB resident with the shipped model) to the
+        system before the run's plots. The arena grows again on the next encode.
+        """
+        import onnxruntime as ort
+
+        feeds = {i.name: np.zeros([1 if isinstance(d, str) else d for d in i.shape], np.float32)
+                 for i in self.matcher.get_inputs()}  # fmt: skip
+        opts = ort.RunOptions()
+        opts.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
+        self.matcher.run(None, feeds, opts)
+
     def __call__(self, img_i: np.ndarray, img_j: np.ndarray) -> OnnxPose:
         return self.match(self.encode(img_i), self.encode(img_j))

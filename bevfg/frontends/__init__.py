@@ -88,6 +88,13 @@ class FrontEnd(ABC):
         """Draw the correspondences of a pair into ``path``; None where the front end draws nothing."""
         return None
 
+    def release_memory(self) -> None:
+        """Give back memory that encoding keeps between frames (a run calls it after its last frame).
+
+        ``encode`` and ``match`` keep working afterwards. Nothing to give back by default.
+        """
+        return None
+
     def check_attitude(self, attitude) -> None:
         """Raise a clear error when ``attitude`` is missing for, or given to, this front end."""
         if self.needs_attitude and attitude is None:

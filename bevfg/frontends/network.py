@@ -280,6 +280,11 @@ class NetworkFrontEnd(FrontEnd):
         failure = None if ok else MatchFailure.DEGENERATE
         return RelativePose(code_i.k, code_j.k, T, cov, score=w_sum, ok=ok, diagnostics=diag, failure=failure)
 
+    def release_memory(self) -> None:
+        """ONNX Runtime's free arena memory (the encoder's activations) back to the system."""
+        if self._onnx is not None:
+            self._onnx.release_memory()
+
     def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
         """The paper's figure: keypoints of frame i and their matches on the BEV maps."""
         from bevfg.pipeline.plots import plot_bev_matches

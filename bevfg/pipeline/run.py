@@ -292,7 +292,9 @@ def _odometry_loop(s: _Setup, progress: bool):
         odo.step(image, s.seq.stamps[k], k, attitude=None if s.attitude is None else s.attitude[n])
         if len(codes_for_plots) < s.opts.match_plots and len(odo.window) >= 2 and k % every == 0:
             codes_for_plots[k] = odo.last_codes[-2:]
-    return odo, codes_for_plots, time.perf_counter() - t0
+    elapsed = time.perf_counter() - t0
+    s.frontend.release_memory()  # the encoder's working memory is not needed by the stages after the loop
+    return odo, codes_for_plots, elapsed
 
 
 def write_trajectory_files(out: Path, trajs: dict[str, Trajectory], gt: Trajectory | None) -> None:

@@ -49,3 +49,24 @@ def test_encoded_maps_own_their_memory(runner):
     assert not raw[2].flags.owndata  # onnxruntime's own outputs are views of its buffers (what the copy is for)
     for a, b in zip(maps, raw, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
+def test_release_memory_returns_the_encoders_activations_and_encoding_goes_on(runner):
+    w, h = runner.image_size
+    rng = np.random.default_rng(2)
+    images = rng.random((1, 3, h, w), dtype=np.float32)
+    attitude = np.array([[0.01, -0.005]], dtype=np.float32)
+    before = runner.encode(images, attitude)
+    for _ in range(2):
+        runner.encode(rng.random((1, 3, h, w), dtype=np.float32), attitude)
+    held = _rss_mib()
+    runner.release_memory()
+    # The shipped encoder's activations for one 640x96 frame are ~130 MiB resident.
+    assert held - _rss_mib() > 60, (held, _rss_mib())
+    for a, b in zip(before, runner.encode(images, attitude), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -1,4 +1,4 @@
-"""What a run imports: heavy modules only where they are needed (each import is resident memory)."""
+"""A run's memory: heavy modules imported only where needed, the front end's memory given back after the loop."""
 
 from __future__ import annotations
 
@@ -6,6 +6,12 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+
+from bevfg.frontends import FrameCode, FrontEnd
+from bevfg.pipeline.run import RunOptions, run_sequence
+from bevfg.types import RelativePose
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -32,3 +38,30 @@ def test_a_monitor_that_agrees_with_its_reference_does_not_import_scipy_stats():
     assert got["agree"] == [None, False]
     verdict, imported = got["disagree"]
     assert "0.20x the wheel's" in verdict and imported  # the chi-square quantile still decides
+
+
+class _Recording(FrontEnd):
+    """Identity steps; records the order of its calls."""
+
+    name = "recording"
+    description = "identity steps, calls recorded"
+
+    def __init__(self):
+        self.calls = []
+
+    def encode(self, image, k, t, attitude=None):
+        self.calls.append(("encode", k))
+        return FrameCode(k, t, None)
+
+    def match(self, ci, cj, prior=None):
+        return RelativePose(ci.k, cj.k, np.eye(3), np.diag([1e-4, 1e-4, 1e-6]), 1.0, True, {})
+
+    def release_memory(self):
+        self.calls.append(("release", None))
+
+
+def test_the_run_releases_the_front_ends_memory_once_after_its_last_frame(tiny_sim_root, tmp_path):
+    fe = _Recording()
+    opts = RunOptions(end=6, plots=False)
+    run_sequence(tiny_sim_root / "sequences" / "00", tmp_path / "run", opts, progress=False, frontend=fe)
+    assert fe.calls == [*(("encode", k) for k in range(6)), ("release", None)]
