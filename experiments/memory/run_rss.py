@@ -2,7 +2,8 @@
 
 Wraps the stage functions of ``bevfg.pipeline.run`` (set-up, frame loop, trajectory writing,
 evaluation, plots, report) and prints, per stage, the RSS on entry and the highest RSS seen
-while it ran, then which heavy modules were imported.
+while it ran, the frames of the loop after which the RSS grew by more than 2 MiB, then which
+heavy modules were imported.
 
 Usage: .venv/bin/python -m experiments.memory.run_rss SEQ --out OUT [bevfg run flags ...]
 """
@@ -56,11 +57,30 @@ class Sampler:
         setattr(mod, name, wrapped)
 
 
+def _wrap_steps(odometry_mod, grew: list) -> None:
+    """Record (frame, RSS before, RSS after) of every ``Odometry.step`` that grew the RSS by > 2 MiB."""
+    step = odometry_mod.Odometry.step
+
+    def wrapped(self, image, t, k=None, attitude=None):
+        before = _rss_kb()
+        try:
+            return step(self, image, t, k, attitude)
+        finally:
+            after = _rss_kb()
+            if after - before > 2048:
+                grew.append((k, before, after))
+
+    odometry_mod.Odometry.step = wrapped
+
+
 def main() -> None:
     s = Sampler()
     s.enter("imports")
     from bevfg import cli
-    from bevfg.pipeline import report, run
+    from bevfg.pipeline import odometry, report, run
+
+    grew = []
+    _wrap_steps(odometry, grew)
 
     for name in ("_setup", "_odometry_loop", "_write_trajectories"):
         s.wrap(run, name)
@@ -72,6 +92,8 @@ def main() -> None:
     print(f"rc={rc}")
     for stage in s.order:
         print(f"{stage:<24} entry {s.entry[stage] / 1024:7.1f} MiB   peak {s.peaks.get(stage, 0) / 1024:7.1f} MiB")
+    for k, before, after in grew:
+        print(f"frame {k:>5}: RSS {before / 1024:7.1f} -> {after / 1024:7.1f} MiB")
     print(f"VmHWM {_rss_kb('VmHWM')} kB")
     heavy = ("torch", "onnxruntime", "open3d", "matplotlib", "gtsam", "cv2", "scipy", "PIL", "yaml")
     print("imported:", ", ".join(m for m in heavy if m in sys.modules))
