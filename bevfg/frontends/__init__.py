@@ -88,6 +88,13 @@ class FrontEnd(ABC):
         """Draw the correspondences of a pair into ``path``; None where the front end draws nothing."""
         return None
 
+    def figure_codes(self, code_i: FrameCode, code_j: FrameCode) -> tuple[FrameCode, FrameCode]:
+        """Codes from which :meth:`plot_matches` draws this pair later, as small as the front end makes them.
+
+        A run keeps them until its plots, while its window's codes come and go. Default: the codes.
+        """
+        return code_i, code_j
+
     def release_memory(self) -> None:
         """Give back memory that encoding keeps between frames (a run calls it after its last frame).
 

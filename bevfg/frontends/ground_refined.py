@@ -244,5 +244,10 @@ class GroundRefinedFrontEnd(NetworkFrontEnd):
         step = self.refiner.refine(rel.T_ij, self._part(code_i, 1), self._part(code_j, 1), prior, net_ok=rel.ok)
         return replace(rel, T_ij=step.T_ij, diagnostics={**rel.diagnostics, **step.diagnostics})
 
+    def figure_codes(self, code_i: FrameCode, code_j: FrameCode) -> tuple[FrameCode, FrameCode]:
+        """The network's figure of the pair (:meth:`NetworkFrontEnd.figure_codes`), in codes of this front end."""
+        fig_i, fig_j = super().figure_codes(self._part(code_i, 0), self._part(code_j, 0))
+        return FrameCode(fig_i.k, fig_i.t, (fig_i.data, None)), FrameCode(fig_j.k, fig_j.t, (fig_j.data, None))
+
     def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
         return super().plot_matches(self._part(code_i, 0), self._part(code_j, 0), path)

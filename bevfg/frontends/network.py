@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -99,6 +100,16 @@ def _card_checkpoint(card: dict, ckpt_path: Path, sha256: str | None = None) -> 
         "net_cfg": from_dict(NetworkConfig, card["network_config"], f"{ckpt_path.parent / 'model_card.json'}"),
         "camera": camera,
     }
+
+
+class MatchFigure(NamedTuple):
+    """What :meth:`NetworkFrontEnd.plot_matches` draws of a pair: frame i's w_valid (rows, cols), the
+    matched keypoints kpts_i, kpts_j (N, 2) in BEV cells and their weights (N,)."""
+
+    w_valid: np.ndarray
+    kpts_i: np.ndarray
+    kpts_j: np.ndarray
+    weights: np.ndarray
 
 
 class NetworkFrontEnd(FrontEnd):
@@ -285,17 +296,19 @@ class NetworkFrontEnd(FrontEnd):
         if self._onnx is not None:
             self._onnx.release_memory()
 
-    def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
-        """The paper's figure: keypoints of frame i and their matches on the BEV maps."""
-        from bevfg.pipeline.plots import plot_bev_matches
+    def figure_codes(self, code_i: FrameCode, code_j: FrameCode) -> tuple[FrameCode, FrameCode]:
+        """The pair matched now, its codes reduced to the :class:`MatchFigure` that :meth:`plot_matches` draws.
 
-        if self.pose_head != "procrustes":
-            return None  # no keypoints to draw
+        The maps of a pair are ~4 MB a frame (desc); the figure is frame i's w_valid and N keypoints.
+        """
+        fig = self._match_figure(code_i, code_j) if self.pose_head == "procrustes" else None
+        return FrameCode(code_i.k, code_i.t, fig), FrameCode(code_j.k, code_j.t, None)
 
+    def _match_figure(self, code_i: FrameCode, code_j: FrameCode) -> MatchFigure:
+        """Frame i's w_valid and the matcher's keypoints and weights of the pair (numpy)."""
         if self._onnx is not None:
             est = self._onnx.match(code_i.data, code_j.data)
-            maps_i = code_i.data
-            w_valid = np.asarray(maps_i.w_valid)[0, 0]
+            w_valid = np.asarray(code_i.data.w_valid)[0, 0]
             kp_i, kp_j, w = (np.asarray(est.kpts_i)[0], np.asarray(est.kpts_j)[0], np.asarray(est.weights)[0])
         else:
             import torch
@@ -304,8 +317,22 @@ class NetworkFrontEnd(FrontEnd):
                 est = self.net.match(code_i.data, code_j.data)
             w_valid = code_i.data.w_valid[0, 0].cpu().numpy()
             kp_i, kp_j, w = (est.kpts_i[0].cpu().numpy(), est.kpts_j[0].cpu().numpy(), est.weights[0].cpu().numpy())
+        return MatchFigure(np.array(w_valid), np.array(kp_i), np.array(kp_j), np.array(w))
+
+    def plot_matches(self, code_i: FrameCode, code_j: FrameCode, path: Path) -> Path | None:
+        """The paper's figure: keypoints of frame i and their matches on the BEV maps.
+
+        ``code_i``, ``code_j``: the frames' codes, or what :meth:`figure_codes` made of them.
+        """
+        from bevfg.pipeline.plots import plot_bev_matches
+
+        if self.pose_head != "procrustes":
+            return None  # no keypoints to draw
+        fig = code_i.data if isinstance(code_i.data, MatchFigure) else self._match_figure(code_i, code_j)
         extent = (self.cfg.x_min, self.cfg.x_max, self.cfg.y_min, self.cfg.y_max)
-        return plot_bev_matches(w_valid, kp_i, kp_j, w, extent, path, title=f"frames {code_i.k} -> {code_j.k}")
+        return plot_bev_matches(
+            fig.w_valid, fig.kpts_i, fig.kpts_j, fig.weights, extent, path, title=f"frames {code_i.k} -> {code_j.k}"
+        )
 
 
 class RegressFrontEnd(NetworkFrontEnd):

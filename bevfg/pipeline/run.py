@@ -274,7 +274,7 @@ def _odometry_loop(s: _Setup, progress: bool):
     """Encode each frame once, match it with the window, feed the graph(s).
 
     Returns the :class:`~bevfg.pipeline.odometry.Odometry`, the code pairs kept for match
-    plots (frame -> codes) and the loop's wall time in seconds.
+    plots (frame -> the front end's ``figure_codes``) and the loop's wall time in seconds.
     """
     from bevfg.pipeline.odometry import Odometry
 
@@ -290,8 +290,11 @@ def _odometry_loop(s: _Setup, progress: bool):
             odo.skip(k, str(e))
             continue
         odo.step(image, s.seq.stamps[k], k, attitude=None if s.attitude is None else s.attitude[n])
-        if len(codes_for_plots) < s.opts.match_plots and len(odo.window) >= 2 and k % every == 0:
-            codes_for_plots[k] = odo.last_codes[-2:]
+        # The figures' codes are kept to the end: reduced to what the figure draws. None once the run
+        # has switched to its fallback (the window then holds the fallback's codes).
+        learned = odo.frontend is s.frontend
+        if learned and len(codes_for_plots) < s.opts.match_plots and len(odo.window) >= 2 and k % every == 0:
+            codes_for_plots[k] = s.frontend.figure_codes(*odo.last_codes[-2:])
     elapsed = time.perf_counter() - t0
     s.frontend.release_memory()  # the encoder's working memory is not needed by the stages after the loop
     return odo, codes_for_plots, elapsed
