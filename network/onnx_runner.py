@@ -129,6 +129,7 @@ class OnnxOdometry:
         self.image_size = (int(shape[3]), int(shape[2]))  # (width, height)
         meta = Path(enc).with_name("network.json")
         self.meta = json.loads(meta.read_text(encoding="utf-8")) if meta.is_file() else {}
+        self._maps_shapes: tuple[tuple[int, ...], ...] | None = None  # of the last encode (release_memory)
 
     @classmethod
     def from_dir(cls, directory: str | Path, threads: int = 0, spin: bool = False) -> OnnxOdometry:
@@ -158,7 +159,9 @@ class OnnxOdometry:
         # Copied out of the arena: onnxruntime's outputs are views of its buffers, and a window of
         # codes held between runs splits the arena's free space, which a later run's activations
         # then do not fit (+55 MiB at one frame of the demo world; docs/pipeline.md, "Memory").
-        return OnnxMaps(*(np.array(a, copy=True) for a in self.encoder.run(list(_ENC_OUT), feeds)))
+        maps = OnnxMaps(*(np.array(a, copy=True) for a in self.encoder.run(list(_ENC_OUT), feeds)))
+        self._maps_shapes = tuple(a.shape for a in maps)
+        return maps
 
     def match(self, maps_i: OnnxMaps, maps_j: OnnxMaps) -> OnnxPose:
         """Relative pose T_ij (pose of j seen from i) of two batches of maps."""
@@ -172,14 +175,18 @@ class OnnxOdometry:
 
         ONNX Runtime shrinks an arena only at the end of a run that asks for it (the run option
         ``memory.enable_memory_arena_shrinkage``), freeing each region no tensor occupies: here one
-        matcher run, the smaller graph, on zero maps (its result unused). After the last frame of a
-        run this returns the encoder's activations (~130 MiB resident with the shipped model) to the
-        system before the run's plots. The arena grows again on the next encode.
+        matcher run, the smaller graph, on zero maps of the last encode's shapes (its result
+        unused). After the last frame of a run this returns the encoder's activations (~130 MiB
+        resident with the shipped model) to the system before the run's plots. The arena grows
+        again on the next encode. Nothing to do before the first encode.
         """
         import onnxruntime as ort
 
-        feeds = {i.name: np.zeros([1 if isinstance(d, str) else d for d in i.shape], np.float32)
-                 for i in self.matcher.get_inputs()}  # fmt: skip
+        if self._maps_shapes is None:
+            return
+        zeros = OnnxMaps(*(np.zeros(shape, np.float32) for shape in self._maps_shapes))
+        feeds = dict(zip(_MATCH_IN, (*zeros, *zeros), strict=True))
+        feeds = {k: feeds[k] for k in self._match_inputs}
         opts = ort.RunOptions()
         opts.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
         self.matcher.run(None, feeds, opts)
