@@ -290,8 +290,8 @@ def _odometry_loop(s: _Setup, progress: bool):
             odo.skip(k, str(e))
             continue
         odo.step(image, s.seq.stamps[k], k, attitude=None if s.attitude is None else s.attitude[n])
-        # The figures' codes are kept to the end: reduced to what the figure draws. None once the run
-        # has switched to its fallback (the window then holds the fallback's codes).
+        # The figures' codes are kept to the end, so reduced to what a figure draws; none are taken
+        # once the run has switched to its fallback (the window then holds the fallback's codes).
         learned = odo.frontend is s.frontend
         if learned and len(codes_for_plots) < s.opts.match_plots and len(odo.window) >= 2 and k % every == 0:
             codes_for_plots[k] = s.frontend.figure_codes(*odo.last_codes[-2:])
