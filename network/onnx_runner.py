@@ -129,6 +129,7 @@ class OnnxOdometry:
         self.image_size = (int(shape[3]), int(shape[2]))  # (width, height)
         meta = Path(enc).with_name("network.json")
         self.meta = json.loads(meta.read_text(encoding="utf-8")) if meta.is_file() else {}
+        self._maps_shapes: tuple[tuple[int, ...], ...] | None = None  # of the last encode (release_memory)
 
     @classmethod
     def from_dir(cls, directory: str | Path, threads: int = 0, spin: bool = False) -> OnnxOdometry:
@@ -155,7 +156,12 @@ class OnnxOdometry:
             feeds["attitude"] = attitude
         elif attitude is not None:
             raise ValueError("this encoder takes images only (it was exported without an attitude input)")
-        return OnnxMaps(*self.encoder.run(list(_ENC_OUT), feeds))
+        # Copied out of the arena: onnxruntime's outputs are views of its buffers, and a window of
+        # codes held between runs splits the arena's free space, which a later run's activations
+        # then do not fit (+55 MiB at one frame of the demo world; docs/pipeline.md, "Memory").
+        maps = OnnxMaps(*(np.array(a, copy=True) for a in self.encoder.run(list(_ENC_OUT), feeds)))
+        self._maps_shapes = tuple(a.shape for a in maps)
+        return maps
 
     def match(self, maps_i: OnnxMaps, maps_j: OnnxMaps) -> OnnxPose:
         """Relative pose T_ij (pose of j seen from i) of two batches of maps."""
@@ -163,6 +169,27 @@ class OnnxOdometry:
         # (w_pos_j is unused by the matcher, and the exporter drops unused inputs.)
         feeds = {k: np.ascontiguousarray(feeds[k], dtype=np.float32) for k in self._match_inputs}
         return OnnxPose(*self.matcher.run(list(OnnxPose._fields), feeds))
+
+    def release_memory(self) -> None:
+        """Give the free part of the shared CPU arena back to the system; encode and match go on working.
+
+        ONNX Runtime shrinks an arena only at the end of a run that asks for it (the run option
+        ``memory.enable_memory_arena_shrinkage``), freeing each region no tensor occupies: here one
+        matcher run, the smaller graph, on zero maps of the last encode's shapes (its result
+        unused). After the last frame of a run this returns the encoder's activations (~130 MiB
+        resident with the shipped model) to the system before the run's plots. The arena grows
+        again on the next encode. Nothing to do before the first encode.
+        """
+        import onnxruntime as ort
+
+        if self._maps_shapes is None:
+            return
+        zeros = OnnxMaps(*(np.zeros(shape, np.float32) for shape in self._maps_shapes))
+        feeds = dict(zip(_MATCH_IN, (*zeros, *zeros), strict=True))
+        feeds = {k: feeds[k] for k in self._match_inputs}
+        opts = ort.RunOptions()
+        opts.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
+        self.matcher.run(None, feeds, opts)
 
     def __call__(self, img_i: np.ndarray, img_j: np.ndarray) -> OnnxPose:
         return self.match(self.encode(img_i), self.encode(img_j))
