@@ -91,7 +91,8 @@ class MonoGroundFrontEnd(FrontEnd):
     Args:
         camera: camera of the native images given to :meth:`encode` (intrinsics and ``T_body_cam``:
             the camera's height over the ground and its pitch and roll).
-        max_features: GFTT corners per image outside the road corridor.
+        max_features: GFTT corners per image outside the road corridor (600: the KITTI 07 snippet's consecutive
+            steps came out 1.3 % longer — nearer the truth — than with 1200, and each frame tracks fewer points).
         road_features: corners per image inside it (quality level ``road_quality``).
         x_range: the corridor's extent ahead of the body origin, metres.
         max_footprint_m: the corridor also ends where one pixel spans more than this along the road
@@ -148,7 +149,7 @@ class MonoGroundFrontEnd(FrontEnd):
     def __init__(
         self,
         camera: Camera,
-        max_features: int = 1200,
+        max_features: int = 600,
         road_features: int = 600,
         road_quality: float = 0.001,
         x_range: tuple[float, float] = (3.0, 30.0),
