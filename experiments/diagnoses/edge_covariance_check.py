@@ -10,12 +10,17 @@ lateral. Where a tighter lateral source (a wheel log) corrects an edge's lateral
 moves its yaw by the stated slope times that correction::
 
     .venv/bin/python -m experiments.diagnoses.edge_covariance_check runs/30 runs/31 runs/32 runs/33
+
+``--decorrelate OUT`` also copies each run to ``OUT/<run name>`` with the off-diagonal terms
+of its edges' covariances (``cov_xy, cov_xt, cov_yt``) set to 0, to re-fuse with
+``experiments.fusion_table``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -63,9 +68,28 @@ def edge_stats(e: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
+def write_decorrelated(run: Path, out: Path) -> Path:
+    """Copy of the run directory ``run`` under ``out`` whose edges have diagonal covariances."""
+    dst = out / run.name
+    if dst.exists():
+        raise FileExistsError(f"{dst}: exists; pick an empty --decorrelate directory")
+    shutil.copytree(run, dst)
+    with (run / "edges.csv").open(newline="") as f:
+        reader = csv.DictReader(f)
+        fields, rows = list(reader.fieldnames or []), list(reader)
+    for r in rows:
+        r.update(cov_xy="0", cov_xt="0", cov_yt="0")
+    with (dst / "edges.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    return dst
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="run directories of bevfg run (edges.csv with gt_*)")
+    ap.add_argument("--decorrelate", metavar="OUT", help="also write each run with diagonal edge covariances here")
     args = ap.parse_args(argv)
     print(
         "| run | edges | forward err RMS / stated m | lateral err RMS / stated m | yaw err RMS / stated rad "
@@ -79,6 +103,8 @@ def main(argv: list[str] | None = None) -> None:
             f"| {s['rms_et']:.4f} / {s['sig_t']:.4f} | {s['rho_stated']:+.2f} / {s['rho_actual']:+.2f} "
             f"| {s['slope_stated']:+.3f} / {s['slope_actual']:+.3f} |"
         )
+        if args.decorrelate:
+            print(f"  decorrelated copy: {write_decorrelated(Path(run), Path(args.decorrelate))}")
 
 
 if __name__ == "__main__":
