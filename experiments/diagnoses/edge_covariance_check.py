@@ -33,16 +33,16 @@ _COLUMNS = ("x", "y", "theta", "gt_x", "gt_y", "gt_theta", "cov_xx", "cov_yy", "
 def read_edges(path: Path) -> dict[str, np.ndarray]:
     """The columns ``_COLUMNS`` of an ``edges.csv`` as float arrays (N,), rows with a ground truth only."""
     if not path.is_file():
-        raise MissingFileError(f"{path}: no edges.csv")
+        raise MissingFileError(path, "edges.csv of a bevfg run")
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         missing = [c for c in _COLUMNS if c not in (reader.fieldnames or [])]
         if missing:
-            raise InputFileError(f"{path}: missing columns {missing}")
+            raise InputFileError(path, f"missing columns {missing}")
         try:
             rows = [[float(r[c]) for c in _COLUMNS] for r in reader]
         except ValueError as exc:
-            raise InputFileError(f"{path}: line {reader.line_num}: {exc}") from exc
+            raise InputFileError(path, str(exc), line=reader.line_num) from exc
     a = np.asarray(rows, dtype=np.float64).reshape(-1, len(_COLUMNS))
     a = a[(a[:, _COLUMNS.index("ok")] > 0) & np.isfinite(a[:, _COLUMNS.index("gt_x")])]
     return {c: a[:, k] for k, c in enumerate(_COLUMNS)}
