@@ -26,8 +26,6 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import numpy as np
-import open3d as o3d
-import open3d.core as o3c
 
 from bevfg.sim.config import RenderConfig
 from bevfg.sim.effects import GREY_WEIGHTS, Effects, blur_flow, jpeg_roundtrip, motion_blur
@@ -35,6 +33,7 @@ from bevfg.sim.look import Look
 from bevfg.sim.materials import Materials
 from bevfg.sim.mesh import Mat
 from bevfg.sim.noise import smoothstep
+from bevfg.sim.o3d import o3c, o3d
 from bevfg.sim.rows import put_rows, tune_malloc
 from bevfg.sim.shadows import sunlit
 from bevfg.sim.traffic import cast_cars

@@ -7,9 +7,8 @@ Each point's visibility depends only on its own ray, so it does not depend on th
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
-import open3d.core as o3c
 
+from bevfg.sim.o3d import o3c, o3d
 from bevfg.sim.traffic import shadow_cars
 from bevfg.sim.world import World
 
