@@ -26,7 +26,7 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
-    from bevfg.sim.sequence import PRESETS
+    from bevfg.sim.config import PRESETS
 
     src.add_argument("--preset", choices=PRESETS, help="render a named set of sequences (configs/sim/presets/)")
     src.add_argument("--config", type=Path, help="SimConfig YAML file for a single sequence")

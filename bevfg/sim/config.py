@@ -37,6 +37,20 @@ class CameraPreset:
 
 #: ``camera.preset`` names. kitti_gray: KITTI odometry's left grey camera (sequences 04-10, 1226x370),
 #: level, 1.65 m above the ground.
+# the named sets of sequences of configs/sim/presets/
+PRESETS = (
+    "train",
+    "val",
+    "test",
+    "demo",
+    "train_kitti",
+    "val_kitti",
+    "abl_kitti_full",
+    "abl_kitti_noshadow",
+    "abl_kitti_noeffects",
+    "abl_kitti_colour",
+    "abl_kitti_plain",
+)
 CAMERA_PRESETS = {"kitti_gray": CameraPreset(1226, 370, 707.0912, 707.0912, 601.8873, 183.1104, 0.0, 1.65, True)}
 
 

@@ -20,13 +20,13 @@ short-lived arrays otherwise cost page faults).
 
 from __future__ import annotations
 
-import os
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import numpy as np
 
+from bevfg.sim import workers as _workers
 from bevfg.sim.config import RenderConfig
 from bevfg.sim.effects import GREY_WEIGHTS, Effects, blur_flow, jpeg_roundtrip, motion_blur
 from bevfg.sim.look import Look
@@ -43,31 +43,6 @@ from bevfg.types import Camera
 
 _LUT_SCALE = 1024.0  # tone-curve table entries per unit of linear radiance
 _LUT_MAX = 8.0  # linear radiance saturates here
-_MIN_SHARED_HITS = 16384  # frames with fewer hit points compute all albedo in the calling thread
-
-
-def _cores() -> int:
-    """CPU cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def start_helpers(width: int, height: int, nthreads: int = 0) -> AlbedoWorkers | None:
-    """Start the albedo helper processes of a ``width`` x ``height`` :class:`Renderer` of ``nthreads``
-    cores now, before its world exists (their start-up then overlaps the world's construction).
-
-    Returns None where the renderer would use none (one core, a tiny image) or they cannot start
-    here (the renderer then tries again at its first frame and says why it shades in one thread).
-    """
-    helpers = (int(nthreads) or _cores()) - 1
-    if helpers < 1 or width * height < _MIN_SHARED_HITS:
-        return None
-    try:
-        return AlbedoWorkers(None, helpers, width * height)
-    except (OSError, AssertionError):  # e.g. in a daemonic process, which may not have children
-        return None
 
 
 class Renderer:
@@ -82,7 +57,7 @@ class Renderer:
         nthreads: cores to use (0 = all): ray-casting threads, and the calling thread plus
             ``nthreads - 1`` helper processes for the albedo (see :meth:`render`). The output
             does not depend on it.
-        helpers: helper processes started earlier by :func:`start_helpers` (they get this
+        helpers: helper processes started earlier by :func:`bevfg.sim.workers.start_helpers` (they get this
             world); None: started at the first frame that needs them.
         effects: camera effects of this sequence; None: none (``cfg.vignetting``, ``cfg.sensor_noise``).
         grey: render one grey channel (luminance) instead of RGB.
@@ -299,7 +274,7 @@ class Renderer:
 
     def _ncores(self) -> int:
         """Cores this renderer may use: nthreads, 0 meaning all."""
-        return int(self.nthreads) or _cores()
+        return int(self.nthreads) or _workers.cores()
 
     def _executor(self) -> ThreadPoolExecutor:
         """The worker thread (noise draw, tone curve of half of the image)."""
@@ -348,7 +323,7 @@ class Renderer:
     def _albedo_workers(self, m: int) -> AlbedoWorkers | None:
         """The helper processes for a frame of m hit points, started on first use; None to shade here."""
         helpers = self._ncores() - 1
-        if helpers < 1 or m < _MIN_SHARED_HITS or self._workers_failed:
+        if helpers < 1 or m < _workers._MIN_SHARED_HITS or self._workers_failed:
             return None
         if self._workers is not None and self._workers.helpers != helpers:
             self._stop_workers()

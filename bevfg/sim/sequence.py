@@ -19,6 +19,7 @@ from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -41,6 +42,7 @@ from bevfg.io.atomic import atomic_write_bytes
 from bevfg.progress import progress_bar
 from bevfg.sim.camera import make_camera, shutter_pose
 from bevfg.sim.config import (
+    PRESETS,
     SIM_VERSION,
     PresetConfig,
     RenderConfig,
@@ -49,30 +51,17 @@ from bevfg.sim.config import (
 )
 from bevfg.sim.effects import make_effects
 from bevfg.sim.look import make_look
-from bevfg.sim.render import Renderer, start_helpers
-from bevfg.sim.roads import make_roads
-from bevfg.sim.route import plan_route
+from bevfg.sim.scene import build_scene
+from bevfg.sim.scene import rng as _rng
 from bevfg.sim.sensors import simulate_gyro, simulate_sensors
-from bevfg.sim.terrain import Terrain
-from bevfg.sim.traffic import MovingCars
-from bevfg.sim.vehicle import body_poses, drive
-from bevfg.sim.world import World, build_world
+from bevfg.sim.workers import start_helpers
+from bevfg.sim.world import World
 from bevfg.types import Camera, ImuLog
 
+if TYPE_CHECKING:
+    from bevfg.sim.render import Renderer
+
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "sim"
-PRESETS = (
-    "train",
-    "val",
-    "test",
-    "demo",
-    "train_kitti",
-    "val_kitti",
-    "abl_kitti_full",
-    "abl_kitti_noshadow",
-    "abl_kitti_noeffects",
-    "abl_kitti_colour",
-    "abl_kitti_plain",
-)
 GT_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v", "omega")
 
 
@@ -94,43 +83,41 @@ class SimResult:
     T_Wc: np.ndarray  # (frames, 4, 4) camera poses in the city frame
 
 
-def _rng(seed: int, stream: int, *more: int) -> np.random.Generator:
-    return np.random.default_rng([seed, stream, *more])
-
-
 def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
     """Build the world, drive the route and set up the renderer (no images yet).
 
-    The renderer's albedo helper processes start first, so that their start-up runs beside the
-    single-threaded route and world construction.
+    The renderer's albedo helper processes start first and the first of them builds the scene
+    (:func:`bevfg.sim.scene.build_scene`) while this process imports Open3D for the renderer:
+    the two single-threaded parts of the start-up run side by side. Without helpers (one core,
+    a tiny image) or when that helper fails, the scene is built here (the same bytes).
     """
     helpers = start_helpers(cfg.camera.width, cfg.camera.height, nthreads)
     try:
-        return _prepare(cfg, seed, nthreads, helpers)
+        if helpers is not None:
+            helpers.request_scene(cfg, seed)
+        from bevfg.sim.render import Renderer  # Open3D, imported while the helper builds the scene
+
+        scene = helpers.scene() if helpers is not None else None
+        if scene is None:
+            if helpers is not None:  # it failed: the renderer starts helpers again at its first frame
+                helpers.close()
+                helpers = None
+            scene = build_scene(cfg, seed)
+        return _prepare(cfg, seed, nthreads, helpers, scene, Renderer)
     except BaseException:
         if helpers is not None:
             helpers.close()
         raise
 
 
-def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers) -> SimResult:
-    """:func:`prepare` with the helper processes already started (or None)."""
-    ratio = round(cfg.sensors.rate_hz / cfg.camera_rate_hz)
-    n_log = (cfg.frames - 1) * ratio + 1
-    duration = (n_log - 1) / cfg.sensors.rate_hz
-    roads = make_roads(cfg.world, _rng(seed, 1))
-    terrain = Terrain.make(cfg.world, _rng(seed, 1, 1))
-    route = plan_route(roads, cfg.vehicle, _rng(seed, 2), duration * cfg.vehicle.max_mps + 200.0)
-    motion = drive(route, cfg.vehicle, _rng(seed, 3), n_log, cfg.sensors.rate_hz)
-    body = body_poses(motion, terrain, cfg.vehicle, _rng(seed, 4))
-    world = build_world(cfg.world, roads, terrain, np.c_[motion.x, motion.y], _rng(seed, 5), seed)
-    frame_idx = np.arange(cfg.frames) * ratio
-    world.moving = _drop_colliding(world.moving, motion, frame_idx, 1.0 / cfg.camera_rate_hz)
+def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers, scene, renderer_cls) -> SimResult:
+    """:func:`prepare` with the helper processes started (or None) and the scene built."""
+    motion, body, world = scene.motion, scene.body, scene.world
     camera = make_camera(cfg, _rng(seed, 12))
-    T_Wc = body.T_Wb[frame_idx] @ camera.T_body_cam
+    T_Wc = body.T_Wb[scene.frame_idx] @ camera.T_body_cam
     look = make_look(cfg.render, _rng(seed, 6))
     effects = make_effects(cfg.effects, cfg.render, _rng(seed, 11))
-    renderer = Renderer(
+    renderer = renderer_cls(
         world, camera, cfg.render, look, nthreads=nthreads, helpers=helpers, effects=effects, grey=cfg.camera.grey
     )
     return SimResult(
@@ -144,32 +131,8 @@ def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers) -> SimResult:
         motion.v,
         motion.omega,
         body.gyro_z,
-        frame_idx,
+        scene.frame_idx,
         T_Wc,
-    )
-
-
-def _drop_colliding(cars: MovingCars, motion, frame_idx: np.ndarray, dt_frame: float) -> MovingCars:
-    """Remove moving cars that would overlap the ego car at any camera frame."""
-    if len(cars) == 0:
-        return cars
-    keep = np.ones(len(cars), dtype=bool)
-    for f, k in enumerate(frame_idx):
-        cx, cy, _ = cars.pose(f * dt_frame)
-        dx, dy = cx - motion.x[k], cy - motion.y[k]
-        c, s = np.cos(motion.yaw[k]), np.sin(motion.yaw[k])
-        lon, lat = c * dx + s * dy, -s * dx + c * dy
-        keep &= ~((np.abs(lon - 1.3) < cars.half_len + 3.2) & (np.abs(lat) < cars.half_wid + 1.6))
-    sel = np.nonzero(keep)[0]
-    return MovingCars(
-        cars.axis[sel],
-        cars.offset[sel],
-        cars.s0[sel],
-        cars.speed[sel],
-        cars.half_len[sel],
-        cars.half_wid[sel],
-        cars.obj[sel],
-        cars.span,
     )
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import signal
 import threading
 import time
@@ -28,8 +29,10 @@ import weakref
 
 import numpy as np
 
+from bevfg.sim.config import SimConfig
 from bevfg.sim.materials import Materials
 from bevfg.sim.rows import tune_malloc
+from bevfg.sim.scene import Scene, build_scene
 from bevfg.sim.world import World
 
 # shared arrays: name -> (dtype, columns); the inputs of Materials.albedo and its output
@@ -46,6 +49,31 @@ _FIELDS = {
 _INPUTS = ("x", "y", "z", "n", "fp", "mat", "obj")
 _MIN_CHUNK = 8192  # points; smaller chunks cost more in per-call overhead than they balance
 _REPLY_TIMEOUT_S = 300.0  # a helper that has not answered by then is taken as hung
+_MIN_SHARED_HITS = 16384  # frames with fewer hit points compute all albedo in the calling thread
+
+
+def cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def start_helpers(width: int, height: int, nthreads: int = 0) -> AlbedoWorkers | None:
+    """Start the albedo helper processes of a ``width`` x ``height`` renderer of ``nthreads``
+    cores now, before its world exists (their start-up then overlaps the world's construction).
+
+    Returns None where the renderer would use none (one core, a tiny image) or they cannot start
+    here (the renderer then tries again at its first frame and says why it shades in one thread).
+    """
+    helpers = (int(nthreads) or cores()) - 1
+    if helpers < 1 or width * height < _MIN_SHARED_HITS:
+        return None
+    try:
+        return AlbedoWorkers(None, helpers, width * height)
+    except (OSError, AssertionError):  # e.g. in a daemonic process, which may not have children
+        return None
 
 
 def _views(raw: dict, capacity: int) -> dict[str, np.ndarray]:
@@ -86,7 +114,15 @@ def _serve(conn, raw: dict, capacity: int, counter) -> None:
     tune_malloc()
     try:
         world = conn.recv()
-    except EOFError:
+        if isinstance(world, tuple):  # ("build", cfg, seed): build the scene, send it, keep its world
+            try:
+                scene = build_scene(*world[1:])
+            except Exception:
+                conn.send(("error", traceback.format_exc()))
+                return
+            conn.send(("scene", scene))
+            world = scene.world
+    except (EOFError, OSError):
         return
     if world is None:
         return
@@ -152,7 +188,9 @@ class AlbedoWorkers:
     The processes start at once and the scene follows when known (``world`` here, or
     :meth:`set_world`), sent by a background thread: a simulation starts its helpers before it
     builds the world, so their start-up (a fresh interpreter and its imports, about a second)
-    overlaps that single-threaded work instead of delaying the first frame.
+    overlaps that single-threaded work instead of delaying the first frame. Or the first helper
+    builds the scene itself (:meth:`request_scene`, then :meth:`scene` returns it), while the
+    caller imports Open3D.
 
     Args:
         world: the scene, sent once to every helper (None: later, by :meth:`set_world`).
@@ -185,17 +223,52 @@ class AlbedoWorkers:
             self._conns.append(parent)
             self._procs.append(p)
         self._cpu_s = [0.0] * helpers
+        self._has_world = [False] * helpers
+        self._building = False  # helper 0 was asked to build the scene and has not answered yet
+        self._build_lost = False  # that request never reached it
         if world is not None:
             self.set_world(world)
 
-    def set_world(self, world: World) -> None:
-        """Send the scene to every helper, in a background thread (:meth:`albedo` waits for it)."""
-        if self._sender is not None:
+    def request_scene(self, cfg: SimConfig, seed: int) -> None:
+        """Ask the first helper to build the scene of ``cfg`` and ``seed`` (:func:`~bevfg.sim.scene.build_scene`)
+        and keep its world; :meth:`scene` returns it. The caller meanwhile does other work."""
+        if self._sender is not None or self._building or self._has_world[0]:
             raise RuntimeError("the helpers already have their world")
+        self._building = True
+        try:
+            self._conns[0].send(("build", cfg, seed))
+        except OSError:  # the helper is gone: scene() says so
+            self._build_lost = True
+
+    def scene(self) -> Scene | None:
+        """The scene asked for by :meth:`request_scene`; None where the helper failed to build or
+        send it (the caller builds it itself then: the same code, the same bytes)."""
+        if not self._building:
+            raise RuntimeError("no scene was requested")
+        self._building = False
+        conn = self._conns[0]
+        if self._build_lost:
+            return None
+        try:
+            if not conn.poll(_REPLY_TIMEOUT_S):
+                return None
+            status, value = conn.recv()
+        except (EOFError, OSError):
+            return None
+        if status != "scene":
+            return None
+        self._has_world[0] = True
+        return value
+
+    def set_world(self, world: World) -> None:
+        """Send the scene to every helper that lacks it, in a background thread (:meth:`albedo` waits for it)."""
+        if self._sender is not None or self._building:
+            raise RuntimeError("the helpers already have their world")
+        conns = [c for c, has in zip(self._conns, self._has_world, strict=True) if not has]
 
         def send() -> None:
             try:
-                for conn in self._conns:
+                for conn in conns:
                     conn.send(world)
             except BaseException as e:  # raised by the next albedo() call, in the caller's thread
                 self._send_error = e

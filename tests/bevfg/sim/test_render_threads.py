@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import bevfg.sim.render as render
 import bevfg.sim.sequence as sequence
 import bevfg.sim.workers as workers
 from bevfg.sim import load_sim_config, prepare, simulate
@@ -19,7 +18,7 @@ SMALL = ["frames=6", "depth=true", "camera.width=160", "camera.height=48", "worl
 @pytest.fixture
 def shared_small_frames(monkeypatch):
     """Helper processes and several chunks per frame even for 160x48 frames."""
-    monkeypatch.setattr(render, "_MIN_SHARED_HITS", 0)
+    monkeypatch.setattr(workers, "_MIN_SHARED_HITS", 0)
     monkeypatch.setattr(workers, "_MIN_CHUNK", 300)
 
 

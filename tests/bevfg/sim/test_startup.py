@@ -17,6 +17,8 @@ SCRIPT = textwrap.dedent(
     print("helper:", ",".join(heavy) or "-")
     from bevfg.sim import PRESETS, simulate  # the package's names still resolve (from bevfg.sim.sequence)
     assert callable(simulate) and "test" in PRESETS
+    print("sequence:", "open3d" if "open3d" in sys.modules else "-")  # Open3D comes with the renderer
+    import bevfg.sim.render
     print("renderer: dash" if "dash" in sys.modules or "plotly" in sys.modules else "renderer: -")
     import open3d as o3d
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]))
@@ -30,4 +32,4 @@ def test_helpers_import_no_open3d_and_the_renderer_defers_plotly():
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT], cwd=ROOT, capture_output=True, text=True, timeout=120, check=True
     ).stdout.splitlines()
-    assert out == ["helper: -", "renderer: -", "viewer: Figure True"]
+    assert out == ["helper: -", "sequence: -", "renderer: -", "viewer: Figure True"]
