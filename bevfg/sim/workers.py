@@ -120,7 +120,7 @@ def _serve(conn, raw: dict, capacity: int, counter) -> None:
             except Exception:
                 conn.send(("error", traceback.format_exc()))
                 return
-            conn.send(("scene", scene))
+            conn.send(("scene", scene, time.process_time()))
             world = scene.world
     except (EOFError, OSError):
         return
@@ -252,13 +252,14 @@ class AlbedoWorkers:
         try:
             if not conn.poll(_REPLY_TIMEOUT_S):
                 return None
-            status, value = conn.recv()
+            reply = conn.recv()
         except (EOFError, OSError):
             return None
-        if status != "scene":
+        if reply[0] != "scene":
             return None
         self._has_world[0] = True
-        return value
+        self._cpu_s[0] = reply[2]
+        return reply[1]
 
     def set_world(self, world: World) -> None:
         """Send the scene to every helper that lacks it, in a background thread (:meth:`albedo` waits for it)."""

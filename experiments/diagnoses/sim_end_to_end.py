@@ -41,7 +41,7 @@ def main() -> None:
             t, c = time.perf_counter(), time.process_time()
             h0 = a[0].renderer.helper_cpu_s if name == "write_frames" else 0.0
             out = fn(*a, **k)
-            h = a[0].renderer.helper_cpu_s - h0 if name == "write_frames" else 0.0
+            h = (a[0] if name == "write_frames" else out).renderer.helper_cpu_s - h0
             if name == "prepare":
                 helpers["sim"] = out
             stages.append((name, time.perf_counter() - t, time.process_time() - c, h))
@@ -59,13 +59,19 @@ def main() -> None:
     inner_c = sum(c for n, _, c, _ in stages if n in ("prepare", "write_frames"))
     stages.append(("the rest (parse, sensors, files, rename)", wall - inner, cpu - inner_c, 0.0))
     total = time.perf_counter() - T_START
+    start = [(w, c) for n, w, c, _ in stages if not n.startswith(("write_frames", "the rest"))]
+    helper_all = helpers["sim"].renderer.helper_cpu_s  # boot, scene (where it built it) and albedo
     print(f"{args.frames} frames, seed {args.seed}; load avg {load0:.1f} -> {os.getloadavg()[0]:.1f}")
     for name, w, c, h in stages:
-        extra = ""
+        extra = f" + {h:.2f} s helpers (their boot; the scene where one built it)" if name == "prepare" else ""
         if name == "write_frames":
             per = (c + h) / args.frames * 1000
             extra = f" + {h:.2f} s helpers ({args.frames / w:.1f} frames/s, {per:.0f} CPU ms/frame)"
         print(f"  {name:<42} {w:7.2f} s wall {c:7.2f} s CPU{extra}")
+    name = "start-up: imports + prepare (this process)"
+    print(f"  {name:<42} {sum(w for w, _ in start):7.2f} s wall {sum(c for _, c in start):7.2f} s CPU")
+    name = "CPU of all: this process + helpers"
+    print(f"  {name:<42} {time.process_time() + helper_all:7.2f} s CPU ({helper_all:.2f} s in helpers)")
     name = "whole script (interpreter start not counted)"
     print(f"  {name:<42} {total:7.2f} s  -> {args.frames / total:.1f} frames/s end to end")
 
