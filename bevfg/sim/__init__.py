@@ -36,18 +36,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = [
-    "GT_COLUMNS",
-    "PRESETS",
-    "SIM_VERSION",
-    "PresetConfig",
-    "SimConfig",
-    "is_complete",
-    "load_preset",
-    "load_sim_config",
-    "make_camera",
-    "prepare",
-    "preset_sequences",
-    "render_preset",
-    "simulate",
-]
+__all__ = ["SIM_VERSION", "PresetConfig", "SimConfig", *_FROM_SEQUENCE]
