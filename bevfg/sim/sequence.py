@@ -14,7 +14,10 @@ nothing that looks finished and is simply rendered again.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import signal
+import threading
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -95,7 +98,8 @@ def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
     try:
         if helpers is not None:
             helpers.request_scene(cfg, seed)
-        from bevfg.sim.render import Renderer  # Open3D, imported while the helper builds the scene
+        with _sigint_deferred():
+            from bevfg.sim.render import Renderer  # Open3D, imported while the helper builds the scene
 
         scene = helpers.scene() if helpers is not None else None
         if scene is None:
@@ -108,6 +112,27 @@ def prepare(cfg: SimConfig, seed: int, nthreads: int = 0) -> SimResult:
         if helpers is not None:
             helpers.close()
         raise
+
+
+@contextlib.contextmanager
+def _sigint_deferred():
+    """Hold a Ctrl-C back until the block ends, then raise KeyboardInterrupt.
+
+    Interrupted inside its C initialisation, ``import open3d`` fails with ``ImportError:
+    initialization failed``, which would end a run with a traceback instead of "interrupted".
+    Only the main thread can install a handler; elsewhere the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if caught:
+        raise KeyboardInterrupt
 
 
 def _prepare(cfg: SimConfig, seed: int, nthreads: int, helpers, scene, renderer_cls) -> SimResult:
