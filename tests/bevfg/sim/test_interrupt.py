@@ -28,6 +28,10 @@ def _helper_pids(parent: int) -> list[int]:
     return pids
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupted(tmp_path, rendering: bool, delay_s: float = 0.0) -> str:
     """Ctrl-C to a ``bevfg sim`` ``delay_s`` after its helper process runs (and, with ``rendering``,
     it has written a frame); its stderr after it asserted the exit code 130."""
@@ -38,8 +42,10 @@ def _interrupted(tmp_path, rendering: bool, delay_s: float = 0.0) -> str:
            "--out", str(out), "--threads", "2", "camera.width=320", "camera.height=128"]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     # A session of its own: the signal goes to its whole process group, as a terminal's Ctrl-C does.
+    # SIGINT at its default in the child: a test run started in the background (``cmd &``) ignores
+    # it, Python then keeps it ignored, and no Ctrl-C would reach the command.
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)  # fmt: skip
+                         start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         while not ((not rendering or next(out.rglob("*.png"), None)) and _helper_pids(p.pid)):
