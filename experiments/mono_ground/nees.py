@@ -3,9 +3,10 @@
     python experiments/mono_ground/nees.py OUT_DIR [OUT_DIR ...] [--scale-floor F --run-floor F0]
 
 Per ok edge that reached the graph (not rejected by the pipeline's skip-edge guard, column
-``guard`` 2; with the covariance the graph got, inflated where the guard inflated it): e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF: ideal mean 3, median 2.37);
-printed for consecutive edges and for all, with the share of edges inside the chi²(3) 95 % bound,
-and the consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
+``guard`` 2; with the covariance the graph got, inflated where the guard inflated it):
+e = log(T_est⁻¹ T_gt) in (x, y, θ), NEES = eᵀ C⁻¹ e (3-DoF: ideal mean 3, median 2.37); printed
+for consecutive edges and for all, with the share of edges inside the chi²(3) 95 % bound, and the
+consecutive edges' step-length ratio to ground truth (10th, 50th, 90th percentile).
 
 ``--scale-floor F`` recomputes the NEES as if mono-ground's ``cov_scale_floor`` (relative sigma of
 the scale, added in quadrature to the edges' covariance) were F instead of the run's ``--run-floor``
