@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import re
 import types
 import typing
 from pathlib import Path
@@ -130,6 +131,11 @@ def _convert_sequence(value: Any, origin: type, args: tuple, where: str) -> tupl
     return tuple(items) if origin is tuple else items
 
 
+#: A number in exponent notation without a decimal point ("2e-4", "-1E+3"), which YAML 1.1 (PyYAML)
+#: reads as a string.
+_YAML11_FLOAT = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
+
+
 def _convert_scalar(value: Any, tp: Any, where: str) -> Any:
     """bool, int, float (an int is accepted), str, Path; other classes by isinstance."""
     if tp is bool:
@@ -141,6 +147,8 @@ def _convert_scalar(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
+            return float(value)  # "2e-4": YAML 1.1 reads an exponent without a dot as a string
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -87,3 +87,18 @@ def test_bad_yaml_names_line(tmp_path):
     p.write_text("- 1\n- 2\n")
     with pytest.raises(InputFileError, match="top level must be a mapping"):
         load_config(Model, p)
+
+
+def test_exponent_without_a_dot_is_a_number(tmp_path):
+    # PyYAML (YAML 1.1) reads "2e-4" as a string; a float field takes it as the number it is.
+    p = tmp_path / "m.yaml"
+    p.write_text("grid:\n  cell: 5e-2\nscale: 1E+3\n")
+    cfg = load_config(Model, p, ["grid.cell=2e-4"])
+    assert cfg.grid.cell == pytest.approx(2e-4) and isinstance(cfg.grid.cell, float)
+    assert load_config(Model, p).grid.cell == pytest.approx(0.05)
+    assert load_config(Model, p).scale == pytest.approx(1000.0)
+    with pytest.raises(ConfigError, match="expected a number"):
+        load_config(Model, None, ["grid.cell=2e"])
+    with pytest.raises(ConfigError, match="expected an integer"):
+        load_config(Model, None, ["window=2e3"])  # an integer field stays strict
+    assert load_config(Model, None, ["name=1e5"]).name == "1e5"  # a string field keeps the text
