@@ -184,6 +184,26 @@ class _CsvLog:
     def __init__(self, path: Path, enabled: bool):
         self.path, self.enabled, self.fields = path, enabled, None
 
+    def keep_until(self, step: int) -> int:
+        """Drop the rows logged after optimiser step ``step`` (work a killed run did past its last
+        checkpoint, which the resumed run repeats; every row when it starts afresh at 0). Returns
+        how many were dropped."""
+        if not self.enabled or not self.path.exists():
+            return 0
+        with open(self.path, newline="") as f:
+            rows = list(csv.reader(f))
+        if not rows or "step" not in rows[0]:
+            return 0
+        k = rows[0].index("step")
+        keep = [r for r in rows[1:] if len(r) > k and r[k].isdigit() and int(r[k]) <= step]
+        dropped = len(rows) - 1 - len(keep)
+        if dropped:
+            tmp = self.path.with_suffix(".csv.tmp")
+            with open(tmp, "w", newline="") as f:
+                csv.writer(f).writerows([rows[0], *keep])
+            tmp.replace(self.path)
+        return dropped
+
     def write(self, row: dict) -> None:
         if not self.enabled:
             return
@@ -214,6 +234,8 @@ class _Trainer:
         self.log = _CsvLog(self.out / "log.csv", proc.main)
         self.val_log = _CsvLog(self.out / "val.csv", proc.main)
         self.real_log = _CsvLog(self.out / "real_val.csv", proc.main)
+        for log in (self.log, self.val_log, self.real_log):
+            log.keep_until(self.state.step)
         self.batch = cfg.optim.batch_size
         self.n_epoch = cfg.data.pairs_per_epoch - cfg.data.pairs_per_epoch % self.batch  # pairs per epoch
         self.total = cfg.optim.epochs * (self.n_epoch // self.batch)  # optimiser steps of the run

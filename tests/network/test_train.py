@@ -225,3 +225,22 @@ def test_every_shipped_training_config_loads_strictly(path):
 
     cfg = load_train_config(path)
     load_network_config(cfg.network, cfg.network_overrides)
+
+
+def test_log_rows_past_the_checkpoint_are_dropped_on_resume(tmp_path):
+    # A run killed after step 5 with its last checkpoint at step 3 repeats steps 4-5 when it
+    # resumes: their old rows go, so each step is logged once; a fresh start (step 0) keeps none.
+    from network.train import _CsvLog
+
+    log = _CsvLog(tmp_path / "log.csv", True)
+    for k in range(1, 6):
+        log.write({"step": k, "loss": 1.0 / k})
+    assert _CsvLog(tmp_path / "log.csv", True).keep_until(3) == 2
+    resumed = _CsvLog(tmp_path / "log.csv", True)
+    resumed.write({"step": 4, "loss": 0.2})
+    assert list(_column(tmp_path, "step")) == [1, 2, 3, 4]
+    assert _CsvLog(tmp_path / "log.csv", True).keep_until(0) == 4
+    assert len(_column(tmp_path, "step")) == 0 and (tmp_path / "log.csv").read_text().startswith("step,loss")
+    (tmp_path / "other.csv").write_text("clip,gap\na,3\n")
+    assert _CsvLog(tmp_path / "other.csv", True).keep_until(0) == 0  # no step column: left alone
+    assert _CsvLog(tmp_path / "missing.csv", True).keep_until(0) == 0
