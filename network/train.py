@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from bevfg.config import save_config
+from bevfg.errors import ConfigError
 from bevfg.progress import progress_bar
 from network.checkpoint import TrainState, build_model, init_from_checkpoint, resume_from_checkpoint, save_checkpoint
 from network.config import NetworkConfig, load_network_config
@@ -86,6 +87,29 @@ class TrainingData:
     def roots(self) -> dict:
         """The sequence directories, as a checkpoint stores them."""
         return {"train": [str(s.root) for s in self.train_seqs], "val": [str(s.root) for s in self.val_seqs]}
+
+
+def check_same_data(last: Path, roots: dict) -> None:
+    """Refuse to resume the checkpoint ``last`` on other sequences than it was trained on.
+
+    A config whose ``data`` lists globs (``sequences/4?``) matches more sequences once more are
+    rendered; resuming on those would not continue the run that was interrupted.
+    """
+    if not last.exists():
+        return
+    from network.checkpoint import load_checkpoint
+
+    before = load_checkpoint(last, map_location="cpu").get("data") or {}
+    for part in ("train", "val"):
+        old, new = set(before.get(part, [])), set(roots.get(part, []))
+        if part in before and old != new:
+            added, gone = sorted(new - old), sorted(old - new)
+            raise ConfigError(
+                f"{last}: the run was trained on {len(old)} {part} sequences and the config now gives "
+                f"{len(new)} (added: {added[:3]}{' ...' if len(added) > 3 else ''}; missing: "
+                f"{gone[:3]}{' ...' if len(gone) > 3 else ''}); resuming would train on other data. "
+                "List the sequences the run started with, or start afresh (`bevfg train --fresh`)."
+            )
 
 
 def open_training_data(cfg: TrainConfig, net_cfg: NetworkConfig, pseudo: PseudoTargets | None = None) -> TrainingData:
@@ -408,6 +432,8 @@ def train(cfg: TrainConfig, resume: bool = True, progress: bool = True, pseudo: 
     net_cfg = load_network_config(cfg.network, cfg.network_overrides)
     check_network_fits(cfg, net_cfg)
     data = open_training_data(cfg, net_cfg, pseudo)
+    if resume:
+        check_same_data(out / "last.ckpt", data.roots())
     if proc.main:
         _save_run_files(out, cfg, net_cfg, data.pools)
     run = _Trainer(cfg, net_cfg, proc, data, resume)

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(cfg.out)
     check_out_dir(out, "train", args.force)
     if args.fresh and out.exists():
-        for name in ("last.ckpt", "final.ckpt", "log.csv", "val.csv"):
+        for name in ("last.ckpt", "final.ckpt", "log.csv", "val.csv", "real_val.csv"):
             (out / name).unlink(missing_ok=True)
         shutil.rmtree(out / "export", ignore_errors=True)
     final = train(cfg, resume=True, progress=not args.no_progress)

@@ -244,3 +244,18 @@ def test_log_rows_past_the_checkpoint_are_dropped_on_resume(tmp_path):
     (tmp_path / "other.csv").write_text("clip,gap\na,3\n")
     assert _CsvLog(tmp_path / "other.csv", True).keep_until(0) == 0  # no step column: left alone
     assert _CsvLog(tmp_path / "missing.csv", True).keep_until(0) == 0
+
+
+def test_resume_on_other_sequences_is_refused(tmp_path):
+    # A glob that now matches one more sequence than when the run started: resuming is refused,
+    # naming the sequence; the same sequences resume.
+    from bevfg.errors import ConfigError
+    from network.checkpoint import CHECKPOINT_FORMAT
+    from network.train import check_same_data
+
+    last = tmp_path / "last.ckpt"
+    torch.save({"format": CHECKPOINT_FORMAT, "data": {"train": ["s/40", "s/41"], "val": ["s/20"]}}, last)
+    check_same_data(last, {"train": ["s/41", "s/40"], "val": ["s/20"]})
+    check_same_data(tmp_path / "none.ckpt", {"train": ["s/40"], "val": []})  # nothing to resume
+    with pytest.raises(ConfigError, match=r"2 train sequences .* now gives 3 .*s/42"):
+        check_same_data(last, {"train": ["s/40", "s/41", "s/42"], "val": ["s/20"]})
