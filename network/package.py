@@ -28,6 +28,20 @@ def _sha256(path: Path) -> str:
     return file_sha256(path)[:16]
 
 
+def inherited_stride(ckpt: dict) -> int:
+    """The frame stride for a model card: that of the model a fine-tuning run started from
+    (``init_from``: a model directory or its model.pt, whose card gives one), else 1."""
+    src = (ckpt.get("train_config") or {}).get("init_from") or ""
+    if not src:
+        return 1
+    path = Path(src)
+    card = (path if path.is_dir() else path.parent) / "model_card.json"
+    try:
+        return int(json.loads(card.read_text()).get("recommended_stride", 1))
+    except (OSError, ValueError, TypeError):
+        return 1
+
+
 def package_model(
     checkpoint: str | Path, out_dir: str | Path, camera=None, extra_card: dict | None = None, onnx: bool = True
 ) -> Path:
@@ -85,5 +99,7 @@ def package_model(
         "files": {p.name: {"bytes": p.stat().st_size, "sha256": _sha256(p)} for p in (out / "model.pt", *onnx_files)},
     }
     card.update(extra_card or {})
+    if "recommended_stride" not in card:
+        card["recommended_stride"] = inherited_stride(ckpt)
     atomic_write_text(card_path, json.dumps(to_dict(card), indent=2, default=str) + "\n")
     return out

@@ -263,3 +263,20 @@ def test_refine_forward_gates_against_a_reference_when_given():
     assert not refine_forward(net, ground, gate_m=0.8)[1]
     T, refined = refine_forward(net, ground, gate_m=0.8, reference=se2(4.0, 0.0, 0.0))
     assert refined and T[0, 2] == 4.1 and T[1, 2] == 0.0
+
+
+def test_exported_card_inherits_the_stride_of_the_model_it_was_tuned_from(tmp_path, packaged):
+    from network.package import inherited_stride
+
+    src = tmp_path / "shipped"
+    src.mkdir()
+    (src / "model_card.json").write_text(json.dumps({"recommended_stride": 3}))
+    assert inherited_stride({"train_config": {"init_from": str(src)}}) == 3
+    assert inherited_stride({"train_config": {"init_from": str(src / "model.pt")}}) == 3
+    assert inherited_stride({"train_config": {"init_from": str(tmp_path / "gone" / "x.ckpt")}}) == 1
+    assert inherited_stride({"train_config": {}}) == 1 and inherited_stride({}) == 1
+    _, model = packaged  # trained from scratch: stride 1 on its card, which the front end reads
+    assert json.loads((model / "model_card.json").read_text())["recommended_stride"] == 1
+    out = package_model(model / "model.pt", tmp_path / "m2", extra_card={"recommended_stride": 2}, onnx=False)
+    seq, _ = packaged
+    assert make_frontend("bev-dwpvo", camera=seq.camera, model=out, backend="torch").recommended_stride == 2
