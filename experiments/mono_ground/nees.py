@@ -29,12 +29,11 @@ from bevfg.geometry import se2, se2_inverse, se2_log
 CHI2_3_95 = 7.815
 
 
-def edge_nees(path: Path, extra_floor2: float = 0.0) -> dict[str, np.ndarray]:
-    """NEES (N,), consecutive flag (N,) and step ratios of the ok edges of one edges.csv.
-
-    ``extra_floor2``: F² - F0², the change of the squared relative scale floor (see the module doc).
-    """
-    nees, cons, ratio = [], [], []
+def edge_errors(path: Path) -> dict[str, np.ndarray]:
+    """The ok edges of one edges.csv that reached the graph: errors e (N, 3) = log(T_est⁻¹ T_gt),
+    stated covariances C (N, 3, 3), translations t (N, 2), headings theta (N,), consecutive flags
+    (N,) and step-length ratios to the truth (N,)."""
+    err, covs, tr, th, cons, ratio = [], [], [], [], [], []
     with open(path, newline="") as f:
         for row in csv.DictReader(f):
             if row["ok"] not in ("1", "True", "true") or not row.get("gt_x"):
@@ -42,15 +41,37 @@ def edge_nees(path: Path, extra_floor2: float = 0.0) -> dict[str, np.ndarray]:
             if row.get("guard") == "2":  # rejected against its chain: never reached the graph
                 continue
             v = {k: float(row[k]) for k in ("x", "y", "theta", "gt_x", "gt_y", "gt_theta")}
-            C = np.array([[float(row[f"cov_{a}{b}"] if f"cov_{a}{b}" in row else row[f"cov_{b}{a}"]) for b in "xyt"]
-                          for a in "xyt"])  # fmt: skip
-            d = np.array([v["x"], v["y"], 0.0])
-            C = C + extra_floor2 * np.outer(d, d)
-            e = se2_log(se2_inverse(se2(v["x"], v["y"], v["theta"])) @ se2(v["gt_x"], v["gt_y"], v["gt_theta"]))
-            nees.append(float(e @ np.linalg.solve(C, e)))
+            covs.append([[float(row[f"cov_{a}{b}"] if f"cov_{a}{b}" in row else row[f"cov_{b}{a}"]) for b in "xyt"]
+                         for a in "xyt"])  # fmt: skip
+            err.append(se2_log(se2_inverse(se2(v["x"], v["y"], v["theta"])) @ se2(v["gt_x"], v["gt_y"], v["gt_theta"])))
+            tr.append((v["x"], v["y"]))
+            th.append(v["theta"])
             cons.append(int(row["j"]) - int(row["i"]) == 1)
             ratio.append(np.hypot(v["x"], v["y"]) / max(np.hypot(v["gt_x"], v["gt_y"]), 1e-9))
-    return {"nees": np.array(nees), "cons": np.array(cons, bool), "ratio": np.array(ratio)}
+    return {
+        "e": np.array(err).reshape(-1, 3),
+        "C": np.array(covs).reshape(-1, 3, 3),
+        "t": np.array(tr).reshape(-1, 2),
+        "theta": np.array(th),
+        "cons": np.array(cons, bool),
+        "ratio": np.array(ratio),
+    }
+
+
+def nees_of(e: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """NEES (N,) of errors (N, 3) under covariances (N, 3, 3)."""
+    return np.einsum("ni,ni->n", e, np.linalg.solve(C, e[..., None])[..., 0])
+
+
+def edge_nees(path: Path, extra_floor2: float = 0.0) -> dict[str, np.ndarray]:
+    """NEES (N,), consecutive flag (N,) and step ratios of the ok edges of one edges.csv.
+
+    ``extra_floor2``: F² - F0², the change of the squared relative scale floor (see the module doc).
+    """
+    r = edge_errors(path)
+    C = r["C"].copy()
+    C[:, :2, :2] += extra_floor2 * np.einsum("ni,nj->nij", r["t"], r["t"])
+    return {"nees": nees_of(r["e"], C), "cons": r["cons"], "ratio": r["ratio"]}
 
 
 def main(argv: list[str]) -> None:
