@@ -149,6 +149,10 @@ def jobs_from_spec(spec: str | Path, base: RunOptions | None = None) -> tuple[li
         where = f"{spec}:variants.{vname}" if spec.is_file() else ""
         vopts = dict(vopts)
         only = _variant_sequences(vopts.pop("sequences", None), names, where or str(spec))
+        if "graph_overrides" in vopts:  # added to the command line's, which win
+            own = vopts["graph_overrides"]
+            own = [own] if isinstance(own, str) else list(own or [])
+            vopts["graph_overrides"] = [*own, *base.graph_overrides]
         opts = from_dict(RunOptions, {**base_dict, **vopts}, f"{spec}:variants.{vname}")
         check_run_options(opts, where)
         jobs += [BatchJob(str(vname), str(d), n, opts) for d, n in zip(dirs, names, strict=True) if n in only]

@@ -246,6 +246,17 @@ def test_batch_yaml_variants(tiny_sim_root, tmp_path):
         jobs_from_spec(spec)
 
 
+def test_batch_variant_graph_overrides_add_to_the_command_lines(tiny_sim_root, tmp_path):
+    spec = tmp_path / "batch.yaml"
+    spec.write_text(
+        f"sequences: [{tiny_sim_root}]\nvariants:\n  plain: {{}}\n"
+        "  tuned: {graph_overrides: [window=10, visual.kernel=cauchy]}\n"
+    )
+    jobs, _ = jobs_from_spec(spec, RunOptions(graph_overrides=("window=30",)))
+    got = {j.variant: j.options.graph_overrides for j in jobs}
+    assert got == {"plain": ("window=30",), "tuned": ("window=10", "visual.kernel=cauchy", "window=30")}
+
+
 def test_batch_variant_runs_on_its_listed_sequences(tiny_sim_root, tmp_path):
     spec = tmp_path / "batch.yaml"
     name = jobs_from_spec(tiny_sim_root)[0][0].name
