@@ -351,7 +351,9 @@ class Sequence:
     def subset(self, index: _Seq[int] | np.ndarray | slice) -> Sequence:
         """A new Sequence of some frames (e.g. ``seq.subset(slice(0, None, 2))``).
 
-        Ground truth keeps its world frame (it is not re-based).
+        Ground truth keeps its world frame (it is not re-based). ``extras`` (the reader's own
+        data, e.g. a KITTI raw drive's OXTS packets and its per-frame camera poses) are copied as
+        they are, not re-indexed: arrays in them keep one row per frame of the whole sequence.
         """
         ids = np.arange(len(self))[index]
         return Sequence(
