@@ -249,6 +249,11 @@ class SlidingWindowSmoother:
         stamp_ok = self._check_stamp(k, self._pending_stamp)
         self._window.marginalise(n)
         edges = checks.screen_visual(k, visual, lambda i, j: self._window_rejection(i, j, k, n), self.cfg, self._ledger)
+        sensors = self.cfg.sensors
+        if wheel is not None and not (sensors.wheel or (not edges and sensors.wheel_bridges_gaps)):
+            # switched off and not bridging a gap: neither screened, nor a factor, nor a first guess
+            self._ledger.count(kp, k, "wheel", Rejection("ignored_by_config", "wheel switched off (sensors.wheel)"))
+            wheel = None
         wheel = checks.screen_wheel(k, kp, wheel, self.cfg.wheel, stamp_ok, self._ledger)
         gyro = checks.screen_gyro(k, kp, gyro, self.cfg, stamp_ok, self._ledger)
         for e in edges:
@@ -256,10 +261,7 @@ class SlidingWindowSmoother:
             self._ledger.record(e.i, k, "visual")
             self._ledger.stats.visual_edges += 1
         init = self._consensus_guess(k, edges, wheel) if edges else None
-        sensors = self.cfg.sensors
-        use_wheel = wheel is not None and (sensors.wheel or (not edges and sensors.wheel_bridges_gaps))
-        if wheel is not None and not use_wheel:
-            self._ledger.count(kp, k, "wheel", Rejection("ignored_by_config", "wheel switched off (sensors.wheel)"))
+        use_wheel = wheel is not None
         if use_wheel:
             self._add_wheel(new, k, kp, wheel, bridging=not edges)
             if init is None:

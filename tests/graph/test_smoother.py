@@ -392,3 +392,19 @@ def test_speed_only_wheel_bridging_a_visual_gap_keeps_the_yaw_determined():
     s = run(cfg, gt, edges, stamps, wheel)
     assert s.stats.wheel_bridged == 1 and s.stats.velocity_bridged == 1
     assert pose_err(s.batch().poses, gt) < 1e-3
+
+
+def test_switched_off_wheel_is_neither_screened_nor_a_first_guess():
+    # sensors.wheel false and no gap bridging: a (badly scaled) wheel log changes nothing, not even
+    # the first guesses of the solve, and each increment is counted as ignored by the config.
+    gt = loop(40, radius=10.0, turns=0.3)
+    stamps = np.arange(len(gt)) * 0.1
+    edges = exact_edges(gt)
+    wlog = simulate_wheel_log(stamps, gt, np.random.default_rng(0), 100.0, 0.3)  # 30 % scale error
+    cfg = GraphConfig(sensors=SensorsConfig(visual=True, wheel=False, wheel_bridges_gaps=False))
+    wheel = [None] + [integrate_wheel(wlog, stamps[k - 1], stamps[k], cfg) for k in range(1, len(gt))]
+    with_log, without = run(cfg, gt, edges, stamps, wheel), run(cfg, gt, edges, stamps)
+    assert with_log.stats.ignored_by_config == len(gt) - 1 and with_log.stats.wheel_factors == 0
+    assert not any("wheel" in m for m in with_log.events)
+    for name in OUTPUTS:
+        np.testing.assert_array_equal(getattr(with_log, name)().poses, getattr(without, name)().poses)
