@@ -128,7 +128,6 @@ class MonoGroundFrontEnd(FrontEnd):
             |ratio - 1| 4.7 % against 4.2 % at k-2). Otherwise (no speed yet, or a consecutive pair
             without a road scale, as when the vehicle stops) it fits the road.
         track_win_px: KLT window of the per-frame tracking, pixels (the road's re-tracking keeps 21 × 21).
-        retrack_iters: how many times the road is tracked again through the fitted homography and refitted.
         lane_m: half-width of the lane whose tracks fit the road, metres (the corridor of ``corridor_m``
             only places the weak road corners): on the KITTI 07 snippet's narrow streets a corridor of
             ±5 m holds parked cars, kerbs and pavement and its steps came out 3-7 % short on the straights.
@@ -174,7 +173,6 @@ class MonoGroundFrontEnd(FrontEnd):
         track_depth: int = 3,
         road_on_skips: bool = False,
         track_win_px: int = 15,
-        retrack_iters: int = 1,
         lane_m: float = 2.0,
         bend_lane: bool = True,
         max_curvature: float = 0.1,
@@ -195,7 +193,8 @@ class MonoGroundFrontEnd(FrontEnd):
         if not self.road.any():
             raise BevfgError("mono-ground: the camera sees no ground in the road corridor (check T_body_cam)")
         self._corridor_m = float(corridor_m)
-        self._masks: dict[int, np.ndarray] = {0: self.road}  # road corridors by curvature bin
+        # road corridors and their complements, by curvature bin
+        self._masks: dict[int, tuple[np.ndarray, np.ndarray]] = {0: (self.road, cv2.bitwise_not(self.road))}
         self.ransac_px, self.plane_px = float(ransac_px), float(plane_px)
         self.max_tilt_deg, self.tilt_sigma_deg = float(max_tilt_deg), float(tilt_sigma_deg)
         self.normal_gain, self.calib_tilt_deg = float(normal_gain), float(calib_tilt_deg)
@@ -209,7 +208,6 @@ class MonoGroundFrontEnd(FrontEnd):
         self.track_depth = int(track_depth)
         self.road_on_skips = bool(road_on_skips)
         self.track_win_px = int(track_win_px)
-        self.retrack_iters = int(retrack_iters)
         self.x_min = float(x_range[0])
         self.yaw_from_essential = bool(yaw_from_essential)
         self.lane_m, self.bend_lane, self.max_curvature = float(lane_m), bool(bend_lane), float(max_curvature)
@@ -240,9 +238,9 @@ class MonoGroundFrontEnd(FrontEnd):
                 f"the camera is {self.camera.width}x{self.camera.height}"
             )
         pts = []
-        road = self._road_mask(self._curvature)
+        road, off_road = self._road_masks(self._curvature)
         for mask, n, q in (
-            (cv2.bitwise_not(road), self.max_features, 0.01),
+            (off_road, self.max_features, 0.01),
             (road, self.road_features, self.road_quality),
         ):
             c = cv2.goodFeaturesToTrack(gray, n, q, 8, mask=mask, blockSize=7)
@@ -306,12 +304,14 @@ class MonoGroundFrontEnd(FrontEnd):
 
     CURVATURE_BIN = 0.01  # 1/m: the corners' corridor is bent to the last pair's curvature in these steps
 
-    def _road_mask(self, curvature: float) -> np.ndarray:
-        """(H, W) uint8 road corridor bent to ``curvature`` (rounded to ``CURVATURE_BIN``; cached)."""
+    def _road_masks(self, curvature: float) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) uint8 road corridor bent to ``curvature`` (rounded to ``CURVATURE_BIN``) and its
+        complement (cached)."""
         b = round(curvature / self.CURVATURE_BIN)
         if b not in self._masks:
             x_range = (self.x_min, self.x_max)
-            self._masks[b] = road_mask(self.camera, x_range, self._corridor_m, b * self.CURVATURE_BIN)
+            road = road_mask(self.camera, x_range, self._corridor_m, b * self.CURVATURE_BIN)
+            self._masks[b] = (road, cv2.bitwise_not(road))
         return self._masks[b]
 
     def _in_lane(self, p_i: np.ndarray, R: np.ndarray, t: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
@@ -362,8 +362,8 @@ class MonoGroundFrontEnd(FrontEnd):
         fresh_speed = self._speed is not None and self._speed[2] >= code_j.t  # measured by (j-1, j)
         if code_j.k > self._last_j or self.road_on_skips or not fresh_speed:
             plane = self._road_fit((x_i[on_road], x_j[on_road]), epi, R, t, tilt)
-        for _ in range(self.retrack_iters if plane is not None else 0):  # track the road again through
-            plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)  # the fit's homography
+        if plane is not None:  # track the road again through the fit's homography
+            plane = self._retracked_fit(code_i, code_j, p_i[on_road], plane, R, t, epi)
         if plane is not None and _tilt(plane.normal, self.n0) > self.max_tilt_deg:
             plane = None  # beyond the mounting's bound from the calibration, whatever the tracked normal
         x_i, x_j = x_i[inl], x_j[inl]
