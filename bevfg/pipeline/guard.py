@@ -27,10 +27,11 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, replace
+from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["ForwardCheck", "SkipVerdict", "forward", "skip_edge_verdict"]
+__all__ = ["ForwardCheck", "SkipVerdict", "chi2_quantile", "forward", "skip_edge_verdict"]
 
 
 def forward(T: np.ndarray, cov: np.ndarray | None) -> tuple[float, float]:
@@ -99,19 +100,29 @@ class ForwardMonitor:
         r = self.ratio()
         if r is None or self.check.lo <= r <= self.check.hi:
             return None
-        # Here, not at the top: scipy.stats costs ~70 MB of resident memory, and a run that
-        # agrees with its reference (called every frame) never needs the quantile.
-        from scipy.stats import chi2
-
         a = np.asarray(self.pairs)
         x2 = float(np.sum((a[:, 0] - a[:, 2]) ** 2 / np.maximum(a[:, 1] + a[:, 3], 1e-12)))
-        limit = float(chi2.ppf(1 - self.check.alpha, len(a)))
+        limit = chi2_quantile(1 - self.check.alpha, len(a))
         if x2 <= limit:
             return None
         return (
             f"the learned forward motion is {r:.2f}x the {self.reference}'s over {len(a)} consecutive edges "
             f"(allowed {self.check.lo:g}..{self.check.hi:g}; chi-square {x2:.0f} > {limit:.0f})"
         )
+
+
+def chi2_quantile(p: float, k: int) -> float:
+    """The ``p`` quantile of chi-square with ``k`` degrees of freedom (Wilson-Hilferty).
+
+    ``k (1 - 2/(9k) + z_p sqrt(2/(9k)))³`` with z_p the standard normal quantile; against the exact
+    quantile within 1.2 % for k >= 6 at p = 0.999 and within 0.3 % for p <= 0.99 (tested). Used
+    instead of scipy.stats, whose import costs ~70 MB of resident memory.
+    """
+    if not 0.0 < p < 1.0 or k < 1:
+        raise ValueError(f"chi2_quantile: need 0 < p < 1 and k >= 1, got p={p}, k={k}")
+    z = NormalDist().inv_cdf(p)
+    c = 2.0 / (9.0 * k)
+    return float(k * max(1.0 - c + z * np.sqrt(c), 0.0) ** 3)
 
 
 @dataclass(frozen=True)

@@ -336,3 +336,16 @@ def test_the_shipped_model_on_the_kitti_camera_is_out_of_its_domain(kitti06_snip
     assert res.frontend_reason.startswith(f"bev-dwpvo ({DEFAULT_MODEL}) is out of its training domain: ")
     for why in ("camera pitch", "scene real sequence vs trained on sim", "image colour grey images"):
         assert why in res.frontend_reason
+
+
+def test_chi2_quantile_against_scipy():
+    from scipy.stats import chi2
+
+    from bevfg.pipeline.guard import chi2_quantile
+
+    for k in (6, 8, 12, 30, 100, 400):
+        assert chi2_quantile(0.999, k) == pytest.approx(chi2.ppf(0.999, k), rel=0.012)
+        for p in (0.5, 0.9, 0.95, 0.99):
+            assert chi2_quantile(p, k) == pytest.approx(chi2.ppf(p, k), rel=0.003)
+    with pytest.raises(ValueError):
+        chi2_quantile(1.0, 5)

@@ -31,13 +31,13 @@ print(json.dumps({"agree": agree, "disagree": disagree}))
 """
 
 
-def test_a_monitor_that_agrees_with_its_reference_does_not_import_scipy_stats():
+def test_the_monitor_never_imports_scipy_stats():
     r = subprocess.run([sys.executable, "-c", _MONITOR], capture_output=True, text=True, cwd=REPO, timeout=60)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["agree"] == [None, False]
     verdict, imported = got["disagree"]
-    assert "0.20x the wheel's" in verdict and imported  # the chi-square quantile still decides
+    assert "0.20x the wheel's" in verdict and not imported  # the chi-square quantile is numpy's
 
 
 class _Recording(FrontEnd):
