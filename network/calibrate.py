@@ -8,6 +8,16 @@ perturbation, the convention of the covariance), the normalised estimation error
 is ``NEES = xi^T Sigma^-1 xi``; for a calibrated 3-DoF estimate it follows chi^2(3): mean 3,
 median 2.366, 95 % below 7.815. Scaling Sigma by s divides NEES by s, so the fit is
 ``s = median(NEES) / 2.366`` (the median keeps gross mismatches from dominating).
+
+The edge shape (:func:`fit_edge_shape`, the card's ``calibration.edge_shape`` of one front end):
+a front end whose steps are not the network's own (``bev-dwpvo-ground`` takes the forward motion
+from a ground tracker, blends the yaw and derives the lateral motion from both) errs in another
+shape than the Procrustes covariance states. Per frame gap, each axis's standard deviation gets
+its own factor (fit so the median of the squared normalised error is chi^2(1)'s, 0.455), the
+correlations are replaced by the normalised errors' robust (Gnanadesikan-Kettenring) ones, and one
+more factor on all three makes the gap's median NEES chi^2(3)'s, as :func:`fit_scale` does (the
+errors are heavier-tailed and more varied from edge to edge than one Gaussian: per axis right,
+their joint NEES would still run high).
 """
 
 from __future__ import annotations
@@ -18,10 +28,13 @@ import numpy as np
 import torch
 
 from bevfg.geometry import se2_inverse, se2_log
-from network.inference import gap_factor  # noqa: F401 (re-exported: calibration writes what it reads)
+from network.inference import edge_shape_covariance, gap_factor  # noqa: F401 (re-exported: what it fits is read there)
 
 CHI2_3_MEDIAN = 2.3660
 CHI2_3_95 = 7.8147
+CHI2_1_MEDIAN = 0.45494
+MIN_EDGES_PER_GAP = 20  # fewer validation edges of a gap than this: no shape fit for it
+_MIN_EIG = 0.05  # smallest eigenvalue kept in a fitted correlation matrix
 
 
 @dataclass(frozen=True)
@@ -69,3 +82,70 @@ def pair_predictions(model, store, rows: np.ndarray, batch: int = 8, attitude: s
         T.append(est.T_ij.double().numpy())
         C.append(est.cov.double().numpy())
     return np.concatenate(T), np.concatenate(C)
+
+
+def local_errors(T_gt: np.ndarray, T_est: np.ndarray) -> np.ndarray:
+    """(P, 3) local errors ``xi`` (x, y, theta) of estimates (P, 3, 3): ``T_est = T_gt exp(xi)``."""
+    return se2_log(se2_inverse(T_gt) @ T_est)
+
+
+def robust_std(z: np.ndarray) -> float:
+    """Standard deviation of zero-mean Gaussian values (N,) from their median square (chi^2(1) median)."""
+    return float(np.sqrt(np.median(np.square(z)) / CHI2_1_MEDIAN))
+
+
+def _mad(v: np.ndarray) -> float:
+    return float(np.median(np.abs(v - np.median(v))))
+
+
+def robust_correlation(a: np.ndarray, b: np.ndarray) -> float:
+    """Gnanadesikan-Kettenring correlation of (N,) values: ``(s+^2 - s-^2) / (s+^2 + s-^2)``.
+
+    ``s+``, ``s-``: median absolute deviations of ``u + v`` and ``u - v``, ``u``, ``v`` the values over
+    their own MAD (for unit variances ``var(u +- v) = 2 +- 2 rho``). 0 where both are 0.
+    """
+    u, v = a / max(_mad(a), 1e-300), b / max(_mad(b), 1e-300)
+    sp, sm = _mad(u + v) ** 2, _mad(u - v) ** 2
+    return float((sp - sm) / (sp + sm)) if sp + sm > 0 else 0.0
+
+
+def nearest_correlation(r: np.ndarray, min_eig: float = _MIN_EIG) -> np.ndarray:
+    """(3,) correlations (r_xy, r_xt, r_yt) of a matrix with eigenvalues >= ``min_eig`` (then unit diagonal)."""
+    C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+    lam, V = np.linalg.eigh(C)
+    C = (V * np.maximum(lam, min_eig)) @ V.T
+    d = np.sqrt(np.diag(C))
+    C = C / np.outer(d, d)
+    return np.array([C[0, 1], C[0, 2], C[1, 2]])
+
+
+def fit_edge_shape(xi: np.ndarray, cov: np.ndarray, gap: np.ndarray) -> dict:
+    """The edge shape (``network.inference.edge_shape_covariance``) that fits errors to covariances.
+
+    Args:
+        xi: (P, 3) local errors of edges (:func:`local_errors`). cov: (P, 3, 3) their covariances
+            before the shape (the network's, without gap factors). gap: (P,) their frame gaps.
+    Returns:
+        ``{"gaps", "scale", "corr", "n"}``: per gap with at least ``MIN_EDGES_PER_GAP`` edges, the
+        factors on each axis's standard deviation (times the joint factor of the module docstring),
+        the correlations of the normalised errors and the number of edges.
+    """
+    xi, cov, gap = np.asarray(xi, float), np.asarray(cov, float), np.asarray(gap)
+    z = xi / np.sqrt(np.diagonal(cov, axis1=1, axis2=2))  # (P, 3) errors in stated standard deviations
+    out = {"gaps": [], "scale": [], "corr": [], "n": []}
+    for g in np.unique(gap):
+        zg = z[gap == g]
+        if len(zg) < MIN_EDGES_PER_GAP:
+            continue
+        s = np.array([robust_std(zg[:, a]) for a in range(3)])
+        u = zg / s
+        r = nearest_correlation(np.array([robust_correlation(u[:, a], u[:, b]) for a, b in ((0, 1), (0, 2), (1, 2))]))
+        C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+        s = s * np.sqrt(fit_scale(np.einsum("pi,ij,pj->p", u, np.linalg.inv(C), u)))  # joint median: chi^2(3)'s
+        out["gaps"].append(int(g))
+        out["scale"].append([float(v) for v in s])
+        out["corr"].append([float(v) for v in r])
+        out["n"].append(len(zg))
+    if not out["gaps"]:
+        raise ValueError(f"no frame gap has {MIN_EDGES_PER_GAP} edges to fit an edge shape on ({len(gap)} edges)")
+    return out

@@ -59,3 +59,23 @@ def gap_factor(gaps, factors, gap: float) -> float:
     """Covariance factor of a pair ``gap`` frames apart: piecewise linear in the calibrated
     gaps, held constant beyond the first and the last (``gaps`` increasing)."""
     return float(np.interp(gap, np.asarray(gaps, dtype=np.float64), np.asarray(factors, dtype=np.float64)))
+
+
+def edge_shape_covariance(cov: np.ndarray, gap: float, shape: dict) -> np.ndarray:
+    """An edge's covariance (3, 3) recalibrated in shape (``calibration.edge_shape`` of a model card).
+
+    ``shape``: ``{"gaps": [g...], "scale": [[s_x, s_y, s_theta]...], "corr": [[r_xy, r_xt, r_yt]...]}``,
+    one row per calibrated frame gap (increasing), interpolated piecewise linearly in ``gap`` and held
+    beyond the first and the last. The result keeps ``cov``'s standard deviations times the gap's
+    per-axis scales and replaces its correlations by the gap's: ``D C D`` with
+    ``D = diag(s * sqrt(diag(cov)))`` and ``C`` the unit-diagonal matrix of ``r``. A convex combination
+    of positive definite correlation matrices is one, so every interpolated ``C`` is.
+    """
+    gaps = np.asarray(shape["gaps"], dtype=np.float64)
+    scale = np.asarray(shape["scale"], dtype=np.float64).reshape(len(gaps), 3)
+    corr = np.asarray(shape["corr"], dtype=np.float64).reshape(len(gaps), 3)
+    s = np.array([np.interp(gap, gaps, scale[:, a]) for a in range(3)])
+    r_xy, r_xt, r_yt = (float(np.interp(gap, gaps, corr[:, a])) for a in range(3))
+    C = np.array([[1.0, r_xy, r_xt], [r_xy, 1.0, r_yt], [r_xt, r_yt, 1.0]])
+    d = s * np.sqrt(np.diag(np.asarray(cov, dtype=np.float64)))
+    return d[:, None] * C * d[None, :]

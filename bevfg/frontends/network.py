@@ -174,8 +174,13 @@ class NetworkFrontEnd(FrontEnd):
         self.model_path = model
         self.recommended_stride = int(self.card.get("recommended_stride", 1))
         self.max_baseline_m = _trained_max_m(self.ckpt)
+        calibration = self.card.get("calibration", {})
         #: Per-frame-gap covariance factors from the model card ({"gaps": [...], "factors": [...]}), if any.
-        self.gap_factors = self.card.get("calibration", {}).get("gap_factors")
+        self.gap_factors = calibration.get("gap_factors")
+        #: This front end's edge-covariance shape from the model card (``calibration.edge_shape[name]``:
+        #: per-gap axis scales and correlations, :func:`network.inference.edge_shape_covariance`), if any;
+        #: where there is one it replaces the gap factors.
+        self.edge_shape = (calibration.get("edge_shape") or {}).get(self.name)
         if backend == "torch":
             import torch
 
@@ -281,15 +286,23 @@ class NetworkFrontEnd(FrontEnd):
             w = est.weights[0].double().cpu().numpy()
         T = np.asarray(T, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
-        if self.gap_factors:
-            from network.inference import gap_factor
-
-            cov = cov * gap_factor(self.gap_factors["gaps"], self.gap_factors["factors"], code_j.k - code_i.k)
+        cov = self._calibrated(cov, code_j.k - code_i.k, ok)
         w_sum = float(np.sum(w))
         n_eff = float(w_sum**2 / max(float(np.sum(w**2)), 1e-12))
         diag = {"weight_sum": w_sum, "n_eff": n_eff}
         failure = None if ok else MatchFailure.DEGENERATE
         return RelativePose(code_i.k, code_j.k, T, cov, score=w_sum, ok=ok, diagnostics=diag, failure=failure)
+
+    def _calibrated(self, cov: np.ndarray, gap: int, ok: bool) -> np.ndarray:
+        """The model card's calibration of a pair's covariance (3, 3), ``gap`` frames apart: the edge shape
+        of this front end (ok pairs; a degenerate one keeps its stated covariance), else the gap factor."""
+        from network.inference import edge_shape_covariance, gap_factor
+
+        if self.edge_shape:
+            return edge_shape_covariance(cov, gap, self.edge_shape) if ok else cov
+        if self.gap_factors:
+            return cov * gap_factor(self.gap_factors["gaps"], self.gap_factors["factors"], gap)
+        return cov
 
     def release_memory(self) -> None:
         """ONNX Runtime's free arena memory (the encoder's activations) back to the system."""

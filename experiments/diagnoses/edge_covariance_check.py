@@ -11,6 +11,10 @@ moves its yaw by the stated slope times that correction::
 
     .venv/bin/python -m experiments.diagnoses.edge_covariance_check runs/30 runs/31 runs/32 runs/33
 
+A second table gives, per run and frame gap, the edges' NEES (``network.calibrate.nees``,
+errors ``T_est = T_gt exp(xi)`` against the stated covariances: chi^2(3) where they are right,
+median 2.37, 95 % below 7.81).
+
 ``--decorrelate OUT`` also copies each run to ``OUT/<run name>`` with the off-diagonal terms
 of its edges' covariances (``cov_xy, cov_xt, cov_yt``) set to 0, to re-fuse with
 ``experiments.fusion_table``.
@@ -26,8 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from bevfg.errors import InputFileError, MissingFileError
+from bevfg.geometry import se2
+from network.calibrate import Consistency, consistency, nees
 
-_COLUMNS = ("x", "y", "theta", "gt_x", "gt_y", "gt_theta", "cov_xx", "cov_yy", "cov_yt", "cov_tt", "ok")
+_COV = ("cov_xx", "cov_xy", "cov_xt", "cov_yy", "cov_yt", "cov_tt")
+_COLUMNS = ("i", "j", "x", "y", "theta", "gt_x", "gt_y", "gt_theta", *_COV, "ok")
 
 
 def read_edges(path: Path) -> dict[str, np.ndarray]:
@@ -68,6 +75,15 @@ def edge_stats(e: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
+def nees_by_gap(e: dict[str, np.ndarray]) -> dict[int, Consistency]:
+    """NEES consistency of the edges ``e`` per frame gap ``j - i``."""
+    xx, xy, xt, yy, yt, tt = (e[c] for c in _COV)
+    cov = np.stack([np.stack([xx, xy, xt], -1), np.stack([xy, yy, yt], -1), np.stack([xt, yt, tt], -1)], -2)
+    v = nees(se2(e["gt_x"], e["gt_y"], e["gt_theta"]), se2(e["x"], e["y"], e["theta"]), cov)
+    gap = (e["j"] - e["i"]).astype(int)
+    return {int(g): consistency(v[gap == g]) for g in np.unique(gap)}
+
+
 def write_decorrelated(run: Path, out: Path) -> Path:
     """Copy of the run directory ``run`` under ``out`` whose edges have diagonal covariances."""
     dst = out / run.name
@@ -105,6 +121,11 @@ def main(argv: list[str] | None = None) -> None:
         )
         if args.decorrelate:
             print(f"  decorrelated copy: {write_decorrelated(Path(run), Path(args.decorrelate))}")
+    print("\n| run | gap | edges | NEES median | NEES mean | within the 95 % bound |")
+    print("|---|---|---|---|---|---|")
+    for run in args.runs:
+        for g, c in nees_by_gap(read_edges(Path(run) / "edges.csv")).items():
+            print(f"| {run} | {g} | {c.n} | {c.nees_median:.2f} | {c.nees_mean:.1f} | {100 * c.coverage95:.0f} % |")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from bevfg.config import to_dict
 from bevfg.data import open_sequence
 from bevfg.frontends import make_frontend
 from bevfg.geometry import nonholonomic_step
-from network.calibrate import gap_factor
+from network.calibrate import edge_shape_covariance, gap_factor
 from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
 from network.config import load_network_config
 from network.model import BEVOdometryNet
@@ -60,6 +61,29 @@ def test_gap_factors_scale_the_covariance(packaged):
     np.testing.assert_allclose(base, plain[1], rtol=1e-12)
     for g, f in ((2, 2.0), (3, 5.0)):
         np.testing.assert_allclose(fe.match(codes[0], codes[g]).cov, f * plain[g], rtol=1e-12)
+
+
+def test_edge_shape_of_the_front_end_replaces_the_gap_factors(packaged, tmp_path):
+    seq, model = packaged
+    fe = make_frontend("bev-dwpvo", camera=seq.camera, model=model, backend="onnx")
+    assert fe.edge_shape is None
+    codes = [fe.encode(seq.image(k), k, seq.stamps[k]) for k in range(4)]
+    fe.gap_factors = None
+    plain = {g: fe.match(codes[0], codes[g]) for g in (1, 3)}
+    shape = {"gaps": [1, 3], "scale": [[2.0, 0.5, 1.0], [1.0, 1.0, 3.0]], "corr": [[0.0, 0.0, 0.5], [0.1, 0.0, -0.2]]}
+    card = json.loads((model / "model_card.json").read_text())
+    card["calibration"]["edge_shape"] = {"bev-dwpvo": shape, "bev-dwpvo-ground": {"gaps": [1], "scale": [[9, 9, 9]]}}
+    shutil.copytree(model, tmp_path / "m")
+    (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+    fe = make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "m", backend="onnx")
+    assert fe.edge_shape == shape and fe.gap_factors is not None  # its own entry; the gap factors unused
+    for g, rel in plain.items():
+        got = fe.match(codes[0], codes[g]).cov
+        want = edge_shape_covariance(rel.cov, g, shape) if rel.ok else rel.cov
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    s1 = np.sqrt(np.diag(plain[1].cov))
+    np.testing.assert_allclose(np.sqrt(np.diag(fe._calibrated(plain[1].cov, 1, True))), s1 * [2.0, 0.5, 1.0])
+    np.testing.assert_allclose(fe._calibrated(plain[1].cov, 1, False), plain[1].cov)  # degenerate: as stated
 
 
 def test_gap_factor_interpolates_and_holds_at_the_ends():
