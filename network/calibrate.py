@@ -35,6 +35,7 @@ CHI2_3_95 = 7.8147
 CHI2_1_MEDIAN = 0.45494
 MIN_EDGES_PER_GAP = 20  # fewer validation edges of a gap than this: no shape fit for it
 _MIN_EIG = 0.05  # smallest eigenvalue kept in a fitted correlation matrix
+_PAIRS = ((0, 1), (0, 2), (1, 2))  # the axes of r_xy, r_xt, r_yt
 
 
 @dataclass(frozen=True)
@@ -119,32 +120,36 @@ def nearest_correlation(r: np.ndarray, min_eig: float = _MIN_EIG) -> np.ndarray:
     return np.array([C[0, 1], C[0, 2], C[1, 2]])
 
 
-def fit_edge_shape(xi: np.ndarray, cov: np.ndarray, gap: np.ndarray) -> dict:
+def fit_edge_shape(xi: np.ndarray, cov: np.ndarray, gap: np.ndarray, correlations: bool = True) -> dict:
     """The edge shape (``network.inference.edge_shape_covariance``) that fits errors to covariances.
 
     Args:
         xi: (P, 3) local errors of edges (:func:`local_errors`). cov: (P, 3, 3) their covariances
             before the shape (the network's, without gap factors). gap: (P,) their frame gaps.
+        correlations: fit the correlations; False: none (a diagonal shape; the joint factor fit so).
     Returns:
-        ``{"gaps", "scale", "corr", "n"}``: per gap with at least ``MIN_EDGES_PER_GAP`` edges, the
-        factors on each axis's standard deviation (times the joint factor of the module docstring),
-        the correlations of the normalised errors and the number of edges.
+        ``{"gaps", "scale", "corr", "n", "corr_measured"}``: per gap with at least
+        ``MIN_EDGES_PER_GAP`` edges, the factors on each axis's standard deviation (times the joint
+        factor of the module docstring), the correlations the shape uses, the number of edges and
+        the normalised errors' correlations as measured.
     """
     xi, cov, gap = np.asarray(xi, float), np.asarray(cov, float), np.asarray(gap)
     z = xi / np.sqrt(np.diagonal(cov, axis1=1, axis2=2))  # (P, 3) errors in stated standard deviations
-    out = {"gaps": [], "scale": [], "corr": [], "n": []}
+    out = {"gaps": [], "scale": [], "corr": [], "n": [], "corr_measured": []}
     for g in np.unique(gap):
         zg = z[gap == g]
         if len(zg) < MIN_EDGES_PER_GAP:
             continue
         s = np.array([robust_std(zg[:, a]) for a in range(3)])
         u = zg / s
-        r = nearest_correlation(np.array([robust_correlation(u[:, a], u[:, b]) for a, b in ((0, 1), (0, 2), (1, 2))]))
+        measured = nearest_correlation(np.array([robust_correlation(u[:, a], u[:, b]) for a, b in _PAIRS]))
+        r = measured if correlations else np.zeros(3)
         C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
         s = s * np.sqrt(fit_scale(np.einsum("pi,ij,pj->p", u, np.linalg.inv(C), u)))  # joint median: chi^2(3)'s
         out["gaps"].append(int(g))
         out["scale"].append([float(v) for v in s])
         out["corr"].append([float(v) for v in r])
+        out["corr_measured"].append([float(v) for v in measured])
         out["n"].append(len(zg))
     if not out["gaps"]:
         raise ValueError(f"no frame gap has {MIN_EDGES_PER_GAP} edges to fit an edge shape on ({len(gap)} edges)")

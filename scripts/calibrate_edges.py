@@ -5,9 +5,10 @@ the network's covariance scale and gap factors): run the front end over the vali
 with the model as packaged, then fit, per frame gap, a factor on each axis's standard deviation
 and the errors' correlations (``network.calibrate.fit_edge_shape``) on the edges the graph uses::
 
+    bevfg sim --preset val --out data/sim   # the validation worlds 20-23 (seeds 2000-2003)
     for s in 20 21 22 23; do bevfg run data/sim/sequences/$s --out runs/val/$s --no-plots; done
     .venv/bin/python scripts/calibrate_edges.py --model models/bevdwpvo-cpu-level \\
-        --frontend bev-dwpvo-ground runs/val/2?
+        --frontend bev-dwpvo-ground --no-correlations runs/val/2?
 
 The runs must carry the ground truth (``gt_x, gt_y, gt_theta`` in ``edges.csv``: simulator
 worlds) and have been made by ``--frontend`` with the card's covariance before any edge shape
@@ -73,15 +74,15 @@ def by_gap(v: np.ndarray, gap: np.ndarray) -> dict[str, dict]:
     return {str(int(g)): consistency(v[gap == g]).to_dict() for g in np.unique(gap)}
 
 
-def calibrate(runs: list[Path], card: dict, frontend: str) -> dict:
-    """The card's ``calibration.edge_shape[frontend]`` entry fit on the runs' edges."""
+def calibrate(runs: list[Path], card: dict, correlations: bool = True) -> dict:
+    """The card's ``calibration.edge_shape`` entry of the runs' front end, fit on their edges."""
     e = [read_run_edges(r) for r in runs]
     T, T_gt, cov = (np.concatenate([x[k] for x in e]) for k in ("T", "T_gt", "cov"))
     gap = np.concatenate([x["gap"] for x in e])
     gf = card.get("calibration", {}).get("gap_factors")
     f = np.array([gap_factor(gf["gaps"], gf["factors"], g) for g in gap]) if gf else np.ones(len(gap))
     xi = local_errors(T_gt, T)
-    shape = fit_edge_shape(xi, cov / f[:, None, None], gap)
+    shape = fit_edge_shape(xi, cov / f[:, None, None], gap, correlations)
     shaped = np.stack([edge_shape_covariance(c / fk, g, shape) for c, fk, g in zip(cov, f, gap, strict=True)])
     shape["val_by_gap"] = {"before": by_gap(nees(T_gt, T, cov), gap), "after": by_gap(nees(T_gt, T, shaped), gap)}
     shape["fit_on"] = [str(r) for r in runs]
@@ -94,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", required=True, help="model directory (its model_card.json is updated)")
     ap.add_argument("--frontend", required=True, help="the front end the runs used, e.g. bev-dwpvo-ground")
     ap.add_argument("--replace", action="store_true", help="refit a card that has this front end's shape")
+    ap.add_argument("--fit-on", help="what the runs are, recorded in the card (default: their paths)")
+    ap.add_argument("--no-correlations", action="store_true", help="a diagonal shape (the correlations measured only)")
     args = ap.parse_args(argv)
     card_path = require_file(Path(args.model) / "model_card.json", "model card")
     card = json.loads(card_path.read_text(encoding="utf-8"))
@@ -107,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{card_path}: has an edge shape for {args.frontend} (fit on {frontend_shape.get('fit_on')}); "
                 "give --replace with runs made before it"
             )
-    shape = calibrate(runs, card, args.frontend)
+    shape = calibrate(runs, card, not args.no_correlations)
+    if args.fit_on:
+        shape["fit_on"] = args.fit_on
     card.setdefault("calibration", {}).setdefault("edge_shape", {})[args.frontend] = shape
     atomic_write_text(card_path, json.dumps(card, indent=2) + "\n")
     print(json.dumps(shape, indent=2))

@@ -19,8 +19,10 @@ network step T_ij (3, 3):
    a vehicle rolling without side slip, its body origin ``rear_axle_m`` ahead of the rear axle
    (:func:`bevfg.geometry.nonholonomic_step`; the simulator's origin is the rear axle, so 0).
 
-The covariance stays the network's, so the graph weighs a refined step as conservatively as the
-network's own. The attitude is what makes the ground warp usable: a levelled model is needed.
+The covariance is the network's, recalibrated in shape for this front end where the model card has
+one (``calibration.edge_shape["bev-dwpvo-ground"]``, applied in :meth:`NetworkFrontEnd.match`): the
+refined steps err in another shape than the network's (a lateral tied to the yaw). The attitude is
+what makes the ground warp usable: a levelled model is needed.
 """
 
 from __future__ import annotations

@@ -107,5 +107,12 @@ def test_fit_edge_shape_recovers_a_known_shape_per_gap():
     shaped = np.stack([edge_shape_covariance(c, g, fit) for c, g in zip(cov, gap, strict=True)])
     c = consistency(nees(T_gt, T_est, shaped)[gap < 9])
     assert 2.2 < c.nees_median < 2.55 and 0.93 < c.coverage95 < 0.97
+    diag = fit_edge_shape(xi, cov, gap, correlations=False)
+    assert diag["corr"] == [[0.0, 0.0, 0.0]] * 2 and diag["corr_measured"] == fit["corr"]
+    for k in range(2):  # the same axis factors up to the joint one, refit for the diagonal
+        ratio = np.asarray(diag["scale"][k]) / np.asarray(fit["scale"][k])
+        np.testing.assert_allclose(ratio, ratio[0], rtol=1e-12)
+    shaped = np.stack([edge_shape_covariance(c, g, diag) for c, g in zip(cov, gap, strict=True)])
+    assert consistency(nees(T_gt, T_est, shaped)[gap < 9]).nees_median == pytest.approx(2.366, abs=0.01)
     with pytest.raises(ValueError, match="no frame gap"):
         fit_edge_shape(few[0], few[1], np.full(len(few[0]), 3))
