@@ -287,3 +287,24 @@ def test_refine_forward_gates_against_a_reference_when_given():
     assert not refine_forward(net, ground, gate_m=0.8)[1]
     T, refined = refine_forward(net, ground, gate_m=0.8, reference=se2(4.0, 0.0, 0.0))
     assert refined and T[0, 2] == 4.1 and T[1, 2] == 0.0
+
+
+def test_the_ground_refined_front_end_takes_its_own_edge_shape(levelled, tmp_path):
+    """calibration.edge_shape["bev-dwpvo-ground"] reaches bev-dwpvo-ground's edges, not bev-dwpvo's."""
+    from network.dataset import frame_attitude
+
+    seq, model = levelled
+    shape = {"gaps": [3], "scale": [[1.5, 0.05, 0.3]], "corr": [[0.0, 0.0, 0.0]]}
+    shutil.copytree(model, tmp_path / "m")
+    card = json.loads((model / "model_card.json").read_text())
+    card.setdefault("calibration", {})["edge_shape"] = {"bev-dwpvo-ground": shape}
+    (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+    ground = make_frontend("bev-dwpvo-ground", seq.camera, model=tmp_path / "m", backend="onnx")
+    plain = make_frontend("bev-dwpvo", seq.camera, model=tmp_path / "m", backend="onnx")
+    assert ground.edge_shape == shape and plain.edge_shape is None
+    att = frame_attitude(seq, [0, 3])
+    net = plain.match(*[plain.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)])
+    rel = ground.match(*[ground.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)])
+    assert net.ok and rel.ok  # (a random-weight model still solves this pair)
+    want = np.diag(np.diag(net.cov) * np.square([1.5, 0.05, 0.3]))
+    np.testing.assert_allclose(rel.cov, want, rtol=1e-9, atol=1e-15)
