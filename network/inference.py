@@ -79,3 +79,26 @@ def edge_shape_covariance(cov: np.ndarray, gap: float, shape: dict) -> np.ndarra
     C = np.array([[1.0, r_xy, r_xt], [r_xy, 1.0, r_yt], [r_xt, r_yt, 1.0]])
     d = s * np.sqrt(np.diag(np.asarray(cov, dtype=np.float64)))
     return d[:, None] * C * d[None, :]
+
+
+def check_edge_shape(shape) -> None:
+    """Raise ValueError naming what is wrong with an edge shape (see :func:`edge_shape_covariance`)."""
+    if not isinstance(shape, dict) or not {"gaps", "scale", "corr"} <= shape.keys():
+        raise ValueError("needs gaps, scale and corr")
+    try:
+        gaps = np.asarray(shape["gaps"], dtype=np.float64)
+        scale = np.asarray(shape["scale"], dtype=np.float64)
+        corr = np.asarray(shape["corr"], dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"not numbers ({e})") from None
+    n = len(gaps)
+    if gaps.ndim != 1 or n == 0 or np.any(np.diff(gaps) <= 0):
+        raise ValueError(f"gaps must be increasing, got {shape['gaps']}")
+    if scale.shape != (n, 3) or corr.shape != (n, 3):
+        raise ValueError(f"scale and corr need {n} rows of 3, got shapes {scale.shape} and {corr.shape}")
+    if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise ValueError("scale must be finite and > 0")
+    for r in corr:
+        C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+        if not np.all(np.isfinite(C)) or np.linalg.eigvalsh(C).min() <= 0:
+            raise ValueError(f"corr {list(r)} is no positive definite correlation matrix")

@@ -181,6 +181,13 @@ class NetworkFrontEnd(FrontEnd):
         #: per-gap axis scales and correlations, :func:`network.inference.edge_shape_covariance`), if any;
         #: where there is one it replaces the gap factors.
         self.edge_shape = (calibration.get("edge_shape") or {}).get(self.name)
+        if self.edge_shape is not None:
+            from network.inference import check_edge_shape
+
+            try:
+                check_edge_shape(self.edge_shape)
+            except ValueError as e:
+                raise InputFileError(model / "model_card.json", f"calibration.edge_shape[{self.name!r}]: {e}") from None
         if backend == "torch":
             import torch
 

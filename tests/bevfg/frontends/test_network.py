@@ -11,6 +11,7 @@ import torch
 
 from bevfg.config import to_dict
 from bevfg.data import open_sequence
+from bevfg.errors import InputFileError
 from bevfg.frontends import make_frontend
 from bevfg.geometry import nonholonomic_step
 from network.calibrate import edge_shape_covariance, gap_factor
@@ -84,6 +85,15 @@ def test_edge_shape_of_the_front_end_replaces_the_gap_factors(packaged, tmp_path
     s1 = np.sqrt(np.diag(plain[1].cov))
     np.testing.assert_allclose(np.sqrt(np.diag(fe._calibrated(plain[1].cov, 1, True))), s1 * [2.0, 0.5, 1.0])
     np.testing.assert_allclose(fe._calibrated(plain[1].cov, 1, False), plain[1].cov)  # degenerate: as stated
+    for bad, why in (({"gaps": [3, 1], "scale": [[1] * 3] * 2, "corr": [[0] * 3] * 2}, "increasing"),
+                     ({"gaps": [3], "scale": [[1, 1]], "corr": [[0] * 3]}, "1 rows of 3"),
+                     ({"gaps": [3], "scale": [[1, 0, 1]], "corr": [[0] * 3]}, "> 0"),
+                     ({"gaps": [3], "scale": [[1] * 3], "corr": [[0.9, 0.9, -0.9]]}, "positive definite"),
+                     ({"gaps": [3]}, "needs gaps, scale and corr")):  # fmt: skip
+        card["calibration"]["edge_shape"] = {"bev-dwpvo": bad}
+        (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+        with pytest.raises(InputFileError, match=rf"model_card.json.*edge_shape\['bev-dwpvo'\]: .*{why}"):
+            make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "m", backend="onnx")
 
 
 def test_gap_factor_interpolates_and_holds_at_the_ends():
