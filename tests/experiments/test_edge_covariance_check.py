@@ -69,3 +69,17 @@ def test_bad_edges_files_name_the_file(tmp_path):
     _write(tmp_path / "edges.csv", [_row(0, 0.3, 0.1, 0.002) | {"y": "abc"}])
     with pytest.raises(InputFileError, match=r"edges\.csv:2: could not convert"):
         ecc.read_edges(tmp_path / "edges.csv")
+
+
+def test_nees_by_gap_by_hand(tmp_path):
+    # diagonal covariances, errors along x only from T_gt = (1, 0, 0): NEES = ex^2 / cov_xx exactly
+    rows = [
+        dict(_row(0, 0.1, 0.0, 0.0), cov_xy=0, cov_xt=0, cov_yt=0),
+        dict(_row(1, -0.1, 0.0, 0.0), cov_xy=0, cov_xt=0, cov_yt=0),
+    ]
+    far = dict(_row(2, 0.3, 0.0, 0.0), cov_xy=0, cov_xt=0, cov_yt=0, j=4)  # gap 2: NEES 9, beyond the 95 % bound
+    _write(tmp_path / "edges.csv", [*rows, far])
+    by = ecc.nees_by_gap(ecc.read_edges(tmp_path / "edges.csv"))
+    assert sorted(by) == [1, 2] and by[1].n == 2 and by[2].n == 1
+    assert by[1].nees_median == pytest.approx(1.0) and by[1].coverage95 == 1.0
+    assert by[2].nees_mean == pytest.approx(9.0) and by[2].coverage95 == 0.0
