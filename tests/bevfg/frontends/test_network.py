@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -10,9 +11,10 @@ import torch
 
 from bevfg.config import to_dict
 from bevfg.data import open_sequence
+from bevfg.errors import InputFileError
 from bevfg.frontends import make_frontend
 from bevfg.geometry import nonholonomic_step
-from network.calibrate import gap_factor
+from network.calibrate import edge_shape_covariance, gap_factor
 from network.checkpoint import CHECKPOINT_FORMAT, camera_to_dict
 from network.config import load_network_config
 from network.model import BEVOdometryNet
@@ -60,6 +62,38 @@ def test_gap_factors_scale_the_covariance(packaged):
     np.testing.assert_allclose(base, plain[1], rtol=1e-12)
     for g, f in ((2, 2.0), (3, 5.0)):
         np.testing.assert_allclose(fe.match(codes[0], codes[g]).cov, f * plain[g], rtol=1e-12)
+
+
+def test_edge_shape_of_the_front_end_replaces_the_gap_factors(packaged, tmp_path):
+    seq, model = packaged
+    fe = make_frontend("bev-dwpvo", camera=seq.camera, model=model, backend="onnx")
+    assert fe.edge_shape is None
+    codes = [fe.encode(seq.image(k), k, seq.stamps[k]) for k in range(4)]
+    fe.gap_factors = None
+    plain = {g: fe.match(codes[0], codes[g]) for g in (1, 3)}
+    shape = {"gaps": [1, 3], "scale": [[2.0, 0.5, 1.0], [1.0, 1.0, 3.0]], "corr": [[0.0, 0.0, 0.5], [0.1, 0.0, -0.2]]}
+    card = json.loads((model / "model_card.json").read_text())
+    card["calibration"]["edge_shape"] = {"bev-dwpvo": shape, "bev-dwpvo-ground": {"gaps": [1], "scale": [[9, 9, 9]]}}
+    shutil.copytree(model, tmp_path / "m")
+    (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+    fe = make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "m", backend="onnx")
+    assert fe.edge_shape == shape and fe.gap_factors is not None  # its own entry; the gap factors unused
+    for g, rel in plain.items():
+        got = fe.match(codes[0], codes[g]).cov
+        want = edge_shape_covariance(rel.cov, g, shape) if rel.ok else rel.cov
+        np.testing.assert_allclose(got, want, rtol=1e-12)
+    s1 = np.sqrt(np.diag(plain[1].cov))
+    np.testing.assert_allclose(np.sqrt(np.diag(fe._calibrated(plain[1].cov, 1, True))), s1 * [2.0, 0.5, 1.0])
+    np.testing.assert_allclose(fe._calibrated(plain[1].cov, 1, False), plain[1].cov)  # degenerate: as stated
+    for bad, why in (({"gaps": [3, 1], "scale": [[1] * 3] * 2, "corr": [[0] * 3] * 2}, "increasing"),
+                     ({"gaps": [3], "scale": [[1, 1]], "corr": [[0] * 3]}, "1 rows of 3"),
+                     ({"gaps": [3], "scale": [[1, 0, 1]], "corr": [[0] * 3]}, "> 0"),
+                     ({"gaps": [3], "scale": [[1] * 3], "corr": [[0.9, 0.9, -0.9]]}, "positive definite"),
+                     ({"gaps": [3]}, "needs gaps, scale and corr")):  # fmt: skip
+        card["calibration"]["edge_shape"] = {"bev-dwpvo": bad}
+        (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+        with pytest.raises(InputFileError, match=rf"model_card.json.*edge_shape\['bev-dwpvo'\]: .*{why}"):
+            make_frontend("bev-dwpvo", camera=seq.camera, model=tmp_path / "m", backend="onnx")
 
 
 def test_gap_factor_interpolates_and_holds_at_the_ends():
@@ -280,3 +314,24 @@ def test_exported_card_inherits_the_stride_of_the_model_it_was_tuned_from(tmp_pa
     out = package_model(model / "model.pt", tmp_path / "m2", extra_card={"recommended_stride": 2}, onnx=False)
     seq, _ = packaged
     assert make_frontend("bev-dwpvo", camera=seq.camera, model=out, backend="torch").recommended_stride == 2
+
+
+def test_the_ground_refined_front_end_takes_its_own_edge_shape(levelled, tmp_path):
+    """calibration.edge_shape["bev-dwpvo-ground"] reaches bev-dwpvo-ground's edges, not bev-dwpvo's."""
+    from network.dataset import frame_attitude
+
+    seq, model = levelled
+    shape = {"gaps": [3], "scale": [[1.5, 0.05, 0.3]], "corr": [[0.0, 0.0, 0.0]]}
+    shutil.copytree(model, tmp_path / "m")
+    card = json.loads((model / "model_card.json").read_text())
+    card.setdefault("calibration", {})["edge_shape"] = {"bev-dwpvo-ground": shape}
+    (tmp_path / "m" / "model_card.json").write_text(json.dumps(card))
+    ground = make_frontend("bev-dwpvo-ground", seq.camera, model=tmp_path / "m", backend="onnx")
+    plain = make_frontend("bev-dwpvo", seq.camera, model=tmp_path / "m", backend="onnx")
+    assert ground.edge_shape == shape and plain.edge_shape is None
+    att = frame_attitude(seq, [0, 3])
+    net = plain.match(*[plain.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)])
+    rel = ground.match(*[ground.encode(seq.image(k), k, 0.1 * k, attitude=a) for k, a in zip((0, 3), att, strict=True)])
+    assert net.ok and rel.ok  # (a random-weight model still solves this pair)
+    want = np.diag(np.diag(net.cov) * np.square([1.5, 0.05, 0.3]))
+    np.testing.assert_allclose(rel.cov, want, rtol=1e-9, atol=1e-15)
