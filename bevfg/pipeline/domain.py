@@ -12,8 +12,9 @@ compares that with the run's sequence on what the card and the sequence both say
   ``angle_tol_deg`` (the simulator's vibration is 0.25° rms: a trained model has seen ±1°);
 - scene: a model trained only on simulator worlds is out of its domain on real footage, one
   trained only on real footage on a simulator world (one trained on both covers both);
-- image colour: the simulator renders colour images; a grey camera gives the network an
-  input it never saw.
+- image colour: grey images for a model trained on colour ones, or colour for one trained on
+  grey renders (the worlds' ``meta.yaml`` says which, where they exist here; the simulator's
+  default look is colour): an input it never saw.
 
 Each check gives a :class:`DomainCheck`; the model is in its domain when every check passes.
 """
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bevfg.errors import InputFileError
+from bevfg.errors import BevfgError, InputFileError
 from bevfg.types import Camera
 
 __all__ = [
@@ -75,13 +76,33 @@ def _is_sim(entry: str) -> bool:
     A ``sim`` path segment says so; so does a ``meta.yaml`` (the simulator's record) in the
     sequence, or in the sequences of a root, where the entry exists here.
     """
+    return "sim" in Path(entry).parts or bool(_meta_files(entry))
+
+
+def _meta_files(entry: str) -> list[Path]:
+    """The simulator's ``meta.yaml`` records of a training data entry, where it exists here."""
     import glob
 
-    if "sim" in Path(entry).parts:
-        return True
     dirs = [Path(d) for d in (glob.glob(entry) if glob.has_magic(entry) else [entry])]
     marks = ("meta.yaml", "*/meta.yaml", "sequences/*/meta.yaml")
-    return any(next(d.glob(m), None) is not None for d in dirs if d.is_dir() for m in marks)
+    return [f for d in dirs if d.is_dir() for m in marks for f in sorted(d.glob(m))]
+
+
+def _sim_colour(sources: tuple[str, ...]) -> bool | None:
+    """Whether a simulator model's training images were colour: from the worlds' ``meta.yaml``
+    (``grey``) where they exist here; True (the simulator's default look) when none can be read;
+    None when the worlds mix grey and colour."""
+    import yaml
+
+    greys = set()
+    for f in (f for s in sources for f in _meta_files(s)):
+        try:
+            greys.add(bool((yaml.safe_load(f.read_text()) or {}).get("grey", False)))
+        except (OSError, yaml.YAMLError):
+            continue
+    if not greys:
+        return True
+    return None if len(greys) == 2 else not greys.pop()
 
 
 def _scene_of(sources: tuple[str, ...]) -> str:
@@ -104,7 +125,7 @@ def _from_record(card: dict, where) -> ModelDomain:
     scene = _scene_of(sources)
     net = card.get("network_config") or card.get("config") or {}
     crop = float(net.get("crop_top", 0.0))
-    return ModelDomain(camera, crop, scene, sources, True if scene == "sim" else None)
+    return ModelDomain(camera, crop, scene, sources, _sim_colour(sources) if scene == "sim" else None)
 
 
 def model_domain(model: str | Path) -> ModelDomain:
@@ -116,13 +137,15 @@ def model_domain(model: str | Path) -> ModelDomain:
     """
     model = Path(model)
     if model.is_file():
-        import torch
+        from network.checkpoint import load_checkpoint
 
-        try:
-            ckpt = torch.load(model, map_location="cpu", weights_only=False)
+        try:  # torch's safe unpickler: a checkpoint carrying code is refused before any of it runs
+            ckpt = load_checkpoint(model)
+        except BevfgError:
+            raise
         except Exception as e:  # any unreadable checkpoint is the same input error
             raise InputFileError(model, f"not a readable checkpoint: {e}") from None
-        return _from_record(ckpt if isinstance(ckpt, dict) else {}, model)
+        return _from_record(ckpt, model)
     for name in ("model_card.json", "network.json"):
         path = model / name
         if not path.is_file():
@@ -210,9 +233,8 @@ def check_domain(
         ok = domain.scene in (scene, "mixed")
         checks.append(DomainCheck("scene", ok, f"{scene} sequence vs trained on {domain.scene} ({kind} reader)"))
     if domain.colour is not None:
-        ok = not (domain.colour and grey)
-        seen = "grey" if grey else "colour"
-        checks.append(DomainCheck("image colour", ok, f"{seen} images vs trained on colour"))
+        seen, trained = ("grey" if grey else "colour"), ("colour" if domain.colour else "grey")
+        checks.append(DomainCheck("image colour", seen == trained, f"{seen} images vs trained on {trained}"))
     return checks
 
 

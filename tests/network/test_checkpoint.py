@@ -53,3 +53,19 @@ def test_export_refuses_a_checkpoint_carrying_code(tmp_path, capsys):
 def test_shipped_models_load_with_the_safe_unpickler(model):
     ckpt = load_checkpoint(REPO / "models" / model / "model.pt")
     assert isinstance(ckpt["model"], dict) and ckpt["network_config"]
+
+
+def test_the_domain_check_refuses_a_checkpoint_carrying_code(tmp_path, tiny_sim_root, capsys):
+    # `bevfg run --frontend auto --model CKPT` reads the checkpoint's training domain first.
+    from bevfg.pipeline.domain import model_domain
+
+    marker = tmp_path / "ran"
+    path = tmp_path / "evil.ckpt"
+    torch.save({"format": "bevfg-checkpoint-1", "camera": _Planted(marker)}, path)
+    with pytest.raises(BevfgError, match="refused"):
+        model_domain(path)
+    seq = tiny_sim_root / "sequences" / "00"
+    assert cli.main(["run", str(seq), "--model", str(path), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "refused" in err and "Traceback" not in err, err
+    assert not marker.exists(), "loading the checkpoint ran its code"

@@ -349,3 +349,30 @@ def test_chi2_quantile_against_scipy():
             assert chi2_quantile(p, k) == pytest.approx(chi2.ppf(p, k), rel=0.003)
     with pytest.raises(ValueError):
         chi2_quantile(1.0, 5)
+
+
+def test_a_model_trained_on_grey_renders_is_in_its_domain_on_grey_images(tmp_path):
+    # The training worlds' meta.yaml says grey: the colour check then wants grey images; mixed worlds
+    # leave it unchecked; worlds that are not here keep the simulator's default, colour.
+    K = np.array([[100.0, 0, 99.5], [0, 100.0, 49.5], [0, 0, 1]])
+    level = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 1.5], [0, 0, 0, 1.0]])
+    cam = {"K": K.tolist(), "T_body_cam": level.tolist(), "width": 200, "height": 100}
+    for name, grey in (("40", True), ("41", True), ("50", False)):
+        (tmp_path / "sim" / "sequences" / name).mkdir(parents=True)
+        (tmp_path / "sim" / "sequences" / name / "meta.yaml").write_text(f"seed: 1\ngrey: {str(grey).lower()}\n")
+
+    def domain(train):
+        model = tmp_path / f"model{len(list(tmp_path.glob('model*')))}"
+        model.mkdir()
+        card = {"camera": cam, "training": {"config": {"data": {"train": train}}}}
+        (model / "model_card.json").write_text(json.dumps(card))
+        return model_domain(model)
+
+    grey = domain([str(tmp_path / "sim" / "sequences" / "4?")])
+    assert grey.scene == "sim" and grey.colour is False
+    checks = {c.name: c for c in check_domain(grey, Camera(K, level, 200, 100), "sim", grey=True)}
+    assert checks["image colour"].ok
+    checks = {c.name: c for c in check_domain(grey, Camera(K, level, 200, 100), "sim", grey=False)}
+    assert not checks["image colour"].ok and "trained on grey" in checks["image colour"].detail
+    assert domain([str(tmp_path / "sim" / "sequences")]).colour is None  # grey and colour worlds
+    assert domain(["data/sim/sequences/does_not_exist"]).colour is True
