@@ -43,9 +43,9 @@ def detect_layout(path: str | Path) -> str | None:
 def open_sequence(path: str | Path, layout: str | None = None, **kw) -> Sequence:
     """Open one sequence directory, detecting its layout (or forcing ``layout``).
 
-    A KITTI raw date directory holding one drive opens that drive; one holding several is
-    an error naming them. Keyword arguments go to the reader (``crop``, ``resize`` for all;
-    see each reader).
+    A KITTI raw date directory holding one drive opens that drive, and so does a root of date
+    directories holding one; one holding several is an error naming them. Keyword arguments go
+    to the reader (``crop``, ``resize`` for all; see each reader).
     """
     path = Path(path)
     if not path.exists():

@@ -101,16 +101,21 @@ def drives_in(path: Path) -> list[Path]:
 
 
 def resolve_drive(path: Path) -> Path | None:
-    """The drive a path names: itself, or a date directory's only drive (None if neither).
+    """The drive a path names: itself, a date directory's only drive, or the only drive of the
+    date directories inside it (a KITTI raw root); None if none of these.
 
-    A date directory with several drives raises InputFileError naming them.
+    A directory whose drives (its own, else its date directories') are several raises
+    InputFileError naming them.
     """
     path = Path(path)
     if is_kitti_raw_dir(path):
         return path
     drives = drives_in(path)
+    if not drives and path.is_dir():  # a root of date directories
+        subdirs = sorted(c for c in path.iterdir() if c.is_dir() and not c.name.startswith("."))
+        drives = [d for c in subdirs for d in drives_in(c)]
     if len(drives) > 1:
-        names = ", ".join(d.name for d in drives)
+        names = ", ".join(str(d.relative_to(path)) for d in drives)
         raise InputFileError(
             path,
             f"holds {len(drives)} KITTI raw drives ({names}); open one drive directory "

@@ -187,6 +187,17 @@ def test_date_dir_opens_its_drive(raw_date, capsys):
     assert seq.kind == "kitti_raw" and seq.gt_se2 is not None
 
 
+def test_a_root_of_date_directories_opens_its_only_drive(raw_date, tmp_path):
+    """A KITTI raw root (ROOT/DATE/DRIVE) with one drive opens it; with two it names both."""
+    assert open_sequence(raw_date.parent).root == raw_date / DRIVE
+    _copy_drive(raw_date, tmp_path / "raw" / "2011_09_26")
+    _copy_drive(raw_date, tmp_path / "raw" / "2011_09_26", drive="2011_09_26_drive_0002_sync")
+    with pytest.raises(InputFileError, match=r"holds 2 KITTI raw drives \(2011_09_26/2011_09_26_drive_0001_sync, "):
+        open_sequence(tmp_path / "raw")
+    with pytest.raises(InputFileError, match="not a recognised sequence directory"):
+        open_sequence(tmp_path)  # two levels above the drives: not a KITTI raw root
+
+
 # ---------------------------------------------------------------------- malformed copies
 
 
