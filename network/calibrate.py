@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from bevfg.geometry import se2_inverse, se2_log
-from network.inference import edge_shape_covariance, gap_factor  # noqa: F401 (re-exported: what it fits is read there)
+from network.inference import correlation_matrix, edge_shape_covariance, gap_factor  # noqa: F401 (re-exported)
 
 CHI2_3_MEDIAN = 2.3660
 CHI2_3_95 = 7.8147
@@ -51,7 +51,7 @@ class Consistency:
 
 def nees(T_gt: np.ndarray, T_est: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """(P,) NEES of estimates (P, 3, 3) with covariances (P, 3, 3) against the truth."""
-    xi = se2_log(se2_inverse(T_gt) @ T_est)  # (P, 3) local error
+    xi = local_errors(T_gt, T_est)
     return np.einsum("pi,pij,pj->p", xi, np.linalg.inv(cov), xi)
 
 
@@ -112,7 +112,7 @@ def robust_correlation(a: np.ndarray, b: np.ndarray) -> float:
 
 def nearest_correlation(r: np.ndarray, min_eig: float = _MIN_EIG) -> np.ndarray:
     """(3,) correlations (r_xy, r_xt, r_yt) of a matrix with eigenvalues >= ``min_eig`` (then unit diagonal)."""
-    C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+    C = correlation_matrix(r)
     lam, V = np.linalg.eigh(C)
     C = (V * np.maximum(lam, min_eig)) @ V.T
     d = np.sqrt(np.diag(C))
@@ -144,7 +144,7 @@ def fit_edge_shape(xi: np.ndarray, cov: np.ndarray, gap: np.ndarray, correlation
         u = zg / s
         measured = nearest_correlation(np.array([robust_correlation(u[:, a], u[:, b]) for a, b in _PAIRS]))
         r = measured if correlations else np.zeros(3)
-        C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+        C = correlation_matrix(r)
         s = s * np.sqrt(fit_scale(np.einsum("pi,ij,pj->p", u, np.linalg.inv(C), u)))  # joint median: chi^2(3)'s
         out["gaps"].append(int(g))
         out["scale"].append([float(v) for v in s])

@@ -61,6 +61,12 @@ def gap_factor(gaps, factors, gap: float) -> float:
     return float(np.interp(gap, np.asarray(gaps, dtype=np.float64), np.asarray(factors, dtype=np.float64)))
 
 
+def correlation_matrix(r) -> np.ndarray:
+    """(3, 3) unit-diagonal matrix of the correlations ``r = (r_xy, r_xt, r_yt)`` of (x, y, theta)."""
+    r_xy, r_xt, r_yt = (float(v) for v in r)
+    return np.array([[1.0, r_xy, r_xt], [r_xy, 1.0, r_yt], [r_xt, r_yt, 1.0]])
+
+
 def edge_shape_covariance(cov: np.ndarray, gap: float, shape: dict) -> np.ndarray:
     """An edge's covariance (3, 3) recalibrated in shape (``calibration.edge_shape`` of a model card).
 
@@ -75,8 +81,7 @@ def edge_shape_covariance(cov: np.ndarray, gap: float, shape: dict) -> np.ndarra
     scale = np.asarray(shape["scale"], dtype=np.float64).reshape(len(gaps), 3)
     corr = np.asarray(shape["corr"], dtype=np.float64).reshape(len(gaps), 3)
     s = np.array([np.interp(gap, gaps, scale[:, a]) for a in range(3)])
-    r_xy, r_xt, r_yt = (float(np.interp(gap, gaps, corr[:, a])) for a in range(3))
-    C = np.array([[1.0, r_xy, r_xt], [r_xy, 1.0, r_yt], [r_xt, r_yt, 1.0]])
+    C = correlation_matrix([np.interp(gap, gaps, corr[:, a]) for a in range(3)])
     d = s * np.sqrt(np.diag(np.asarray(cov, dtype=np.float64)))
     return d[:, None] * C * d[None, :]
 
@@ -99,6 +104,6 @@ def check_edge_shape(shape) -> None:
     if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
         raise ValueError("scale must be finite and > 0")
     for r in corr:
-        C = np.array([[1.0, r[0], r[1]], [r[0], 1.0, r[2]], [r[1], r[2], 1.0]])
+        C = correlation_matrix(r)
         if not np.all(np.isfinite(C)) or np.linalg.eigvalsh(C).min() <= 0:
             raise ValueError(f"corr {list(r)} is no positive definite correlation matrix")
