@@ -22,6 +22,7 @@ Each check gives a :class:`DomainCheck`; the model is in its domain when every c
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,16 +77,16 @@ def _is_sim(entry: str) -> bool:
     A ``sim`` path segment says so; so does a ``meta.yaml`` (the simulator's record) in the
     sequence, or in the sequences of a root, where the entry exists here.
     """
-    return "sim" in Path(entry).parts or bool(_meta_files(entry))
+    return "sim" in Path(entry).parts or next(_meta_files(entry), None) is not None
 
 
-def _meta_files(entry: str) -> list[Path]:
-    """The simulator's ``meta.yaml`` records of a training data entry, where it exists here."""
+def _meta_files(entry: str) -> Iterator[Path]:
+    """The simulator's ``meta.yaml`` records of a training data entry, where it exists here (lazily)."""
     import glob
 
     dirs = [Path(d) for d in (glob.glob(entry) if glob.has_magic(entry) else [entry])]
     marks = ("meta.yaml", "*/meta.yaml", "sequences/*/meta.yaml")
-    return [f for d in dirs if d.is_dir() for m in marks for f in sorted(d.glob(m))]
+    return (f for d in dirs if d.is_dir() for m in marks for f in d.glob(m))
 
 
 def _sim_colour(sources: tuple[str, ...]) -> bool | None:
